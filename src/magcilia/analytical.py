@@ -1,0 +1,70 @@
+"""Analytic reference solutions the solver is tested and validated against.
+
+Shipped with the package (as PyElastica ships ``systems/analytical.py``) so that users
+can run the same checks on their own builds. Every function is in SI units, per unit
+depth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+# --- Stokes flow in the periodic channel -------------------------------------------------
+
+
+def poiseuille_velocity(y: ArrayLike, height: float, viscosity: float, gradient: float, top: str = "no-slip"):
+    """Plane Poiseuille ``u_x(y)`` [m/s] for a mean pressure gradient ``G = -dp/dx`` [Pa/m].
+
+    no-slip top: ``u = G y (H - y) / (2 mu)``; free-slip top: ``u = G y (2H - y) / (2 mu)``.
+    """
+    y = np.asarray(y, dtype=float)
+    if top == "no-slip":
+        return gradient * y * (height - y) / (2.0 * viscosity)
+    return gradient * y * (2.0 * height - y) / (2.0 * viscosity)
+
+
+def point_force_flux(points: ArrayLike, forces: ArrayLike, width: float, height: float, viscosity: float) -> float:
+    """Flux [m^2/s] of point forces in a periodic channel between two no-slip walls.
+
+    Reciprocal theorem with the Poiseuille field of a unit body force:
+    ``q = sum_k F_x,k y_k (H - y_k) / (2 mu W)``.
+    """
+    p = np.asarray(points, dtype=float)
+    f = np.asarray(forces, dtype=float)
+    return float(np.sum(f[:, 0] * p[:, 1] * (height - p[:, 1])) / (2.0 * viscosity * width))
+
+
+class ManufacturedStokes:
+    """A smooth periodic, wall-bounded Stokes solution with its body force.
+
+    Stream function ``psi = sin(k x) f(y)``, ``f = y^2 (H - y)^2``, ``k = 2 pi / W``:
+    ``u = sin(kx) f'``, ``v = -k cos(kx) f``, ``p = cos(kx) (y - H/2)`` (zero mean), and
+    ``b = -mu lap u + grad p``. No slip at both walls, periodic in x, divergence-free.
+    """
+
+    def __init__(self, width: float, height: float, viscosity: float) -> None:
+        self.W, self.H, self.mu = width, height, viscosity
+        self.k = 2.0 * np.pi / width
+
+    def _f(self, y: NDArray, order: int) -> NDArray:
+        H = self.H
+        return [
+            y**2 * (H - y) ** 2,
+            2 * H**2 * y - 6 * H * y**2 + 4 * y**3,
+            2 * H**2 - 12 * H * y + 12 * y**2,
+            -12 * H + 24 * y,
+        ][order]
+
+    def velocity(self, x: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+        k = self.k
+        return np.sin(k * x) * self._f(y, 1), -k * np.cos(k * x) * self._f(y, 0)
+
+    def pressure(self, x: NDArray, y: NDArray) -> NDArray:
+        return np.cos(self.k * x) * (y - 0.5 * self.H)
+
+    def body_force(self, x: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+        k, mu, f = self.k, self.mu, self._f
+        bx = np.sin(k * x) * (mu * (k**2 * f(y, 1) - f(y, 3)) - k * (y - 0.5 * self.H))
+        by = np.cos(k * x) * (mu * (k * f(y, 2) - k**3 * f(y, 0)) + 1.0)
+        return bx, by

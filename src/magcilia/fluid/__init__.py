@@ -1,0 +1,20 @@
+"""Stokes flow in the periodic microchannel (SPEC sections 1, 4 and 7).
+
+* :class:`PeriodicChannel` -- Taylor-Hood Q2/Q1 Stokes solver, factorised once;
+* :class:`ChannelSolution` -- a solved field: flux, point values, ParaView output;
+* :class:`PointMobility`   -- precomputed point-force mobility ``C A^-1 C^T`` and flux weights;
+* :class:`MeshGrading`, :class:`ChannelMesh` -- the structured graded mesh.
+"""
+
+from .channel import ChannelSolution, PeriodicChannel, write_grid_fields
+from .mesh import ChannelMesh, MeshGrading
+from .mobility import PointMobility
+
+__all__ = [
+    "ChannelMesh",
+    "ChannelSolution",
+    "MeshGrading",
+    "PeriodicChannel",
+    "PointMobility",
+    "write_grid_fields",
+]

@@ -1,0 +1,176 @@
+"""The point-force mobility of the periodic channel, precomputed once for a whole run.
+
+For point forces ``F`` (2k,) [N/m] applied to the fluid at points ``x_k`` the discrete
+Stokes velocity at the same points is ``v = M F`` with the mobility
+
+    M = C A^{-1} C^T     (2k x 2k, symmetric positive definite) [m/(N s)],
+
+``A`` the (fixed) Stokes saddle-point matrix and ``C`` the Q2 interpolation at the points,
+which change every time step. The bulk flux produced by the forces is ``q = w . F`` with
+``w = C g`` and ``g = A^{-1} l`` for the flux functional ``l``.
+
+Route: ``A^{-1}`` restricted to the velocity DOFs the points can reach (``y <= reach``) is
+the discrete Green's function. Every cell is meshed identically, so
+``G[a, b] = G[shift(a, -s), shift(b, -s)]`` for a shift by ``s`` cells: only the columns of
+one cell are stored (``gt[col, row]``, each column contiguous). Per step the entries
+touched by ``C`` are gathered cell shift by cell shift and contracted with the sparse
+``C``: no factorisation and no sparse solve in the time loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import positive
+from .channel import PeriodicChannel
+
+
+class PointMobility:
+    """Fast mobility and flux weights for point forces below ``reach_height`` [m].
+
+    Precompute cost: one solve per velocity DOF of one cell below the reach (in chunks
+    of ``chunk`` right-hand sides); memory ``nbytes`` = 8 x (region DOFs of all cells) x
+    (region DOFs of one cell).
+    """
+
+    def __init__(self, channel: PeriodicChannel, reach_height: float, chunk: int = 256) -> None:
+        self.channel = channel
+        m = channel.mesh
+        reach = positive("reach_height", reach_height)
+        if reach >= m.height:
+            raise ValueError(f"reach_height must be < the channel height {m.height}, got {reach_height!r}")
+        self.reach_height = reach
+        ey = int(np.searchsorted(m.y_vertices, reach, side="right")) - 1
+        self.max_row = min(2 * ey + 2, m.n_rows - 1)  # highest Q2 node row a reachable point touches
+
+        s = channel.free_velocity
+        node, self._comp = s // 2, s % 2
+        self._row, self._col = node // m.nxp, node % m.nxp
+        self.n_region = int(np.count_nonzero(self._row <= self.max_row))  # a prefix of the free DOFs
+        self._cell_columns = 2 * m.nx
+
+        # table (row, column, component) -> free index, for the region
+        self._table = np.full((self.max_row + 1, m.nxp, 2), -1, dtype=np.int64)
+        r = slice(0, self.n_region)
+        self._table[self._row[r], self._col[r], self._comp[r]] = np.arange(self.n_region)
+        in_cell0 = self._col[r] < self._cell_columns
+        self._cell0 = np.flatnonzero(in_cell0)  # free indices of cell 0 in the region
+        self._col_table = np.full((self.max_row + 1, self._cell_columns, 2), -1, dtype=np.int64)
+        c0 = self._cell0
+        self._col_table[self._row[c0], self._col[c0], self._comp[c0]] = np.arange(c0.size)
+
+        self.gt = self._green_columns(chunk)
+        rhs = np.zeros(channel.n_unknowns)
+        rhs[: channel.n_free_velocity] = channel.flux_functional
+        self.g = channel.solve_rhs(rhs)[: channel.n_free_velocity]  # A^{-1} l, velocity part
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the stored Green's function columns [bytes]."""
+        return int(self.gt.nbytes)
+
+    def _green_columns(self, chunk: int) -> NDArray:
+        """``gt[col, row] = (A^{-1})[row, cell0[col]]`` for rows in the region."""
+        ch = self.channel
+        cols = self._cell0
+        gt = np.empty((cols.size, self.n_region))
+        for start in range(0, cols.size, chunk):
+            block = cols[start : start + chunk]
+            rhs = np.zeros((ch.n_unknowns, block.size))
+            rhs[block, np.arange(block.size)] = 1.0
+            gt[start : start + block.size] = ch.solve_rhs(rhs)[: self.n_region].T
+        return gt
+
+    def _region_operator(self, points: ArrayLike) -> tuple[sp.csr_matrix, NDArray]:
+        """``C`` at the points and the free DOFs it touches, checked to lie in the region."""
+        pts = self.channel.wrap_points(points)
+        C = self.channel.interpolation_matrix(pts)
+        above = pts[:, 1] > self.reach_height
+        if np.any(above):
+            k = int(np.flatnonzero(above)[0])
+            raise ValueError(
+                f"points[{k}] has y = {pts[k, 1]} above the mobility's reach_height = {self.reach_height}"
+            )
+        return C, np.unique(C.indices)
+
+    def green_block(self, rows: NDArray, cols: NDArray) -> NDArray:
+        """Dense ``G[rows, cols]`` for free velocity DOF indices in the region.
+
+        Uses ``G[b, a] = gt[b shifted to cell 0, a shifted by the same cells]``: one flat
+        ``take`` per cell shift of the row DOFs.
+        """
+        nxc, nxp, nr = self._cell_columns, self.channel.mesh.nxp, self.n_region
+        flat = self.gt.reshape(-1)
+        row, col, comp = self._row[cols], self._col[cols], self._comp[cols]
+        shift = self._col[rows] // nxc
+        out = np.empty((rows.size, cols.size))
+        for s in np.unique(shift):
+            sel = np.flatnonzero(shift == s)
+            b = rows[sel]
+            shifted_cols = self._table[row, (col - s * nxc) % nxp, comp]
+            local_rows = self._col_table[self._row[b], self._col[b] % nxc, self._comp[b]]
+            out[sel] = np.take(flat, local_rows[:, None] * nr + shifted_cols[None, :])
+        return out
+
+    def _reset_slots(self, capacity: int) -> None:
+        self._buffer = np.zeros((capacity, capacity))
+        self._slot_dof = np.full(capacity, -1, dtype=np.int64)
+        self._slot_of = np.full(self.n_region, -1, dtype=np.int64)
+
+    def _slots_for(self, dofs: NDArray) -> NDArray:
+        """Slots of ``dofs`` in the buffer of ``G`` entries, gathering only DOFs new this call.
+
+        Between time steps the points move by a small fraction of an element, so the set
+        of touched DOFs changes by a few entries; only their rows and columns of ``G``
+        are gathered. Slots no longer in use keep finite stale values, multiplied by zero
+        columns of the interpolation.
+        """
+        if not hasattr(self, "_buffer"):
+            self._reset_slots(capacity=int(1.25 * dofs.size) + 32)
+        slot = self._slot_of[dofs]
+        new = dofs[slot < 0]
+        if new.size == 0:
+            return slot
+        in_use = np.zeros(self._slot_dof.size, dtype=bool)
+        in_use[slot[slot >= 0]] = True
+        free = np.flatnonzero(~in_use)
+        if new.size > free.size:  # grow the buffer and gather everything anew
+            self._reset_slots(capacity=int(1.25 * dofs.size) + 32)
+            return self._slots_for(dofs)
+        target = free[: new.size]
+        stale = self._slot_dof[target]
+        self._slot_of[stale[stale >= 0]] = -1
+        self._slot_dof[target] = new
+        self._slot_of[new] = target
+        occupied = np.flatnonzero(self._slot_dof >= 0)
+        block = self.green_block(new, self._slot_dof[occupied])
+        self._buffer[np.ix_(target, occupied)] = block
+        self._buffer[np.ix_(occupied, target)] = block.T
+        return self._slot_of[dofs]
+
+    def matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
+        """Mobility ``M`` (2k x 2k) [m/(N s)] and flux weights ``w`` (2k,) [m/(N s)].
+
+        ``v = M F`` are the point velocities [m/s] and ``q = w . F`` the bulk flux [m^2/s]
+        for point forces ``F`` (flattened (k, 2), [N/m]) on the fluid.
+        """
+        C, dofs = self._region_operator(points)
+        slots = self._slots_for(dofs)
+        CS = sp.csr_matrix(
+            (C.data, slots[np.searchsorted(dofs, C.indices)], C.indptr), shape=(C.shape[0], self._buffer.shape[0])
+        )
+        CG = CS @ self._buffer  # (2k x slots)
+        M = (CS @ CG.T).T
+        return 0.5 * (M + M.T), C @ self.g
+
+    def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
+        """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
+        (the reference the fast route is tested against)."""
+        ch = self.channel
+        C = ch.interpolation_matrix(points)
+        rhs = np.zeros((ch.n_unknowns, C.shape[0]))
+        rhs[: ch.n_free_velocity] = C.T.toarray()
+        X = ch.solve_rhs(rhs)[: ch.n_free_velocity]
+        return C @ X, C @ self.g

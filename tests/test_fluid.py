@@ -1,0 +1,208 @@
+"""Stokes solver of the periodic channel against analytic references and identities."""
+
+import meshio
+import numpy as np
+import pytest
+from skfem import Basis, ElementQuad1, ElementQuad2, ElementVector, Functional, asm
+
+from magcilia.analytical import ManufacturedStokes, point_force_flux, poiseuille_velocity
+from magcilia.fluid import MeshGrading, PeriodicChannel
+
+L = 100e-6
+H, MU = 2 * L, 1e-3
+
+
+def sample_points(width, height, n, rng, y_max=None):
+    y_max = height if y_max is None else y_max
+    return np.column_stack([rng.uniform(0, width, n), rng.uniform(0.02 * height, y_max, n)])
+
+
+@pytest.mark.parametrize("top", ["no-slip", "free-slip"])
+def test_poiseuille_is_exact(top):
+    """Poiseuille flow is quadratic in y, so it lies in Q2: exact to round-off."""
+    G = 250.0
+    ch = PeriodicChannel(3 * L, H, 2, MU, (6, 7), top=top, driving="pressure_gradient")
+    sol = ch.solve_point_forces(np.zeros((0, 2)), np.zeros((0, 2)), drive=G)
+    rng = np.random.default_rng(1)
+    pts = sample_points(ch.width, H, 50, rng)
+    exact = poiseuille_velocity(pts[:, 1], H, MU, G, top)
+    u = sol.velocity(pts)
+    scale = np.max(np.abs(exact))
+    assert np.max(np.abs(u[:, 0] - exact)) < 1e-12 * scale
+    assert np.max(np.abs(u[:, 1])) < 1e-12 * scale
+    assert np.max(np.abs(sol.pressure(pts))) < 1e-9 * G * L  # periodic part vanishes
+
+
+def test_imposed_flux_gives_poiseuille_and_its_gradient():
+    """An imposed flux q needs the mean gradient G = 12 mu q / H^3 (no-slip walls)."""
+    q = 3e-8
+    ch = PeriodicChannel(2 * L, H, 1, MU, (5, 6), driving="flux")
+    sol = ch.solve_point_forces(np.zeros((0, 2)), np.zeros((0, 2)), drive=q)
+    assert sol.flux() == pytest.approx(q, rel=1e-12)
+    G = 12 * MU * q / H**3
+    y = np.linspace(0, H, 9)
+    u = sol.velocity(np.column_stack([np.full(9, 0.3 * L), y]))[:, 0]
+    assert np.allclose(u, poiseuille_velocity(y, H, MU, G), rtol=0, atol=1e-12 * np.max(u))
+
+
+def _errors(n):
+    ms = ManufacturedStokes(1.0, 1.0, 1.0)
+    ch = PeriodicChannel(1.0, 1.0, 1, 1.0, (n, n), grading=MeshGrading.uniform())
+    sol = ch.solve_body_force(ms.body_force)
+    u_sk, p_sk = sol.to_skfem()
+    ub = Basis(ch.skmesh, ElementVector(ElementQuad2()), intorder=8)
+    pb = Basis(ch.skmesh, ElementQuad1(), intorder=8)
+
+    @Functional
+    def velocity_error(w):
+        ux, uy = ms.velocity(w.x[0], w.x[1])
+        return (w["u"][0] - ux) ** 2 + (w["u"][1] - uy) ** 2
+
+    @Functional
+    def pressure_error(w):
+        return (w["p"] - ms.pressure(w.x[0], w.x[1])) ** 2
+
+    eu = np.sqrt(asm(velocity_error, ub, u=ub.interpolate(u_sk)))
+    ep = np.sqrt(asm(pressure_error, pb, p=pb.interpolate(p_sk)))
+    return eu, ep
+
+
+def test_manufactured_solution_convergence_orders():
+    """Taylor-Hood Q2/Q1: L2 velocity error O(h^3), L2 pressure error O(h^2)."""
+    ns = np.array([4, 8, 16])
+    errs = np.array([_errors(n) for n in ns])
+    hs = 1.0 / ns
+    order_u = np.polyfit(np.log(hs), np.log(errs[:, 0]), 1)[0]
+    order_p = np.polyfit(np.log(hs), np.log(errs[:, 1]), 1)[0]
+    assert order_u == pytest.approx(3.0, abs=0.25)
+    assert order_p == pytest.approx(2.0, abs=0.3)
+
+
+def test_point_force_flux_identity():
+    """Bulk flux equals the reciprocal-theorem identity to round-off; the flux through a
+    single cross-section converges to it under refinement."""
+    rng = np.random.default_rng(2)
+    W = 2 * 1.67 * L
+    pts = sample_points(W, H, 12, rng)
+    forces = rng.normal(size=(12, 2)) * 1e-6
+    exact = point_force_flux(pts, forces, W, H, MU)
+    line_errors = []
+    for n in (4, 8, 16):
+        ch = PeriodicChannel(W, H, 2, MU, (n, n), grading=MeshGrading.uniform())
+        sol = ch.solve_point_forces(pts, forces)
+        assert sol.flux() == pytest.approx(exact, rel=1e-10)
+        line_errors.append(abs(sol.flux_through(0.37 * W) - exact))
+    assert line_errors[0] > line_errors[1] > line_errors[2]
+    assert line_errors[2] < 0.25 * line_errors[0]
+
+
+@pytest.fixture(scope="module")
+def small_mobility():
+    ch = PeriodicChannel(2 * 1.67 * L, H, 2, MU, (8, 9))
+    return ch, ch.mobility(reach_height=1.05 * L)
+
+
+def cilium_like_points(ch, n_per_cell, cell_shift=0):
+    s = np.linspace(0.0, L, n_per_cell)
+    pts = []
+    for c in range(ch.n_cells):
+        angle = 0.4 + 0.7 * c
+        x0 = (c + cell_shift + 0.5) * ch.mesh.pitch
+        pts.append(np.column_stack([x0 + s * np.cos(angle), 1e-6 + s * np.sin(angle)]))
+    return np.vstack(pts)
+
+
+def test_mobility_is_spd_and_matches_direct_solve(small_mobility):
+    ch, mob = small_mobility
+    pts = cilium_like_points(ch, 9)
+    M, w = mob.matrix_and_flux_weights(pts)
+    Md, wd = mob.direct_matrix_and_flux_weights(pts)
+    assert np.max(np.abs(M - Md)) <= 1e-10 * np.max(np.abs(Md))
+    assert np.allclose(w, wd, rtol=0, atol=1e-12 * np.max(np.abs(wd)))
+    assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.max(np.abs(M)))
+    assert np.min(np.linalg.eigvalsh(M)) > 0.0
+    # the point velocities and flux of the fast route are those of a full solve
+    rng = np.random.default_rng(3)
+    F = rng.normal(size=pts.shape) * 1e-6
+    sol = ch.solve_point_forces(pts, F)
+    assert np.allclose(M @ F.ravel(), sol.velocity(pts).ravel(), rtol=0, atol=1e-10 * np.max(np.abs(M @ F.ravel())))
+    assert w @ F.ravel() == pytest.approx(point_force_flux(pts, F, ch.width, H, MU), rel=1e-10)
+
+
+def test_mobility_slot_cache_follows_moving_points(small_mobility):
+    """Reusing gathered Green's function entries between calls gives the direct result."""
+    ch, mob = small_mobility
+    for t in np.linspace(0.0, 1.0, 5):
+        pts = cilium_like_points(ch, 9) + np.array([t * 0.3 * L, 0.0])
+        M, _ = mob.matrix_and_flux_weights(pts)
+        Md, _ = mob.direct_matrix_and_flux_weights(pts)
+        assert np.max(np.abs(M - Md)) <= 1e-10 * np.max(np.abs(Md))
+
+
+def test_shifting_forces_by_one_cell_shifts_the_solution(small_mobility):
+    ch, mob = small_mobility
+    pts = cilium_like_points(ch, 7)
+    shifted = pts + np.array([ch.mesh.pitch, 0.0])
+    M0, w0 = mob.matrix_and_flux_weights(pts)
+    M1, w1 = mob.matrix_and_flux_weights(shifted)
+    assert np.allclose(M0, M1, rtol=0, atol=1e-12 * np.max(np.abs(M0)))
+    rng = np.random.default_rng(4)
+    F = rng.normal(size=pts.shape) * 1e-6
+    probe = sample_points(ch.width, H, 20, rng)
+    v0 = ch.solve_point_forces(pts, F).velocity(probe)
+    v1 = ch.solve_point_forces(shifted, F).velocity(probe + np.array([ch.mesh.pitch, 0.0]))
+    assert np.allclose(v0, v1, rtol=0, atol=1e-10 * np.max(np.abs(v0)))
+
+
+def test_interpolation_matches_scikit_fem_probes():
+    ch = PeriodicChannel(2 * L, H, 2, MU, (5, 6))
+    rng = np.random.default_rng(5)
+    pts = sample_points(ch.width, H, 30, rng)
+    u = np.zeros(ch.mesh.n_velocity)
+    u[ch.free_velocity] = rng.normal(size=ch.n_free_velocity)
+    C = ch.interpolation_matrix(pts)
+    probes = ch.velocity_basis.probes(pts.T) @ (ch.Pu @ u)
+    assert np.allclose(C @ u[ch.free_velocity], probes.reshape(2, -1).T.ravel(), atol=1e-13)
+
+
+def test_write_roundtrip(tmp_path):
+    ch = PeriodicChannel(2 * L, H, 1, MU, (4, 4), driving="pressure_gradient")
+    sol = ch.solve_point_forces(np.zeros((0, 2)), np.zeros((0, 2)), drive=100.0)
+    for suffix in (".vtu", ".xdmf"):
+        path = sol.write(tmp_path / f"field{suffix}")
+        back = meshio.read(path)
+        y = back.points[:, 1]
+        assert np.allclose(back.point_data["velocity"][:, 0], poiseuille_velocity(y, H, MU, 100.0), atol=1e-15)
+    assert not list(tmp_path.glob(".*"))  # no temporary file left behind
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(width=-1.0), "width"),
+        (dict(height=0.0), "height"),
+        (dict(viscosity=-1e-3), "viscosity"),
+        (dict(n_cells=0), "n_cells"),
+        (dict(elements_per_cell=(0, 4)), "nx"),
+        (dict(top="slippery"), "top"),
+        (dict(driving="wind"), "driving"),
+    ],
+)
+def test_bad_construction_is_refused(kwargs, match):
+    args = dict(width=L, height=H, n_cells=1, viscosity=MU, elements_per_cell=(3, 3)) | kwargs
+    with pytest.raises(ValueError, match=match):
+        PeriodicChannel(**args)
+
+
+def test_bad_points_and_forces_are_refused(small_mobility):
+    ch, mob = small_mobility
+    with pytest.raises(ValueError, match=r"points\[1\].*outside the channel"):
+        ch.solve_point_forces([[0.0, 1e-6], [0.0, 1.1 * H]], np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="forces must have the shape"):
+        ch.solve_point_forces([[0.0, 1e-6]], np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r"points must have shape \(k, 2\)"):
+        ch.interpolation_matrix(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="reach_height"):
+        mob.matrix_and_flux_weights([[0.0, 1.5 * L]])
+    with pytest.raises(ValueError, match="drive must be 0"):
+        ch.solve_point_forces([[0.0, 1e-6]], [[1.0, 0.0]], drive=1.0)
