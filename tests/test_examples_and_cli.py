@@ -46,3 +46,29 @@ def test_ci_runs_exactly_the_readme_test_command():
     commands = re.findall(r"```(?:bash|sh)\n(.*?)\n```", readme, flags=re.S)
     test_command = next(c for c in commands if "pytest" in c)
     assert test_command.strip() in ci
+
+
+def test_cli_static_json_matches_the_python_function(tmp_path):
+    import numpy as np
+
+    from magcilia.magnetics import MagneticMaterial
+    from magcilia.statics import static_shape
+
+    plot = tmp_path / "shape.png"
+    res = CliRunner().invoke(
+        app, ["static", "--field", "0.01", "--angle", "60", "--model", "local", "--elements", "20", "--json",
+              "--plot", str(plot)]
+    )
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output.strip().splitlines()[-1])
+    ref = static_shape(field_strength=0.01, field_angle=np.deg2rad(60), n_elements=20,
+                       material=MagneticMaterial(), model="local")
+    assert data["tip_x_m"] == pytest.approx(ref.tip[0], rel=1e-9)
+    assert data["tip_angle_rad"] == pytest.approx(ref.tip_angle, rel=1e-9)
+    assert plot.stat().st_size > 5000
+
+
+def test_cli_static_refuses_bad_input_naming_the_field():
+    res = CliRunner().invoke(app, ["static", "--h0", "-1e-6"])
+    assert res.exit_code == 2
+    assert "h0" in res.output

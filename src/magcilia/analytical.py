@@ -68,3 +68,39 @@ class ManufacturedStokes:
         bx = np.sin(k * x) * (mu * (k**2 * f(y, 1) - f(y, 3)) - k * (y - 0.5 * self.H))
         by = np.cos(k * x) * (mu * (k * f(y, 2) - k**3 * f(y, 0)) + 1.0)
         return bx, by
+
+
+# --- beams -------------------------------------------------------------------------------
+
+
+def end_couple_arc(turning_angle: float, length: float) -> tuple[float, float]:
+    """Tip displacement of a straight cantilever bent by an end couple into a circular arc.
+
+    With ``t = M L / EI`` the tip turns by ``t`` and moves by
+    ``u = L (sin t / t - 1)``, ``v = (L / t)(1 - cos t)`` (along and across the rest axis).
+    """
+    t = float(turning_angle)
+    return length * (np.sin(t) / t - 1.0), (length / t) * (1.0 - np.cos(t))
+
+
+CANTILEVER_ROOTS = (1.8751040687, 4.6940911330, 7.8547574382, 10.9955407349)
+
+
+def cantilever_frequencies(geometry, n_modes: int = 3) -> NDArray:
+    """Bending natural angular frequencies [rad/s] of a uniform clamped-free beam,
+    ``omega_n = (beta_n L)^2 sqrt(E I / (rho A L^4))`` with ``A = h``, ``I = h^3/12`` per unit depth."""
+    h = geometry.h0
+    EI = geometry.youngs_modulus * h**3 / 12.0
+    rhoA = geometry.density * h
+    roots = np.asarray(CANTILEVER_ROOTS[:n_modes])
+    return roots**2 * np.sqrt(EI / (rhoA * geometry.length**4))
+
+
+# --- magnetics ---------------------------------------------------------------------------
+
+
+def straight_strip_couple(b0: float, chi_par: float, chi_perp: float, psi: ArrayLike) -> NDArray:
+    """Couple per unit volume [N/m^2] on a straight strip at angle ``psi`` to the field:
+    ``(B0^2 / 2 mu0) (chi'_par - chi'_perp) sin 2 psi`` (chi' the demagnetised values)."""
+    mu0 = 4e-7 * np.pi
+    return b0**2 / (2 * mu0) * (chi_par - chi_perp) * np.sin(2 * np.asarray(psi))

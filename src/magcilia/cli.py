@@ -43,3 +43,49 @@ def channel(
 
     result = run_point_force_example(out, n_cells=n_cells, elements_per_cell=(nx, ny))
     console.print_json(json.dumps(result))
+
+
+@app.command()
+def static(
+    field: float = typer.Option(22.6e-3, help="Field strength B0 [T]."),
+    angle: float = typer.Option(45.0, help="Field angle from +x [degrees]."),
+    length: float = typer.Option(100e-6, help="Cilium length L [m]."),
+    h0: float = typer.Option(2e-6, help="Thickness at the clamp [m]."),
+    h1: float = typer.Option(1e-6, help="Thickness at the tip [m]."),
+    youngs_modulus: float = typer.Option(1e6, help="Young's modulus E [Pa]."),
+    chi_par: float = typer.Option(4.6, help="Susceptibility along the cilium."),
+    chi_perp: float = typer.Option(0.8, help="Susceptibility across the cilium."),
+    reading: str = typer.Option("intrinsic", help="Susceptibilities as 'intrinsic' or 'apparent' values."),
+    model: str = typer.Option("integral", help="Magnetization model: 'integral' or 'local'."),
+    elements: int = typer.Option(40, help="Beam elements."),
+    clamp_angle: float = typer.Option(0.0, help="Clamp angle from +x [degrees]."),
+    as_json: bool = typer.Option(False, "--json", help="Print tip x, y [m] and tip angle [rad] as JSON."),
+    plot: Path | None = typer.Option(None, help="Save a plot of the shape to this PNG/PDF file."),
+) -> None:
+    """Equilibrium shape of one cilium in a fixed uniform field (no fluid)."""
+    import numpy as np
+
+    from .beam import CiliumGeometry
+    from .magnetics import MagneticMaterial
+    from .statics import static_shape
+
+    try:
+        geometry = CiliumGeometry(length=length, h0=h0, h1=h1, youngs_modulus=youngs_modulus)
+        material = MagneticMaterial(chi_par, chi_perp, reading)
+        shape = static_shape(
+            geometry, field, np.deg2rad(angle), elements, material, model, clamp_angle=np.deg2rad(clamp_angle)
+        )
+    except ValueError as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(2) from err
+    if as_json:
+        print(json.dumps(shape.as_dict()))
+    else:
+        d = shape.as_dict()
+        console.print(
+            f"tip at x = {d['tip_x_m']:.6e} m, y = {d['tip_y_m']:.6e} m, tip angle = {d['tip_angle_rad']:.6f} rad"
+        )
+    if plot is not None:
+        from .plots import plot_static_shape
+
+        plot_static_shape(shape, field, np.deg2rad(angle), geometry.length, plot)

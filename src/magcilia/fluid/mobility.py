@@ -71,6 +71,16 @@ class PointMobility:
         """Memory held by the stored Green's function columns [bytes]."""
         return int(self.gt.nbytes)
 
+    @staticmethod
+    def estimate_nbytes(channel: PeriodicChannel, reach_height: float) -> int:
+        """Memory the Green's function columns would take [bytes], without computing them."""
+        m = channel.mesh
+        ey = int(np.searchsorted(m.y_vertices, reach_height, side="right")) - 1
+        max_row = min(2 * ey + 2, m.n_rows - 1)
+        rows = channel.free_velocity // 2 // m.nxp
+        n_region = int(np.count_nonzero(rows <= max_row))
+        return 8 * n_region * (n_region // m.n_cells)
+
     def _green_columns(self, chunk: int) -> NDArray:
         """``gt[col, row] = (A^{-1})[row, cell0[col]]`` for rows in the region."""
         ch = self.channel

@@ -1,0 +1,32 @@
+"""Cilium mechanics (SPEC section 3): co-rotational tapered beams, Newmark stepping, wall contact.
+
+* :class:`CiliumGeometry`, :class:`CiliaBeams` -- sections, element forces, tangent, mass;
+* :class:`Newmark`, :func:`step_relation`, :func:`advance` -- the velocity-form time step;
+* :func:`solve_with_lower_bounds`, :func:`check_separation` -- wall contact, proximity;
+* :class:`BeamStepper`, :func:`static_equilibrium` -- standalone dynamics and statics.
+
+Uses numpy and scipy only; knows nothing of the fluid or the magnetics.
+"""
+
+from .contact import ContactError, check_separation, closest_approach, solve_with_lower_bounds
+from .model import CiliaBeams, CiliumGeometry
+from .newmark import BeamState, Newmark, StepRelation, advance, nodal_drag_matrix, step_relation
+from .stepper import BeamStepper, static_equilibrium, wall_dofs
+
+__all__ = [
+    "BeamState",
+    "BeamStepper",
+    "CiliaBeams",
+    "CiliumGeometry",
+    "ContactError",
+    "Newmark",
+    "StepRelation",
+    "advance",
+    "check_separation",
+    "closest_approach",
+    "nodal_drag_matrix",
+    "solve_with_lower_bounds",
+    "static_equilibrium",
+    "step_relation",
+    "wall_dofs",
+]

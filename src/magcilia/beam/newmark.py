@@ -1,0 +1,152 @@
+"""Newmark time stepping of the beams, written in the end-of-step velocities.
+
+With parameters ``gamma``, ``beta`` and step ``dt`` (reference: gamma = 1, beta = 1/2):
+
+    a_{n+1} = (v_{n+1} - v_n) / (gamma dt) - (1 - gamma) / gamma  a_n
+    dq      = dt v_n + dt^2 [ (1/2 - beta) a_n + beta a_{n+1} ]          (= dt (v_n + v_{n+1}) / 2
+                                                                           for the reference values)
+
+so ``dq`` is affine in ``v_{n+1}`` with slope ``g = beta dt / gamma``. Linearising the
+equation of motion ``M a + f_int(q) + D v = f_ext + f`` about a trial velocity ``v*``
+(configuration ``q* = q_n + dq(v*)``) gives the *step relation*
+
+    S (v_{n+1} - v*) = r + f,     S = M / (gamma dt) + g K_t(q*) + D,
+                                  r = f_ext - M a(v*) - f_int(q*) - D v*,
+
+affine between end-of-step velocities and the nodal forces ``f`` applied to the beam
+(from the fluid, the contact). The coupled solver eliminates the beam with it exactly.
+The first trial is the velocity with zero increment (``q* = q_n``); further trials are
+Newton iterations. ``M`` is the consistent mass in the configuration at the start of the
+step. Only free DOFs (all but the clamped node) appear in ``S``, ``r``, ``v``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validate import non_negative, positive
+from .model import CiliaBeams
+
+
+@dataclass(frozen=True)
+class Newmark:
+    """Newmark parameters: step ``dt`` [s], ``gamma`` >= 1/2, ``beta`` > 0."""
+
+    dt: float
+    gamma: float = 1.0
+    beta: float = 0.5
+
+    def __post_init__(self) -> None:
+        positive("dt", self.dt)
+        if not self.gamma >= 0.5:
+            raise ValueError(f"gamma must be >= 0.5 (otherwise the scheme is unstable), got {self.gamma!r}")
+        positive("beta", self.beta)
+
+    @property
+    def gain(self) -> float:
+        """``d(dq)/d(v_{n+1}) = beta dt / gamma`` [s]."""
+        return self.beta * self.dt / self.gamma
+
+    def acceleration(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
+        return (v_new - v) / (self.gamma * self.dt) - (1.0 - self.gamma) / self.gamma * a
+
+    def increment(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
+        dt = self.dt
+        return dt * v + dt**2 * ((0.5 - self.beta) * a + self.beta * self.acceleration(v_new, v, a))
+
+    def zero_increment_velocity(self, v: NDArray, a: NDArray) -> NDArray:
+        """The ``v_{n+1}`` for which ``dq = 0`` (linearisation about the start of the step)."""
+        dt, g, b = self.dt, self.gamma, self.beta
+        return v + dt * (1.0 - g) * a - (g / (b * dt)) * (dt * v + dt**2 * (0.5 - b) * a)
+
+
+@dataclass
+class BeamState:
+    """Configuration ``q`` (n_cilia, n_nodes, 3), velocities ``v`` and accelerations ``a``
+    (n_cilia, n_free) on the free DOFs, at time ``t`` [s]."""
+
+    q: NDArray
+    v: NDArray
+    a: NDArray
+    t: float = 0.0
+
+    @classmethod
+    def at_rest(cls, beams: CiliaBeams, q: NDArray | None = None) -> "BeamState":
+        z = np.zeros((beams.n_cilia, beams.n_free))
+        return cls(beams.q_rest.copy() if q is None else q.copy(), z, z.copy(), 0.0)
+
+
+def nodal_drag_matrix(beams: CiliaBeams, coefficient: float) -> NDArray:
+    """Linear drag ``c`` [N s / m^2] on translations, lumped with tributary lengths (n_free,)."""
+    c = non_negative("drag", coefficient)
+    trib = np.full(beams.n_nodes, beams.l0)
+    trib[[0, -1]] = 0.5 * beams.l0
+    d = np.zeros((beams.n_nodes, 3))
+    d[:, :2] = c * trib[:, None]
+    return d.reshape(-1)[3:]
+
+
+@dataclass(frozen=True)
+class StepRelation:
+    """``v_{n+1} = v_star + S^{-1} (r + f)`` on the free DOFs, per cilium.
+
+    Shapes: ``v_star``, ``r`` (n_cilia, n_free); ``S`` (n_cilia, n_free, n_free).
+    """
+
+    v_star: NDArray
+    S: NDArray
+    r: NDArray
+
+    def velocities(self, forces: NDArray | None = None) -> NDArray:
+        rhs = self.r if forces is None else self.r + forces
+        return self.v_star + np.linalg.solve(self.S, rhs[..., None])[..., 0]
+
+
+def configuration_update(beams: CiliaBeams, q: NDArray, dq_free: NDArray) -> NDArray:
+    """``q + dq`` with the clamped node left in place."""
+    out = q.copy()
+    out[:, 1:, :] += dq_free.reshape(q.shape[0], beams.n_nodes - 1, 3)
+    return out
+
+
+def step_relation(
+    beams: CiliaBeams,
+    scheme: Newmark,
+    state: BeamState,
+    external: NDArray,
+    drag: NDArray | float = 0.0,
+    v_star: NDArray | None = None,
+    mass: NDArray | None = None,
+) -> StepRelation:
+    """The affine step relation of one Newmark step (module docstring).
+
+    ``external`` (n_cilia, n_free) are the known loads at the end of the step (magnetic
+    couple, ...); ``drag`` the diagonal of ``D`` (n_free,) or a scalar; ``mass`` the free
+    mass matrix if already computed for this step.
+    """
+    v, a = state.v, state.a
+    if v_star is None:
+        v_star = scheme.zero_increment_velocity(v, a)
+    q_star = configuration_update(beams, state.q, scheme.increment(v_star, v, a))
+    M = beams.free_matrix(beams.mass_matrix(state.q)) if mass is None else mass
+    K = beams.free_matrix(beams.tangent_stiffness(q_star))
+    D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
+    S = M / (scheme.gamma * scheme.dt) + scheme.gain * K
+    S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D
+    Ma = np.einsum("cij,cj->ci", M, scheme.acceleration(v_star, v, a))
+    r = external - Ma - beams.free(beams.internal_force(q_star)) - D * v_star
+    return StepRelation(v_star, S, r)
+
+
+def advance(beams: CiliaBeams, scheme: Newmark, state: BeamState, v_new: NDArray) -> BeamState:
+    """The state at the end of the step for end-of-step velocities ``v_new``."""
+    dq = scheme.increment(v_new, state.v, state.a)
+    return BeamState(
+        configuration_update(beams, state.q, dq),
+        v_new,
+        scheme.acceleration(v_new, state.v, state.a),
+        state.t + scheme.dt,
+    )

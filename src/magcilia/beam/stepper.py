@@ -1,0 +1,179 @@
+"""Standalone use of the beams: time stepping in vacuum (or a linear drag) and statics.
+
+Both run the same code path as the coupled solver: the step relation of
+:mod:`.newmark` and the wall contact of :mod:`.contact`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validate import non_negative, positive_int
+from .contact import ContactError, solve_with_lower_bounds
+from .model import CiliaBeams
+from .newmark import BeamState, Newmark, advance, nodal_drag_matrix, step_relation
+
+# load(t, q) -> nodal loads on all DOFs (n_cilia, n_dofs)
+Load = Callable[[float, NDArray], NDArray]
+
+
+def wall_dofs(beams: CiliaBeams) -> NDArray:
+    """Free-vector indices of the y-DOFs of the free nodes (1 .. n_nodes - 1)."""
+    return 3 * np.arange(beams.n_nodes - 1) + 1
+
+
+@dataclass
+class BeamStepper:
+    """Newmark stepping of beams under ``load``, optional linear ``drag`` [N s/m^2] and wall
+    contact at ``gap`` [m] above ``y = 0`` (``None``: no wall).
+
+    ``newton_iterations = 1`` is the reference's linearised step; more iterate the step
+    to equilibrium (stopping early when the velocity update is below ``tolerance``
+    relative).
+    """
+
+    beams: CiliaBeams
+    scheme: Newmark
+    load: Load
+    drag: float = 0.0
+    gap: float | None = None
+    newton_iterations: int = 1
+    tolerance: float = 1e-10
+
+    def __post_init__(self) -> None:
+        non_negative("drag", self.drag)
+        positive_int("newton_iterations", self.newton_iterations)
+        if self.gap is not None:
+            non_negative("gap", self.gap)
+        self._drag = nodal_drag_matrix(self.beams, self.drag)
+        self.contact_forces = np.zeros((self.beams.n_cilia, self.beams.n_nodes - 1))
+
+    def step(self, state: BeamState) -> BeamState:
+        b, sc = self.beams, self.scheme
+        t_new = state.t + sc.dt
+        mass = b.free_matrix(b.mass_matrix(state.q))
+        v_star = sc.zero_increment_velocity(state.v, state.a)
+        for _ in range(self.newton_iterations):
+            q_guess = advance(b, sc, state, v_star).q
+            external = b.free(self.load(t_new, q_guess))
+            rel = step_relation(b, sc, state, external, self._drag, v_star, mass)
+            v_new = self._solve(rel, state, v_star)
+            change = np.max(np.abs(v_new - v_star))
+            v_star = v_new
+            if change <= self.tolerance * max(np.max(np.abs(v_new)), 1e-300):
+                break
+        return advance(b, sc, state, v_new)
+
+    def _solve(self, rel, state: BeamState, v_star: NDArray) -> NDArray:
+        if self.gap is None:
+            return rel.velocities()
+        b, sc = self.beams, self.scheme
+        dofs = wall_dofs(b)
+        y_star = advance(b, sc, state, v_star).q[:, 1:, 1]
+        out = np.empty_like(v_star)
+        for c in range(b.n_cilia):
+            bounds = (self.gap - y_star[c]) / sc.gain  # on w = v - v_star
+            w, mu = solve_with_lower_bounds(rel.S[c], rel.r[c], dofs, bounds)
+            out[c] = rel.v_star[c] + w
+            self.contact_forces[c] = mu
+        return out
+
+    def run(self, state: BeamState, n_steps: int, every: int = 1) -> tuple[BeamState, list[BeamState]]:
+        """Advance ``n_steps``; returns the final state and the states every ``every`` steps."""
+        history = [state]
+        for k in range(1, n_steps + 1):
+            state = self.step(state)
+            if k % every == 0:
+                history.append(state)
+        return state, history
+
+
+def static_equilibrium(
+    beams: CiliaBeams,
+    load: Callable[[NDArray], NDArray],
+    q0: NDArray | None = None,
+    load_steps: int = 10,
+    gap: float | None = None,
+    tolerance: float = 1e-9,
+    max_iterations: int = 30,
+    max_bisections: int = 8,
+) -> tuple[NDArray, NDArray]:
+    """Equilibrium ``f_int(q) = load(q)`` by Newton's method with adaptive load stepping.
+
+    ``load(q)`` gives the nodal loads (n_cilia, n_dofs) and may depend on the shape (a
+    magnetic couple does); its Jacobian is taken by finite differences, so the iteration
+    converges quadratically for follower loads too. The load factor rises in
+    ``load_steps`` equal increments; an increment whose Newton iteration does not
+    converge is halved (at most ``max_bisections`` times). Converged when the increment
+    is below ``tolerance`` (relative to the element length for translations). With
+    ``gap``, nodes stay at or above it; the contact multipliers [N/m] are returned
+    (zeros otherwise). Returns ``(q, contact_forces)``.
+    """
+    q = beams.q_rest.copy() if q0 is None else q0.copy()
+    mu = np.zeros((beams.n_cilia, beams.n_nodes - 1))
+    lam, step, depth = 0.0, 1.0 / load_steps, 0
+    while lam < 1.0 - 1e-12:
+        target = min(1.0, lam + step)
+        result = _newton(beams, load, q, target, gap, tolerance, max_iterations)
+        if result is None:
+            depth += 1
+            if depth > max_bisections:
+                raise ContactError(f"static equilibrium did not converge at load factor {target:.4f}")
+            step *= 0.5
+            continue
+        q, mu = result
+        lam = target
+    return q, mu
+
+
+def _newton(beams, load, q, lam, gap, tolerance, max_iterations):
+    """Newton iterations at load factor ``lam``; ``None`` if they do not converge."""
+    from .newmark import configuration_update
+
+    dofs = wall_dofs(beams)
+    scale = np.array([beams.l0, beams.l0, 1.0] * (beams.n_nodes - 1))
+    mu = np.zeros((beams.n_cilia, beams.n_nodes - 1))
+    for _ in range(max_iterations):
+        residual = beams.free(lam * load(q) - beams.internal_force(q))
+        K = beams.free_matrix(beams.tangent_stiffness(q)) - lam * _load_jacobian(beams, load, q)
+        dq = np.empty_like(residual)
+        for c in range(beams.n_cilia):
+            if gap is None:
+                dq[c] = np.linalg.solve(K[c], residual[c])
+            else:
+                dq[c], mu[c] = solve_with_lower_bounds(K[c], residual[c], dofs, gap - q[c, 1:, 1])
+        if not np.all(np.isfinite(dq)) or np.max(np.abs(dq[:, 2::3])) > 2.0:
+            return None  # diverging: let the caller take a smaller load increment
+        q = configuration_update(beams, q, dq)
+        if np.max(np.abs(dq) / scale) < tolerance:
+            return q, mu
+    return None
+
+
+def _load_jacobian(beams: CiliaBeams, load, q: NDArray, eps: float = 1e-7) -> NDArray:
+    """``d load / d q`` on the free DOFs by central differences (n_cilia, n_free, n_free).
+
+    Columns of the nodal rotations are skipped when the load does not change with them
+    (a magnetic couple depends on the node positions only), which is probed once.
+    """
+    nf = beams.n_free
+    J = np.zeros((beams.n_cilia, nf, nf))
+    scale = np.array([beams.l0, beams.l0, 1.0] * (beams.n_nodes - 1))
+    base = beams.free(load(q))
+    probe = q.copy()
+    probe[:, 1:, 2] += 1e-3
+    columns = range(nf) if not np.allclose(beams.free(load(probe)), base, rtol=0, atol=0) else [
+        k for k in range(nf) if k % 3 != 2
+    ]
+    for k in columns:
+        h = eps * scale[k]
+        qp, qm = q.copy(), q.copy()
+        node, comp = divmod(k, 3)
+        qp[:, node + 1, comp] += h
+        qm[:, node + 1, comp] -= h
+        J[:, :, k] = beams.free(load(qp) - load(qm)) / (2 * h)
+    return J

@@ -1,0 +1,35 @@
+"""Magnetics (SPEC section 2): field protocols, magnetization of the deformed cilia, couple.
+
+* :class:`RotatingField`, :class:`UniformField`, :class:`FunctionField` -- applied fields;
+* :class:`MagneticMaterial` -- susceptibilities and how to read them;
+* :class:`IntegralEquationMagnetization` -- full model (all strips, periodic images);
+* :class:`LocalMagnetization` -- cheap local thin-strip model;
+* :func:`magnetic_couple` -- couple per unit length ``(M x B0)_z h``.
+
+Uses numpy only; knows nothing of the beams or the fluid (strips come as arrays).
+"""
+
+from .fields import MU0, FunctionField, RotatingField, UniformField
+from .magnetization import (
+    IntegralEquationMagnetization,
+    LocalMagnetization,
+    MagneticMaterial,
+    Strips,
+    magnetic_couple,
+    rectangle_demagnetisation_factors,
+    susceptibility_tensors,
+)
+
+__all__ = [
+    "MU0",
+    "FunctionField",
+    "IntegralEquationMagnetization",
+    "LocalMagnetization",
+    "MagneticMaterial",
+    "RotatingField",
+    "Strips",
+    "UniformField",
+    "magnetic_couple",
+    "rectangle_demagnetisation_factors",
+    "susceptibility_tensors",
+]

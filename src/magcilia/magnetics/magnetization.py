@@ -1,0 +1,258 @@
+"""Magnetization of super-paramagnetic cilia in their deformed shape, and the magnetic couple.
+
+Each beam element is a thin rectangular strip (length ``l``, thickness ``h``, tangent ``t``,
+normal ``n``) with uniform magnetization ``M`` [A/m]; the susceptibility is anisotropic
+in the local frame, ``chi = chi_par t t^T + chi_perp n n^T``. The couple per unit volume
+is ``N_z = (M x B0)_z = M_x B_y - M_y B_x`` [N/m^2] with ``B0`` the applied field, so the
+couple per unit length of cilium is ``N_z h`` [N m / m per unit depth].
+
+Full model (integral equation). With ``H0 = B0 / mu0`` the applied field, magnetostatics
+(``div B = 0``, ``curl H = 0``, ``B = mu0 (M + H)``) for piecewise-constant ``M`` reduces
+to the field of the surface charges ``sigma = M . nu`` on the strips' sides. Collocating
+at the element centres,
+
+    M_e = chi_e (H0_e + sum_j T_ej M_j),
+
+where ``T_ej`` (2x2) is the field at the centre of strip e of strip j with unit
+magnetization, its periodic images in x summed in closed form:
+
+* a side from ``a`` to ``b`` (direction ``e^{i alpha}``) with charge density ``sigma`` gives
+  ``H_x - i H_y = sigma e^{-i alpha} / (2 pi) Log[ S(z - a) / S(z - b) ]``,
+  ``S(u) = sin(pi u / W)`` (periodic, all images) or ``S(u) = u`` (single cell);
+* far from the target (beyond ``near_factor`` strip lengths) the strip is a line dipole
+  of moment ``mu = (M_x + i M_y) l h``: ``H_x - i H_y = mu (pi/W)^2 / (2 pi sin^2(pi z / W))``;
+* the self term is the field of the strip's own charges at its centre,
+  ``T_ee = -(2/pi) (atan(h/l) t t^T + atan(l/h) n n^T)`` (plus its periodic images),
+  collocated like the neighbours so that the charges on a side shared by two strips
+  of equal magnetization cancel exactly.
+
+Local model: each element alone in the applied field with thin-plate demagnetisation
+factors (``N_par = 0``, ``N_perp = 1``; or the finite factors of a rectangle of the
+cilium's aspect), ``M_t = chi'_par H0_t``, ``M_n = chi'_perp H0_n``,
+``chi' = chi / (1 + N chi)``. For a straight strip the couple is then
+``(B0^2 / 2 mu0) (chi'_par - chi'_perp) sin 2 psi`` per unit volume.
+
+Reading of the susceptibilities: ``"intrinsic"`` (material values; the demagnetisation
+is added by the model; default, as in the reference) or ``"apparent"`` (the values
+already include the thin-film demagnetisation; the full model converts them back with
+the thin-plate factors, ``chi = chi' / (1 - N chi')``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validate import choice, non_negative, positive
+from .fields import MU0
+
+READINGS = ("intrinsic", "apparent")
+
+
+def rectangle_demagnetisation_factors(thickness_over_length: NDArray | float) -> tuple[NDArray, NDArray]:
+    """Average (magnetometric) demagnetisation factors of a 2-D rectangle (infinite prism).
+
+    For a rectangle of extent ``2b`` along the magnetization and ``2a`` across it, with
+    ``p = a / b``:  ``pi N = 2 atan(p) - ln(1 + p^2) / (2 p) + (p / 2) ln(1 + 1 / p^2)``.
+    Returns ``(N_along_length, N_across)`` for ``p = h / l``; they sum to 1.
+    """
+    p = np.asarray(thickness_over_length, dtype=float)
+
+    def factor(r):
+        return (2 * np.arctan(r) - np.log1p(r * r) / (2 * r) + 0.5 * r * np.log1p(1 / (r * r))) / np.pi
+
+    n_par = factor(p)
+    return n_par, 1.0 - n_par
+
+
+@dataclass(frozen=True)
+class MagneticMaterial:
+    """Susceptibilities along (``chi_parallel``) and across (``chi_perpendicular``) the cilium,
+    and how to read them (``reading``: "intrinsic" or "apparent")."""
+
+    chi_parallel: float = 4.6
+    chi_perpendicular: float = 0.8
+    reading: str = "intrinsic"
+
+    def __post_init__(self) -> None:
+        non_negative("chi_parallel", self.chi_parallel)
+        non_negative("chi_perpendicular", self.chi_perpendicular)
+        choice("reading", self.reading, READINGS)
+        if self.reading == "apparent" and self.chi_perpendicular >= 1.0:
+            raise ValueError(
+                "chi_perpendicular must be < 1 when read as an apparent (demagnetised) thin-film value, "
+                f"got {self.chi_perpendicular!r}"
+            )
+
+    def intrinsic(self) -> tuple[float, float]:
+        """Material susceptibilities (parallel, perpendicular)."""
+        if self.reading == "intrinsic":
+            return self.chi_parallel, self.chi_perpendicular
+        return self.chi_parallel, self.chi_perpendicular / (1.0 - self.chi_perpendicular)
+
+    def apparent(self, n_par: float = 0.0, n_perp: float = 1.0) -> tuple[float, float]:
+        """Demagnetised susceptibilities ``chi / (1 + N chi)`` for demagnetisation factors N."""
+        if self.reading == "apparent":
+            return self.chi_parallel, self.chi_perpendicular
+        cp, cn = self.chi_parallel, self.chi_perpendicular
+        return cp / (1.0 + n_par * cp), cn / (1.0 + n_perp * cn)
+
+
+@dataclass(frozen=True)
+class Strips:
+    """Element strips of all cilia: ``centers`` (nc, ne, 2) [m], unit ``tangents`` (nc, ne, 2),
+    ``lengths`` (nc, ne) [m], ``thickness`` (nc, ne) [m]."""
+
+    centers: NDArray
+    tangents: NDArray
+    lengths: NDArray
+    thickness: NDArray
+
+    @classmethod
+    def from_nodes(cls, nodes: NDArray, thickness: NDArray) -> "Strips":
+        """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or (nc, ne)."""
+        d = nodes[:, 1:] - nodes[:, :-1]
+        length = np.hypot(d[..., 0], d[..., 1])
+        if np.any(length <= 0):
+            raise ValueError("strips must have positive length (coincident nodes)")
+        h = np.broadcast_to(np.asarray(thickness, dtype=float), length.shape)
+        return cls(0.5 * (nodes[:, 1:] + nodes[:, :-1]), d / length[..., None], length, h)
+
+    @property
+    def normals(self) -> NDArray:
+        t = self.tangents
+        return np.stack([-t[..., 1], t[..., 0]], axis=-1)
+
+
+def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> NDArray:
+    """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2)."""
+    t, n = strips.tangents, strips.normals
+    return chi_par * t[..., :, None] * t[..., None, :] + chi_perp * n[..., :, None] * n[..., None, :]
+
+
+def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> NDArray:
+    """Couple per unit length ``(M x B0)_z h`` (nc, ne) [N m / m per unit depth].
+
+    ``magnetization`` (nc, ne, 2) [A/m]; ``field`` the applied B0, (nc, 2) or (nc, ne, 2) [T].
+    """
+    B = field[:, None, :] if field.ndim == 2 else field
+    nz = magnetization[..., 0] * B[..., 1] - magnetization[..., 1] * B[..., 0]
+    return nz * strips.thickness
+
+
+class LocalMagnetization:
+    """Each element alone in the applied field, thin-strip demagnetisation (module docstring).
+
+    ``demagnetisation``: "thin-plate" (``N_par = 0, N_perp = 1``) or "finite" (closed-form
+    rectangle factors for ``aspect = h / L`` of the whole cilium).
+    """
+
+    def __init__(self, material: MagneticMaterial, demagnetisation: str = "thin-plate", aspect: float = 0.0):
+        self.material = material
+        choice("demagnetisation", demagnetisation, ("thin-plate", "finite"))
+        if demagnetisation == "finite":
+            n_par, n_perp = rectangle_demagnetisation_factors(positive("aspect", aspect))
+        else:
+            n_par, n_perp = 0.0, 1.0
+        self.chi_par, self.chi_perp = material.apparent(float(n_par), float(n_perp))
+
+    def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
+        """M (nc, ne, 2) [A/m] for the applied field B0 (nc, 2) [T]."""
+        H0 = field[:, None, :] / MU0
+        chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp)
+        return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
+
+
+class IntegralEquationMagnetization:
+    """Full model: the collocated integral equation over all strips of the cell.
+
+    ``period``: the periodic cell width W [m] (images summed in closed form), or ``None``
+    for strips alone in space. ``near_factor``: strips closer than this many strip
+    lengths (centre distance, nearest image) interact through their exact side charges;
+    farther ones as line dipoles (``inf`` = exact everywhere).
+    """
+
+    def __init__(self, material: MagneticMaterial, period: float | None = None, near_factor: float = 8.0):
+        self.material = material
+        self.period = None if period is None else positive("period", period)
+        if not near_factor > 0:
+            raise ValueError(f"near_factor must be > 0 (inf: exact everywhere), got {near_factor!r}")
+        self.near_factor = float(near_factor)
+        self.chi_par, self.chi_perp = material.intrinsic()
+
+    # --- kernels (complex notation z = x + i y, fields as H_x - i H_y) -------------------
+    def _s(self, u: NDArray) -> NDArray:
+        return u if self.period is None else np.sin(np.pi * u / self.period)
+
+    def _dipole_kernel(self, z: NDArray) -> NDArray:
+        if self.period is None:
+            return 1.0 / (2.0 * np.pi * z * z)
+        W = self.period
+        return (np.pi / W) ** 2 / (2.0 * np.pi * np.sin(np.pi * z / W) ** 2)
+
+    def _side_kernel(self, z: NDArray, a: NDArray, b: NDArray) -> NDArray:
+        """Field (H_x - i H_y) at z of a unit-charge segment a -> b (all images if periodic)."""
+        direction = (b - a) / np.abs(b - a)
+        return np.conj(direction) * np.log(self._s(z - a) / self._s(z - b)) / (2.0 * np.pi)
+
+    def interaction_matrix(self, strips: Strips) -> NDArray:
+        """``T`` as a (2n, 2n) matrix, rows (target e, component i), columns (source j, component l),
+        for the n = nc * ne strips, flattened cilium-major."""
+        c = strips.centers.reshape(-1, 2)
+        t = strips.tangents.reshape(-1, 2)
+        l = strips.lengths.reshape(-1)
+        h = strips.thickness.reshape(-1)
+        n = c.shape[0]
+        zc = c[:, 0] + 1j * c[:, 1]
+        tau = t[:, 0] + 1j * t[:, 1]
+        dz = zc[:, None] - zc[None, :]  # target - source
+        if self.period is not None:
+            dz = dz - self.period * np.round(dz.real / self.period)  # nearest image
+        T = np.zeros((n, 2, n, 2))
+        off = ~np.eye(n, dtype=bool)
+        # far field: line dipoles (all pairs, replaced below where near)
+        K = np.zeros((n, n), dtype=complex)
+        K[off] = self._dipole_kernel(dz[off])
+        area = l * h
+        T[:, 0, :, 0] = area[None, :] * K.real
+        T[:, 0, :, 1] = -area[None, :] * K.imag
+        T[:, 1, :, 0] = -area[None, :] * K.imag
+        T[:, 1, :, 1] = -area[None, :] * K.real
+        # near field and self terms: exact side charges (all images when periodic). The
+        # self term is the strip's own field at its centre, consistent with the point
+        # collocation of the neighbours, so that the end charges of neighbouring strips
+        # with equal magnetization cancel exactly.
+        near = np.abs(dz) < self.near_factor * np.maximum(l, h)[None, :]
+        ie, ij = np.nonzero(near)
+        T[ie, :, ij, :] = self._exact_pairs(zc[ie], zc[ij], tau[ij], l[ij], h[ij])
+        return T.reshape(2 * n, 2 * n)
+
+    def _exact_pairs(self, z, zc, tau, l, h) -> NDArray:
+        """Exact 2x2 blocks for targets ``z`` and source strips (centre zc, direction tau)."""
+        half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
+        corners = [zc + half_l - half_h, zc + half_l + half_h, zc - half_l + half_h, zc - half_l - half_h]
+        normals = [tau, 1j * tau, -tau, -1j * tau]  # outward normals of sides 0-1, 1-2, 2-3, 3-0
+        out = np.zeros(z.shape + (2, 2))
+        for k in range(4):
+            g = self._side_kernel(z, corners[k], corners[(k + 1) % 4])
+            nu = normals[k]
+            hx, hy = g.real, -g.imag
+            out[:, 0, 0] += hx * nu.real
+            out[:, 0, 1] += hx * nu.imag
+            out[:, 1, 0] += hy * nu.real
+            out[:, 1, 1] += hy * nu.imag
+        return out
+
+    def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
+        """Solve ``(I - chi T) M = chi H0`` for M (nc, ne, 2) [A/m]; ``field`` B0 (nc, 2) [T]."""
+        nc, ne = strips.lengths.shape
+        n = nc * ne
+        chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
+        T = self.interaction_matrix(strips)
+        chi_T = np.matmul(chi, T.reshape(n, 2, 2 * n))  # rows e: chi_e T_ej
+        A = np.eye(2 * n) - chi_T.reshape(2 * n, 2 * n)
+        H0 = np.broadcast_to(field[:, None, :] / MU0, (nc, ne, 2)).reshape(n, 2)
+        rhs = np.matmul(chi, H0[..., None]).reshape(-1)
+        return np.linalg.solve(A, rhs).reshape(nc, ne, 2)

@@ -1,0 +1,267 @@
+"""Co-rotational tapered beams, Newmark stepping and wall contact against independent references."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from scipy.integrate import solve_bvp
+
+from magcilia.analytical import cantilever_frequencies, end_couple_arc
+from magcilia.beam import (
+    BeamState,
+    BeamStepper,
+    CiliaBeams,
+    CiliumGeometry,
+    ContactError,
+    Newmark,
+    check_separation,
+    static_equilibrium,
+)
+
+UNIFORM = CiliumGeometry(length=1.0, h0=0.02, h1=0.02, youngs_modulus=1.0, density=1.0)
+TAPERED = CiliumGeometry()  # the reference cilium, SI units
+
+
+def end_moment_load(beams, moment):
+    def load(q):
+        f = np.zeros((beams.n_cilia, beams.n_dofs))
+        f[:, -1] = moment
+        return f
+
+    return load
+
+
+def test_tangent_is_the_derivative_of_the_internal_force():
+    b = CiliaBeams(TAPERED, 8, [[0.0, 0.0], [1e-4, 0.0]])
+    rng = np.random.default_rng(0)
+    q = b.q_rest.copy()
+    q[:, 1:, :2] += rng.normal(size=q[:, 1:, :2].shape) * 2e-6
+    q[:, :, 2] += np.linspace(0.0, 2.5, b.n_nodes)  # large rotations
+    K = b.tangent_stiffness(q)
+    K_fd = np.zeros_like(K)
+    for k in range(b.n_dofs):
+        node, comp = divmod(k, 3)
+        h = 1e-7 * (b.l0 if comp < 2 else 1.0)
+        qp, qm = q.copy(), q.copy()
+        qp[:, node, comp] += h
+        qm[:, node, comp] -= h
+        K_fd[:, :, k] = (b.internal_force(qp) - b.internal_force(qm)) / (2 * h)
+    assert np.max(np.abs(K - K_fd)) < 1e-6 * np.max(np.abs(K))
+
+
+@pytest.mark.parametrize("turns", [0.25, 0.5, 0.75, 1.0])
+def test_end_couple_bends_into_the_exact_circular_arc(turns):
+    """u = L (sin t / t - 1), v = (L / t)(1 - cos t), t = M L / EI, up to a full circle."""
+    b = CiliaBeams(UNIFORM, 40, [[0.0, 0.0]])
+    EI = UNIFORM.bending_stiffness(0.0)
+    t = 2 * np.pi * turns
+    q, _ = static_equilibrium(b, end_moment_load(b, t * EI), load_steps=max(2, int(8 * turns)))
+    u_exact, v_exact = end_couple_arc(t, 1.0)
+    tip = b.tip(q)[0]
+    assert tip[0] - 1.0 == pytest.approx(u_exact, abs=2e-4)
+    assert tip[1] == pytest.approx(v_exact, abs=2e-4)
+    assert q[0, -1, 2] == pytest.approx(t, abs=1e-9)
+
+
+def test_end_couple_error_converges_at_second_order():
+    EI = UNIFORM.bending_stiffness(0.0)
+    errors = []
+    ns = np.array([5, 10, 20, 40])
+    for n in ns:
+        b = CiliaBeams(UNIFORM, int(n), [[0.0, 0.0]])
+        q, _ = static_equilibrium(b, end_moment_load(b, 1.5 * EI), load_steps=2)
+        u, v = end_couple_arc(1.5, 1.0)
+        errors.append(np.hypot(b.tip(q)[0, 0] - 1.0 - u, b.tip(q)[0, 1] - v))
+    order = -np.polyfit(np.log(ns), np.log(errors), 1)[0]
+    assert order == pytest.approx(2.0, abs=0.15)
+
+
+def elastica_tip(geometry, force):
+    """Tip of a tapered, extensible cantilever under a dead tip force, by scipy's BVP solver.
+
+    Units of L and EI(0); stretch ``1 + eps``, ``eps = (F . t) / (E A)``:
+    theta' = m / e(s), m' = (1 + eps)(fx sin theta - fy cos theta), r' = (1 + eps) t,
+    theta(0) = 0, m(1) = 0, r(0) = 0.
+    """
+    L, EI0 = geometry.length, geometry.bending_stiffness(0.0)
+    fx, fy = np.asarray(force) * L**2 / EI0
+
+    def rhs(s, y):
+        theta, m = y[0], y[1]
+        e = geometry.bending_stiffness(s * L) / EI0
+        ea = geometry.youngs_modulus * geometry.thickness(s * L) * L**2 / EI0
+        stretch = 1.0 + (fx * np.cos(theta) + fy * np.sin(theta)) / ea
+        return np.vstack([m / e, stretch * (fx * np.sin(theta) - fy * np.cos(theta)),
+                          stretch * np.cos(theta), stretch * np.sin(theta)])
+
+    def bc(ya, yb):
+        return np.array([ya[0], yb[1], ya[2], ya[3]])
+
+    s = np.linspace(0, 1, 200)
+    guess = np.vstack([np.zeros_like(s), np.zeros_like(s), s, np.zeros_like(s)])
+    sol = solve_bvp(rhs, bc, s, guess, tol=1e-10, max_nodes=100000)
+    assert sol.success
+    return sol.sol(1.0)[2:] * L
+
+
+@pytest.mark.parametrize("force_factor", [1.0, 5.0])
+def test_tip_force_large_deflection_matches_elastica(force_factor):
+    """Tapered reference cilium, dead tip force: error vs the elastica falls at second order."""
+    g = TAPERED
+    F = force_factor * g.bending_stiffness(0.0) / g.length**2  # N/m per unit depth
+    ref = elastica_tip(g, (0.0, F))
+    errors = []
+    for n in (20, 40):
+        b = CiliaBeams(g, n, [[0.0, 0.0]])
+
+        def load(q):
+            f = np.zeros((1, b.n_dofs))
+            f[0, -2] = F
+            return f
+
+        q, _ = static_equilibrium(b, load, load_steps=5)
+        errors.append(np.hypot(*(b.tip(q)[0] - ref)))
+    assert errors[1] < 5e-4 * g.length
+    assert np.log2(errors[0] / errors[1]) == pytest.approx(2.0, abs=0.3)
+    assert ref[1] > 0.3 * g.length  # genuinely large deflection
+
+
+def test_natural_frequencies_of_a_uniform_cantilever_converge():
+    errors = []
+    exact = cantilever_frequencies(UNIFORM, 3)
+    for n in (5, 10, 20):
+        b = CiliaBeams(UNIFORM, n, [[0.0, 0.0]])
+        K = b.free_matrix(b.tangent_stiffness(b.q_rest))[0]
+        M = b.free_matrix(b.mass_matrix(b.q_rest))[0]
+        bending = np.sqrt(sla.eigh(K, M, eigvals_only=True)[:3])  # axial modes are far higher
+        errors.append(np.abs(bending - exact) / exact)
+    errors = np.array(errors)
+    assert np.all(errors[-1] < 1e-4)
+    assert np.all(errors[1:] < errors[:-1])
+
+
+def first_mode(b):
+    K = b.free_matrix(b.tangent_stiffness(b.q_rest))[0]
+    M = b.free_matrix(b.mass_matrix(b.q_rest))[0]
+    w2, V = sla.eigh(K, M)
+    return np.sqrt(w2[0]), V[:, 0], M
+
+
+def strain_energy(b, q):
+    ul, t1, t2 = b.local_deformation(q)
+    th = np.stack([t1, t2], axis=-1)
+    return float(np.sum(0.5 * b.axial_stiffness * ul**2) + 0.5 * np.einsum("cei,eij,cej->", th, b.bending_matrix, th))
+
+
+def vibrate(gamma, beta, steps_per_period, periods, iterations):
+    b = CiliaBeams(UNIFORM, 10, [[0.0, 0.0]])
+    w, phi, M = first_mode(b)
+    dt = 2 * np.pi / w / steps_per_period
+    stepper = BeamStepper(b, Newmark(dt, gamma, beta), lambda t, q: np.zeros((1, b.n_dofs)),
+                          newton_iterations=iterations, tolerance=1e-13)
+    amplitude = 1e-4 / np.max(np.abs(phi[1::3]))
+    q0 = b.q_rest.copy()
+    q0[0, 1:, :] += (amplitude * phi).reshape(-1, 3)
+    state = BeamState(q0, np.zeros((1, b.n_free)), np.zeros((1, b.n_free)))
+    # consistent initial acceleration: M a = -f_int
+    state.a[0] = np.linalg.solve(M, -b.free(b.internal_force(q0))[0])
+    energies = []
+    for _ in range(steps_per_period * periods):
+        state = stepper.step(state)
+        kinetic = 0.5 * state.v[0] @ b.free_matrix(b.mass_matrix(state.q))[0] @ state.v[0]
+        energies.append(kinetic + strain_energy(b, state.q))
+    return np.array(energies), strain_energy(b, q0), w * dt
+
+
+def test_trapezoidal_newmark_conserves_energy():
+    energies, e0, _ = vibrate(0.5, 0.25, 40, 3, iterations=20)
+    assert np.max(np.abs(energies - e0)) < 1e-6 * e0
+
+
+def test_reference_newmark_damps_at_the_theoretical_rate():
+    """gamma = 1, beta = 1/2: amplitude decays by the spectral radius of the amplification
+    matrix of  a1 = (v1 - v0)/dt,  x1 = x0 + dt (v0 + v1)/2,  a1 = -w^2 x1  per step."""
+    steps, periods = 40, 3
+    energies, e0, h = vibrate(1.0, 0.5, steps, periods, iterations=20)
+    A = np.array([[1.0, h], [-h, 1.0 - h * h / 2]]) / (1 + h * h / 2)  # on (w x, v)
+    rho = np.max(np.abs(np.linalg.eigvals(A)))
+    n = steps * periods
+    # energy of the decaying oscillation, averaged over the last period vs the theory
+    measured = np.mean(energies[-steps:]) / e0
+    expected = np.mean(rho ** (2 * np.arange(n - steps + 1, n + 1)))
+    assert measured == pytest.approx(expected, rel=0.02)
+    assert measured < 0.9  # the damping is real, not round-off
+
+
+def test_wall_contact_holds_nodes_at_the_gap_and_balances_the_load():
+    gap = 0.1 * TAPERED.h0
+    b = CiliaBeams(TAPERED, 20, [[0.0, gap]])
+    push = -1e-7  # N/m per node, downwards
+
+    def load(q):
+        f = np.zeros((1, b.n_nodes, 3))
+        f[0, 1:, 1] = push
+        return f.reshape(1, -1)
+
+    q, mu = static_equilibrium(b, load, load_steps=1, gap=gap)
+    assert np.min(q[0, :, 1]) >= gap - 1e-15
+    assert np.allclose(mu[0], -push, rtol=1e-9)  # each node's contact force carries its load
+
+
+def test_dynamic_contact_never_lets_a_node_below_the_gap():
+    """A field at -40 degrees pulls the cilium (lying on the wall) into the wall."""
+    gap = 0.1 * TAPERED.h0
+    b = CiliaBeams(TAPERED, 20, [[0.0, gap]])
+    EI = TAPERED.bending_stiffness(0.0)
+    c = 8 * EI / TAPERED.length**2  # couple per length, strong enough to bend well down
+
+    def load(t, q):
+        beta = b.tangent_angles(q)
+        return b.couple_load(c * np.sin(2 * (-np.deg2rad(40) - beta)))
+
+    stepper = BeamStepper(b, Newmark(2e-6), load, drag=5e-3, gap=gap)
+    state = BeamState.at_rest(b)
+    lowest = np.inf
+    for _ in range(300):
+        state = stepper.step(state)
+        lowest = min(lowest, np.min(state.q[0, :, 1]))
+    assert lowest >= gap - 1e-12 * TAPERED.length
+    assert np.max(stepper.contact_forces) > 0  # contact was active
+
+
+def test_crossed_cilia_are_reported_with_the_time():
+    b = CiliaBeams(TAPERED, 10, [[0.0, 0.0], [50e-6, 0.0]])
+    q = b.q_rest
+    with pytest.raises(ContactError, match=r"cilia 0 and 1 .* at t = 1\.5"):
+        check_separation(q[..., :2], 167e-6, 1e-6, 1.5e-3)
+    check_separation(q[..., :2] * [1, 1] + [[[0, 0]], [[0, 5e-6]]], 1e-3, 1e-6, 0.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(h0=0.0), "h0"),
+        (dict(h1=-1e-6), "h1"),
+        (dict(length=-1.0), "length"),
+        (dict(youngs_modulus=0.0), "youngs_modulus"),
+        (dict(density=-1.0), "density"),
+    ],
+)
+def test_bad_geometry_is_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        CiliumGeometry(**kwargs)
+
+
+def test_bad_discretisation_and_scheme_are_refused():
+    with pytest.raises(ValueError, match="n_elements"):
+        CiliaBeams(TAPERED, 0, [[0.0, 0.0]])
+    with pytest.raises(ValueError, match="bases"):
+        CiliaBeams(TAPERED, 4, [[0.0, 0.0, 1.0]])
+    with pytest.raises(ValueError, match="gamma"):
+        Newmark(1e-6, gamma=0.3)
+    with pytest.raises(ValueError, match="dt"):
+        Newmark(0.0)
+
+
+def test_thicker_tip_is_allowed():
+    g = CiliumGeometry(h0=1e-6, h1=2e-6)
+    assert g.thickness(g.length) == pytest.approx(2e-6)
