@@ -89,3 +89,49 @@ def static(
         from .plots import plot_static_shape
 
         plot_static_shape(shape, field, np.deg2rad(angle), geometry.length, plot)
+
+
+def _load(config: Path | None):
+    from pydantic import ValidationError
+
+    from .config import describe_validation_error, load_case
+
+    try:
+        return load_case(config)
+    except ValidationError as err:
+        console.print(f"[red]invalid case[/red] {config or '(defaults)'}:\n{describe_validation_error(err)}")
+        raise typer.Exit(2) from err
+    except (ValueError, OSError) as err:
+        console.print(f"[red]invalid case[/red] {config}: {err}")
+        raise typer.Exit(2) from err
+
+
+@app.command()
+def info(config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case).")):
+    """Dimensionless groups, unit cell, metachronal wave, mesh size and a cost estimate."""
+    from .simulation import case_info, format_info
+
+    console.print(format_info(case_info(_load(config))))
+
+
+@app.command()
+def run(
+    config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case)."),
+    out: Path = typer.Option(Path("out/run"), help="Output directory."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint in --out."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """Run one coupled case: results.nc, summary.json, checkpoints in --out."""
+    from .simulation import RunStopped, case_info, format_info, run_case
+
+    case = _load(config)
+    console.print(format_info(case_info(case)))
+    try:
+        summary = run_case(case, out, resume=resume, progress=progress)
+    except RunStopped as err:
+        console.print(f"[red]{err}[/red]")
+        raise typer.Exit(3) from err
+    except ValueError as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(2) from err
+    console.print_json(json.dumps(summary))

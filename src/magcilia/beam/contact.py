@@ -20,6 +20,30 @@ class ContactError(RuntimeError):
     """Raised when the contact active set does not settle, or cilia come too close."""
 
 
+def active_set_multipliers(z0: NDArray, W: NDArray, bounds: NDArray, max_iterations: int | None = None) -> NDArray:
+    """Multipliers ``mu >= 0`` with ``z = z0 + W mu >= bounds`` and ``mu (z - bounds) = 0``.
+
+    Primal-dual active set for the linear complementarity problem of unilateral
+    constraints whose constrained quantities depend affinely on the multipliers
+    (``W`` the m x m response matrix, positive definite in the uses here).
+    """
+    m = z0.size
+    mu = np.zeros(m)
+    active = z0 < bounds
+    tol = 1e-12 * max(np.max(np.abs(bounds)), np.max(np.abs(z0)), 1e-300)
+    for _ in range(max_iterations or 2 * m + 2):
+        a = np.flatnonzero(active)
+        mu = np.zeros(m)
+        if a.size:
+            mu[a] = np.linalg.solve(W[np.ix_(a, a)], bounds[a] - z0[a])
+        z = z0 + W @ mu
+        new_active = (active & (mu > 0.0)) | (~active & (z < bounds - tol))
+        if np.array_equal(new_active, active):
+            return mu
+        active = new_active
+    raise ContactError("the wall-contact active set did not settle")
+
+
 def solve_with_lower_bounds(
     S: NDArray, rhs: NDArray, dofs: NDArray, bounds: NDArray, max_iterations: int | None = None
 ) -> tuple[NDArray, NDArray]:
@@ -28,27 +52,12 @@ def solve_with_lower_bounds(
     ``S`` (n, n) nonsingular, ``rhs`` (n,), ``dofs`` (m,) indices of constrained entries.
     Returns ``(w, mu)`` with ``mu`` (m,) the multipliers (zero where inactive).
     """
-    w = np.linalg.solve(S, rhs)
-    mu = np.zeros(dofs.size)
-    if dofs.size == 0:
-        return w, mu
-    active = w[dofs] < bounds
-    if not np.any(active):
-        return w, mu
+    w0 = np.linalg.solve(S, rhs)
+    if dofs.size == 0 or np.all(w0[dofs] >= bounds):
+        return w0, np.zeros(dofs.size)
     Sinv_E = np.linalg.solve(S, np.eye(S.shape[0])[:, dofs])  # (n, m)
-    w0 = w
-    for _ in range(max_iterations or 2 * dofs.size + 2):
-        a = np.flatnonzero(active)
-        mu = np.zeros(dofs.size)
-        if a.size:
-            schur = Sinv_E[dofs[a]][:, a]
-            mu[a] = np.linalg.solve(schur, bounds[a] - w0[dofs[a]])
-        w = w0 + Sinv_E @ mu
-        new_active = (active & (mu > 0.0)) | (~active & (w[dofs] < bounds - 1e-14 * np.abs(bounds).max()))
-        if np.array_equal(new_active, active):
-            return w, mu
-        active = new_active
-    raise ContactError("the wall-contact active set did not settle")
+    mu = active_set_multipliers(w0[dofs], Sinv_E[dofs], bounds, max_iterations)
+    return w0 + Sinv_E @ mu, mu
 
 
 def closest_approach(nodes: NDArray, width: float) -> tuple[float, int, int]:

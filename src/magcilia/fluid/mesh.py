@@ -32,8 +32,9 @@ from .._validate import in_range, non_negative, positive, positive_int
 class MeshGrading:
     """How the elements of one ``a x H`` cell are concentrated.
 
-    The element density along x is ``1 + x_strength * exp(-(d / (x_width a))^2)``
-    with ``d`` the periodic distance to ``x_center * a`` (where the cilium base sits);
+    The element density along x is ``1 + x_strength * exp(-(d / (x_width a))^8)`` (a
+    smooth plateau of half-width ``x_width a``: the zone the cilium sweeps), with ``d``
+    the periodic distance to ``x_center * a`` (where the cilium base sits);
     along y it is ``1 + y_strength * exp(-(y / (y_width H))^2)`` (towards the bottom
     wall). Vertices are placed at equal increments of the integrated density.
     ``x_strength = y_strength = 0`` gives a uniform mesh.
@@ -104,7 +105,7 @@ class ChannelMesh:
         def density(x):
             d = np.abs(x - g.x_center * a)
             d = np.minimum(d, a - d)
-            return 1.0 + g.x_strength * np.exp(-((d / (g.x_width * a)) ** 2))
+            return 1.0 + g.x_strength * np.exp(-((d / (g.x_width * a)) ** 8))
 
         one = equidistributed_nodes(self.nx, a, density)
         cells = [one[:-1] + c * a for c in range(self.n_cells)]

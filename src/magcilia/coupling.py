@@ -1,0 +1,200 @@
+"""The coupled magneto-mechanical solid-fluid step: where beam, magnetics and fluid meet.
+
+Per step (constraint geometry and magnetization taken at the start of the step):
+
+1. field ``B(t_{n+1})`` at every cilium; magnetization in the current shape; couple;
+2. beam step relation ``S (v - v*) = r + f`` (:mod:`magcilia.beam.newmark`);
+3. fluid: point mobility ``M`` and flux weights ``w`` at the constrained nodes
+   (all beam nodes but the clamped one), background velocity ``u_d`` of a driving
+   pressure gradient;
+4. fictitious-domain coupling: node velocities equal the fluid velocity there,
+   ``P v = M lam + u_d``, with ``lam`` the point forces of the beams on the fluid (the
+   fluid pushes the beams with ``-lam``). Eliminating ``lam = M^-1 (P v - u_d)``:
+
+       (S + P^T M^-1 P) v = S v* + r + P^T M^-1 u_d  (+ contact multipliers)
+
+   one small dense solve, with the wall contact (``y >= gap``) as lower bounds on the
+   node velocities (:func:`magcilia.beam.solve_with_lower_bounds`);
+5. Newmark update; flux ``q = w . lam + q_d``; power into the fluid ``lam . P v``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from .beam import (
+    BeamState,
+    CiliaBeams,
+    CiliumGeometry,
+    ContactError,
+    Newmark,
+    advance,
+    check_separation,
+    active_set_multipliers,
+    step_relation,
+)
+from .config import Case
+from .fluid import PeriodicChannel
+from .magnetics import MagneticMaterial, RotatingField, Strips, magnetic_couple
+from .statics import magnetization_model
+
+
+class DivergenceError(RuntimeError):
+    """The run left the physically valid state (NaN, a node outside the channel, contact failure)."""
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one step produced: flux [m^2/s], power into the fluid [W/m], point forces on the
+    fluid (k, 2) [N/m] at ``points`` (k, 2) [m] (the constraint geometry of the step),
+    field work rate [W/m]."""
+
+    flux: float
+    power: float
+    forces: NDArray
+    points: NDArray
+    field_power: float
+
+
+class CoupledModel:
+    """All parts of one case, built once: channel (factorised), mobility, beams, field."""
+
+    def __init__(self, case: Case) -> None:
+        self.case = case
+        g, m, nm = case.geometry, case.material, case.numerics
+        cell = case.unit_cell
+        self.cell = cell
+        self.gap = nm.contact_gap
+        self.geometry = CiliumGeometry(g.length, g.h0, g.h1, m.youngs_modulus, m.density)
+        self.beams = CiliaBeams(self.geometry, nm.beam_elements,
+                                [[(i + 0.5) * cell.spacing, self.gap] for i in range(cell.n_cilia)])
+        self.scheme = Newmark(nm.dt, nm.gamma, nm.beta)
+        self.field = RotatingField(case.field.amplitude, case.field.period, cell.phases)
+        material = MagneticMaterial(m.chi_parallel, m.chi_perpendicular, m.chi_reading)
+        self.magnetics = magnetization_model(material, nm.magnetics, self.geometry, period=cell.width)
+        driving = "pressure_gradient" if case.fluid.pressure_gradient != 0.0 else "none"
+        self.channel = PeriodicChannel(cell.width, g.height, cell.n_cilia, case.fluid.viscosity,
+                                       nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
+        self.reach = min(1.1 * g.length + self.gap, 0.5 * (g.length + g.height))
+        self.mobility = self.channel.mobility(self.reach)
+        self.background = None
+        if driving != "none":
+            none = np.zeros((0, 2))
+            self.background = self.channel.solve_point_forces(none, none, drive=case.fluid.pressure_gradient)
+        nf = self.beams.n_free
+        nodes = np.arange(self.beams.n_nodes - 1)
+        per = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)  # (x, y) of free nodes
+        self._per = per
+        self._y_in_lambda = np.arange(1, cell.n_cilia * per.size, 2)  # y-components of the node forces
+
+    def initial_state(self) -> BeamState:
+        return BeamState.at_rest(self.beams)
+
+    def constrained_points(self, q: NDArray) -> NDArray:
+        """Positions of the constrained nodes (all but the clamped), (n_cilia * n, 2) [m]."""
+        return q[:, 1:, :2].reshape(-1, 2)
+
+    def magnetic_load(self, q: NDArray, t: float) -> tuple[NDArray, NDArray]:
+        """Nodal couple load (n_cilia, n_free) and the couple per length (n_cilia, ne)."""
+        B = self.field(t)
+        strips = Strips.from_nodes(q[..., :2], self.beams.element_thickness)
+        couple = magnetic_couple(self.magnetics.magnetization(strips, B), B, strips)
+        return self.beams.free(self.beams.couple_load(couple)), couple
+
+    def step(self, state: BeamState) -> tuple[BeamState, StepOutput]:
+        """One coupled step (module docstring)."""
+        b, sc = self.beams, self.scheme
+        t_new = state.t + sc.dt
+        external, couple = self.magnetic_load(state.q, t_new)
+        rel = step_relation(b, sc, state, external)
+        points = self.constrained_points(state.q)
+        self._check_inside(points, state.t)
+        M, w = self.mobility.matrix_and_flux_weights(points)
+        u_d = np.zeros(points.size) if self.background is None else self.background.velocity(points).ravel()
+        try:
+            v, lam = self._coupled_solve(rel, state, M, u_d)
+        except np.linalg.LinAlgError as err:
+            raise DivergenceError(
+                f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
+                "the time step is too large for this shape"
+            ) from err
+        nc, nf = b.n_cilia, b.n_free
+        flux = float(w @ lam) + (0.0 if self.background is None else self.background.flux())
+        power = float(lam @ v.reshape(nc, nf)[:, self._per].reshape(-1))
+        field_power = float(np.sum(couple * self._element_spin(v.reshape(nc, nf))) * b.l0)
+        new = advance(b, sc, state, v.reshape(nc, nf))
+        if not np.all(np.isfinite(new.q)):
+            raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
+        check_separation(new.q[..., :2], self.cell.width, self.case.numerics.min_separation, t_new)
+        return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
+
+    def flux_checks(self, output: StepOutput) -> tuple[float, float]:
+        """The step's flux recomputed two other ways: from the reconstructed velocity field
+        (one sparse solve) and from the exact identity ``sum lam_x y (H - y) / (2 mu W)``
+        (periodic channel between two no-slip walls, no imposed gradient)."""
+        drive = self.case.fluid.pressure_gradient
+        field = self.channel.solve_point_forces(output.points, output.forces, drive=drive).flux()
+        g = self.case.geometry
+        y = output.points[:, 1]
+        identity = float(np.sum(output.forces[:, 0] * y * (g.height - y)) / (2 * self.case.fluid.viscosity * self.cell.width))
+        if self.background is not None:
+            identity += self.background.flux()
+        return field, identity
+
+    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray) -> tuple[NDArray, NDArray]:
+        """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
+
+        The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
+        (block diagonal) and ``v' = v* + S^-1 r``, the net forces ``lam~`` solve the SPD
+        system ``(M + T) lam~ = P v' - u_d`` (well posed even where the fluid mobility
+        alone is nearly singular, e.g. several nodes in one element). Wall contact adds
+        multipliers ``mu`` on the node y-velocities, found by the active set on
+        ``z(mu) = z0 + W mu`` with ``W = E T (M + T)^-1 M E^T``; ``lam = lam~ + E^T mu``.
+        """
+        b, sc = self.beams, self.scheme
+        nc = b.n_cilia
+        per = self._per
+        rhs = np.zeros((nc, b.n_free, per.size + 1))
+        rhs[:, per, np.arange(per.size)] = 1.0
+        rhs[:, :, -1] = rel.r
+        sol = np.linalg.solve(rel.S, rhs)  # one batched solve: S^-1 [P^T | r]
+        Sinv_Pt, Sinv_r = sol[..., :-1], sol[..., -1]
+        T = sla.block_diag(*Sinv_Pt[:, per, :])
+        v_prime = rel.v_star + Sinv_r
+        A = sla.cho_factor(M + T)
+        lam_net = sla.cho_solve(A, v_prime[:, per].reshape(-1) - u_d)
+        v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
+        y_star = advance(b, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
+        bounds = rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
+        z0 = v[:, 1::3].reshape(-1)
+        if np.all(z0 >= bounds):
+            return v, lam_net
+        ydofs = self._y_in_lambda
+        Y = sla.cho_solve(A, M[:, ydofs])  # (M + T)^-1 M E^T
+        W = (T @ Y)[ydofs]
+        try:
+            mu = active_set_multipliers(z0, W, bounds)
+        except ContactError as err:
+            raise DivergenceError(f"{err} at t = {state.t + sc.dt:.6e} s") from err
+        lam_net = lam_net - Y @ mu
+        v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
+        lam = lam_net.copy()
+        lam[ydofs] += mu
+        return v, lam
+
+    def _element_spin(self, v: NDArray) -> NDArray:
+        """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""
+        omega = np.concatenate([np.zeros((v.shape[0], 1)), v[:, 2::3]], axis=1)
+        return 0.5 * (omega[:, 1:] + omega[:, :-1])
+
+    def _check_inside(self, points: NDArray, t: float) -> None:
+        if np.any(points[:, 1] > self.reach) or np.any(points[:, 1] < 0.0):
+            k = int(np.flatnonzero((points[:, 1] > self.reach) | (points[:, 1] < 0.0))[0])
+            raise DivergenceError(
+                f"beam node {k} at y = {points[k, 1]:.3e} m left the region the mobility covers "
+                f"(0 <= y <= {self.reach:.3e} m) at t = {t:.6e} s"
+            )

@@ -1,0 +1,164 @@
+"""Time series, cycle metrics, checkpoints and result files (written atomically).
+
+Sign convention: the flux ``q(t)`` is reported in the +x convention. The effective
+stroke of the reference set-up (counter-clockwise field, cilium resting along +x) is
+towards -x, so ``Q_p = int max(-q, 0) dt`` (flow in the direction of the effective
+stroke) and ``Q_n = int max(q, 0) dt`` per beat cycle; the net area flow per cycle is
+``(Q_p - Q_n) / (pi L^2 / 2)`` and the effectiveness ``(Q_p - Q_n) / (Q_p + Q_n)``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._atomic import atomic_path
+
+SIGN_CONVENTION = (
+    "flux q in the +x convention; the effective stroke is towards -x, so Q_p counts flow towards -x "
+    "and Q_n flow towards +x"
+)
+
+
+class Recorder:
+    """Collects per-step scalars and, every ``shape_every`` steps, the beam shapes."""
+
+    def __init__(self, shape_every: int) -> None:
+        self.shape_every = shape_every
+        self.t: list[float] = [0.0]
+        self.flux: list[float] = [0.0]
+        self.power: list[float] = [0.0]
+        self.field_power: list[float] = [0.0]
+        self.shape_t: list[float] = []
+        self.shapes: list[NDArray] = []
+        self.check_t: list[float] = []
+        self.check_flux: list[tuple[float, float, float]] = []
+
+    def record_step(self, step: int, t: float, out, q: NDArray, checks=None) -> None:
+        """Record a step; at shape steps also the flux checks ``checks(out) -> (field, identity)``."""
+        self.t.append(t)
+        self.flux.append(out.flux)
+        self.power.append(out.power)
+        self.field_power.append(out.field_power)
+        if step % self.shape_every == 0:
+            self.record_shape(t, q)
+            if checks is not None:
+                self.check_t.append(t)
+                self.check_flux.append((out.flux, *checks(out)))
+
+    def record_shape(self, t: float, q: NDArray) -> None:
+        self.shape_t.append(t)
+        self.shapes.append(q[..., :2].copy())
+
+    # --- checkpoint round trip ---------------------------------------------------------
+    def arrays(self) -> dict[str, NDArray]:
+        return {
+            "rec_t": np.asarray(self.t), "rec_flux": np.asarray(self.flux), "rec_power": np.asarray(self.power),
+            "rec_field_power": np.asarray(self.field_power), "rec_shape_t": np.asarray(self.shape_t),
+            "rec_shapes": np.asarray(self.shapes), "rec_check_t": np.asarray(self.check_t),
+            "rec_check_flux": np.asarray(self.check_flux).reshape(-1, 3),
+        }
+
+    @classmethod
+    def from_arrays(cls, shape_every: int, data) -> "Recorder":
+        r = cls(shape_every)
+        r.t, r.flux = list(data["rec_t"]), list(data["rec_flux"])
+        r.power, r.field_power = list(data["rec_power"]), list(data["rec_field_power"])
+        r.shape_t, r.shapes = list(data["rec_shape_t"]), list(data["rec_shapes"])
+        r.check_t, r.check_flux = list(data["rec_check_t"]), [tuple(x) for x in data["rec_check_flux"]]
+        return r
+
+
+def accumulated(t: NDArray, q: NDArray) -> NDArray:
+    """``Q(t) = int_0^t q dt`` by the trapezoidal rule [m^2]."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (q[1:] + q[:-1]) * np.diff(t))])
+
+
+def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> dict[str, NDArray]:
+    """Per complete beat cycle: ``Q_p``, ``Q_n`` [m^2], normalised net flow, effectiveness,
+    and the change of the net flow from the previous cycle (periodicity check)."""
+    n = int(np.floor(t[-1] / beat_period + 1e-9))
+    qp, qn = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        sel = (t >= k * beat_period - 1e-15) & (t <= (k + 1) * beat_period + 1e-15)
+        tt, qq = t[sel], q[sel]
+        qp[k] = np.trapezoid(np.maximum(-qq, 0.0), tt)
+        qn[k] = np.trapezoid(np.maximum(qq, 0.0), tt)
+    net = (qp - qn) / (np.pi * length**2 / 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        eff = np.where(qp + qn > 0, (qp - qn) / (qp + qn), 0.0)
+    change = np.concatenate([[np.nan], np.diff(net)]) if n else np.zeros(0)
+    return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "net_flow_change": change}
+
+
+def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_time: float):
+    """The results as an xarray Dataset (CF-style names and units)."""
+    import xarray as xr
+
+    t = np.asarray(recorder.t)
+    q = np.asarray(recorder.flux)
+    shapes = np.asarray(recorder.shapes)
+    metrics = cycle_metrics(t, q, case.beat_period, case.geometry.length)
+    ds = xr.Dataset(
+        {
+            "flux": ("time", q, {"long_name": "instantaneous flux int u_x dy (+x convention)", "units": "m2 s-1"}),
+            "accumulated_flow": ("time", accumulated(t, q), {"long_name": "accumulated flow Q(t)", "units": "m2"}),
+            "power": ("time", np.asarray(recorder.power), {"long_name": "mechanical power into the fluid", "units": "W m-1"}),
+            "field_power": ("time", np.asarray(recorder.field_power), {"long_name": "rate of work of the magnetic couple", "units": "W m-1"}),
+            "nodes": (("shape_time", "cilium", "node", "xy"), shapes, {"long_name": "beam node positions", "units": "m"}),
+            "tip_x": (("shape_time", "cilium"), shapes[:, :, -1, 0], {"units": "m"}),
+            "tip_y": (("shape_time", "cilium"), shapes[:, :, -1, 1], {"units": "m"}),
+            "Q_p": ("cycle", metrics["Q_p"], {"long_name": "flow along the effective stroke per cycle", "units": "m2"}),
+            "Q_n": ("cycle", metrics["Q_n"], {"long_name": "flow against the effective stroke per cycle", "units": "m2"}),
+            "net_flow": ("cycle", metrics["net_flow"], {"long_name": "(Q_p - Q_n) / (pi L^2 / 2)", "units": "1"}),
+            "effectiveness": ("cycle", metrics["effectiveness"], {"units": "1"}),
+            "flux_check": (("check_time", "method"), np.asarray(recorder.check_flux).reshape(-1, 3),
+                           {"long_name": "flux at output times from the multipliers, the reconstructed field, "
+                            "and the exact identity", "units": "m2 s-1"}),
+            "net_flow_change": ("cycle", metrics["net_flow_change"], {"long_name": "change of net_flow from the previous cycle", "units": "1"}),
+        },
+        coords={
+            "time": ("time", t, {"units": "s"}),
+            "shape_time": ("shape_time", np.asarray(recorder.shape_t), {"units": "s"}),
+            "cycle": ("cycle", np.arange(metrics["Q_p"].size)),
+            "check_time": ("check_time", np.asarray(recorder.check_t), {"units": "s"}),
+            "method": ("method", ["multipliers", "field", "identity"]),
+        },
+        attrs={
+            "title": f"magcilia results: {case.name}",
+            "code_version": version,
+            "config_json": case.model_dump_json(),
+            "sign_convention": SIGN_CONVENTION,
+            "wall_time_s": wall_time,
+            **{f"dimensionless_{k}": v for k, v in groups.items()},
+        },
+    )
+    return ds, metrics
+
+
+def write_results(out: Path, ds) -> Path:
+    path = out / "results.nc"
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp)
+    return path
+
+
+def write_json(path: Path, data: dict) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2))
+    return path
+
+
+def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_json: str) -> None:
+    """State, step and recorded series in one ``.npz``, written atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, step=step, t=state.t, q=state.q, v=state.v, a=state.a, config=config_json,
+                     **recorder.arrays())
+
+
+def load_checkpoint(path: Path):
+    return np.load(path, allow_pickle=False)

@@ -1,0 +1,125 @@
+"""The coupled run end to end on coarse cases: identities, resume, refusals, divergence."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from pydantic import ValidationError
+from typer.testing import CliRunner
+
+from magcilia.analytical import point_force_flux
+from magcilia.cell import unit_cell_from_ratio, wave_velocity
+from magcilia.cli import app
+from magcilia.config import Case, load_case
+from magcilia.coupling import CoupledModel
+from magcilia.simulation import RunStopped, run_case
+
+ROOT = Path(__file__).resolve().parents[1]
+COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local"))
+
+
+def coarse_case(beats=0.02, **run):
+    return Case(name="test", **COARSE, run=dict(beats=beats, output_every=10, checkpoint_every=15, **run))
+
+
+def test_unit_cell_rule_and_wave_velocity():
+    from fractions import Fraction
+
+    cell = unit_cell_from_ratio(Fraction(10, 3), 1.0)  # SPEC example: dphi = 3 pi / 5, W = 5 a
+    assert cell.n_cilia == 5 and cell.phase_difference == pytest.approx(3 * np.pi / 5)
+    assert unit_cell_from_ratio(Fraction(7, 2), 1.0).n_cilia == 7  # odd p: W = p a
+    w = 2 * np.pi / 0.02
+    assert wave_velocity(np.pi / 6, w) == (pytest.approx(6 * w / np.pi), "AM")
+    assert wave_velocity(5 * np.pi / 6, w) == (pytest.approx(-6 * w / np.pi), "SM")
+    assert wave_velocity(np.pi / 2, w)[1] == "standing"
+
+
+def test_flux_of_every_step_satisfies_the_identity_and_the_field():
+    model = CoupledModel(coarse_case())
+    state = model.initial_state()
+    g = model.case.geometry
+    for _ in range(60):
+        state, out = model.step(state)
+    exact = point_force_flux(out.points, out.forces, model.cell.width, g.height, model.case.fluid.viscosity)
+    field, identity = model.flux_checks(out)
+    assert out.flux == pytest.approx(exact, rel=1e-9)
+    assert field == pytest.approx(exact, rel=1e-9) and identity == pytest.approx(exact, rel=1e-12)
+    assert np.min(state.q[:, :, 1]) >= model.gap - 1e-15  # contact held
+    assert abs(out.flux) > 0  # the cilium pumps
+
+
+def test_resume_gives_the_uninterrupted_result(tmp_path):
+    case = coarse_case(beats=0.02)
+    full = run_case(case, tmp_path / "full", progress=False)
+    run_case(case, tmp_path / "cut", progress=False, max_steps=23)  # stops early, checkpoint at 23
+    resumed = run_case(case, tmp_path / "cut", resume=True, progress=False)
+    a = xr.open_dataset(tmp_path / "full" / "results.nc")
+    b = xr.open_dataset(tmp_path / "cut" / "results.nc")
+    assert resumed["steps"] == full["steps"] == case.n_steps
+    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+    assert np.allclose(a.nodes.values, b.nodes.values, rtol=0, atol=1e-12 * case.geometry.length)
+
+
+def test_a_diverging_run_stops_cleanly_and_keeps_its_data(tmp_path):
+    case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=4e-4), run=dict(beats=1.0, output_every=1))
+    with pytest.raises(RunStopped, match="left the region|NaN|contact|not positive definite"):
+        run_case(case, tmp_path, progress=False)
+    ds = xr.open_dataset(tmp_path / "results.nc")
+    assert ds.time.size >= 2
+    assert json.loads((tmp_path / "summary.json").read_text())["status"].startswith("stopped")
+
+
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        ({"geometry": {"lenght": 1e-4}}, "lenght"),
+        ({"geometry": {"h0": -1e-6}}, "geometry.h0"),
+        ({"field": {"phase": "2/1"}}, "p/q must be > 2"),
+        ({"geometry": {"height": 100e-6}}, "height"),
+        ({"geometry": {"spacing": 90e-6}}, "overlap"),
+        ({"numerics": {"fluid_elements": [8, 8]}}, "too coarse"),
+        ({"numerics": {"dt": 0}}, "numerics.dt"),
+    ],
+)
+def test_bad_configs_are_refused_naming_the_key(data, match):
+    with pytest.raises(ValidationError, match=match):
+        Case(**data)
+
+
+def test_cli_refuses_a_bad_toml_before_any_work(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[field]\nphase = '3/2'\n")
+    res = CliRunner().invoke(app, ["run", str(bad), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "field.phase" in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_info_prints_groups_and_cell():
+    res = CliRunner().invoke(app, ["info", str(ROOT / "examples" / "cases" / "reference_in_phase.toml")])
+    assert res.exit_code == 0, res.output
+    assert "Mn = 12.19" in res.output and "Fn = 0.15" in res.output and "in-phase" in res.output
+
+
+@pytest.mark.slow
+def test_full_beat_end_to_end(tmp_path):
+    """One beat of the coarse in-phase case through the CLI: periodic pumping towards -x."""
+    res = CliRunner().invoke(app, ["run", str(ROOT / "examples" / "cases" / "coarse_in_phase.toml"),
+                                   "--out", str(tmp_path), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["cycles_completed"] == 1
+    ds = xr.open_dataset(tmp_path / "results.nc")
+    checks = ds.flux_check.values
+    assert np.allclose(checks[:, 1], checks[:, 0], rtol=1e-8, atol=1e-8 * np.abs(checks).max())
+    assert np.allclose(checks[:, 2], checks[:, 0], rtol=1e-8, atol=1e-8 * np.abs(checks).max())
+    # accumulated flow at the end equals Q_n - Q_p of the one cycle (+x convention)
+    assert ds.accumulated_flow.values[-1] == pytest.approx(float(ds.Q_n[0] - ds.Q_p[0]), rel=1e-9)
+    assert float(ds.Q_p[0]) > 0 and float(ds.Q_n[0]) > 0
+    assert np.max(ds.tip_y.values) > 0.2 * 100e-6  # the cilium beats up from the wall
+
+
+def test_example_case_files_are_valid():
+    for path in (ROOT / "examples" / "cases").glob("*.toml"):
+        assert load_case(path).name
