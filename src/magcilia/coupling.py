@@ -85,7 +85,6 @@ class CoupledModel:
         if driving != "none":
             none = np.zeros((0, 2))
             self.background = self.channel.solve_point_forces(none, none, drive=case.fluid.pressure_gradient)
-        nf = self.beams.n_free
         nodes = np.arange(self.beams.n_nodes - 1)
         per = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)  # (x, y) of free nodes
         self._per = per
@@ -122,11 +121,10 @@ class CoupledModel:
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
-        nc, nf = b.n_cilia, b.n_free
         flux = float(w @ lam) + (0.0 if self.background is None else self.background.flux())
-        power = float(lam @ v.reshape(nc, nf)[:, self._per].reshape(-1))
-        field_power = float(np.sum(couple * self._element_spin(v.reshape(nc, nf))) * b.l0)
-        new = advance(b, sc, state, v.reshape(nc, nf))
+        power = float(lam @ v[:, self._per].reshape(-1))
+        field_power = float(np.sum(couple * self._element_spin(v)) * b.l0)
+        new = advance(b, sc, state, v)
         if not np.all(np.isfinite(new.q)):
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.cell.width, self.case.numerics.min_separation, t_new)

@@ -153,7 +153,8 @@ def case_info(case: Case) -> dict:
         "fluid_unknowns": dofs,
         "steps": case.n_steps,
         "estimated_memory_GiB": green / 2**30,
-        "estimated_wall_time_s": case.n_steps * (3e-3 + 2e-3 * cell.n_cilia),
+        # measured here: 13 ms a step for one cilium of 40 elements at 28 x 30 (docs/performance.md)
+        "estimated_wall_time_s": case.n_steps * (2e-3 + 2.7e-4 * cell.n_cilia * (case.numerics.beam_elements + 1)),
     }
 
 

@@ -32,6 +32,7 @@ identity ``q = sum_k F_x,k y_k (H - y_k) / (2 mu W)`` hold to round-off for poin
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import meshio
 import numpy as np
@@ -44,6 +45,9 @@ from skfem.helpers import ddot, div, sym_grad
 from .._atomic import atomic_path
 from .._validate import choice, positive, vectors2d
 from .mesh import ChannelMesh, MeshGrading
+
+if TYPE_CHECKING:
+    from .mobility import PointMobility
 
 TOP_CONDITIONS = ("no-slip", "free-slip")
 DRIVINGS = ("none", "pressure_gradient", "flux")
