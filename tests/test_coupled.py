@@ -63,7 +63,7 @@ def test_resume_gives_the_uninterrupted_result(tmp_path):
 
 
 def test_a_diverging_run_stops_cleanly_and_keeps_its_data(tmp_path):
-    case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=4e-4), run=dict(beats=1.0, output_every=1))
+    case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=1e-3), run=dict(beats=2.0, output_every=1))
     with pytest.raises(RunStopped, match="left the region|NaN|contact|not positive definite"):
         run_case(case, tmp_path, progress=False)
     ds = xr.open_dataset(tmp_path / "results.nc")

@@ -11,7 +11,7 @@ out of range are refused before any work starts, with the key and the allowed ra
 [fluid]      viscosity = 1e-3, pressure_gradient = 0.0
 [field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
 [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
-             magnetics = "integral", contact_gap = 0.2e-6, min_separation = 0.5e-6
+             magnetics = "integral", contact_gap = 1e-6, min_separation = 0.5e-6
 [run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = []
 ```
 """
@@ -76,7 +76,8 @@ class Numerics(_Section):
     gamma: float = Field(1.0, ge=0.5, le=2.0)
     beta: float = Field(0.5, gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = "integral"
-    contact_gap: float = Field(0.2e-6, gt=0, description="lowest height of a beam node above the wall [m]")
+    contact_gap: float = Field(1e-6, gt=0, description="lowest height of the beam axis above the wall [m] "
+                               "(default h0/2: the axis of a cilium lying on the wall)")
     min_separation: float = Field(0.5e-6, gt=0, description="closest allowed approach of two cilia [m]")
     mesh_x_width: float | None = Field(None, gt=0, description="half-width of the refined zone around each base, "
                                        "in units of L (default 1.2: the sweep with a margin)")
@@ -95,7 +96,8 @@ class Run(_Section):
     beats: float = Field(3.0, gt=0, le=1000, description="beat cycles to run (t_beat = t_ref / 2)")
     output_every: int = Field(100, ge=1, description="steps between recorded shapes")
     checkpoint_every: int = Field(2000, ge=1, description="steps between checkpoints")
-    snapshots: tuple[float, ...] = Field((), description="times [s] of field snapshots (VTU)")
+    snapshots: tuple[float, ...] = Field((), description="times [s] of field snapshots (VTU, for ParaView)")
+    figures: bool = Field(True, description="write flux.png, tips.png, shapes.png at the end")
 
 
 class Case(_Section):
@@ -121,8 +123,8 @@ class Case(_Section):
                 f"geometry.spacing = {g.spacing} must exceed 1.02 * length = {1.02 * g.length}: cilia lying "
                 "along the wall would overlap at rest"
             )
-        if nm.contact_gap >= 0.5 * g.h0:
-            raise ValueError(f"numerics.contact_gap must be < h0 / 2 = {0.5 * g.h0}, got {nm.contact_gap}")
+        if nm.contact_gap > g.h0:
+            raise ValueError(f"numerics.contact_gap must be <= h0 = {g.h0}, got {nm.contact_gap}")
         widest = self.widest_fluid_element_in_reach()
         spacing = g.length / nm.beam_elements
         if widest > 4.0 * spacing:

@@ -130,6 +130,24 @@ class CoupledModel:
         check_separation(new.q[..., :2], self.cell.width, self.case.numerics.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
 
+    def write_snapshot(self, directory, t: float, state: BeamState, output: StepOutput) -> None:
+        """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for ParaView."""
+        import meshio
+        from pathlib import Path
+
+        from ._atomic import atomic_path
+
+        directory = Path(directory)
+        stamp = f"{t * 1e3:09.4f}ms"
+        drive = self.case.fluid.pressure_gradient
+        self.channel.solve_point_forces(output.points, output.forces, drive=drive).write(directory / f"field_{stamp}.vtu")
+        nodes = state.q[..., :2].reshape(-1, 2)
+        nn = self.beams.n_nodes
+        lines = np.array([[c * nn + i, c * nn + i + 1] for c in range(self.beams.n_cilia) for i in range(nn - 1)])
+        mesh = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
+        with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
+            meshio.write(tmp, mesh, file_format="vtu")
+
     def flux_checks(self, output: StepOutput) -> tuple[float, float]:
         """The step's flux recomputed two other ways: from the reconstructed velocity field
         (one sparse solve) and from the exact identity ``sum lam_x y (H - y) / (2 mu W)``

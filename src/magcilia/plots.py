@@ -40,3 +40,68 @@ def plot_static_shape(shape, field_strength: float, field_angle: float, length: 
         fig.savefig(tmp, dpi=150, bbox_inches="tight", format=target.suffix.lstrip(".") or "png")
     plt.close(fig)
     return target
+
+
+def _save(fig, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=150, bbox_inches="tight", format=path.suffix.lstrip("."))
+    return path
+
+
+def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
+    """Figures of one run read from its ``results.nc``: flux and accumulated flow versus
+    ``t / t_beat``, tip trajectories, cilium shapes over the last recorded beat."""
+    import json
+
+    import xarray as xr
+
+    plt = _pyplot()
+    results = Path(results)
+    out = results.parent if out is None else Path(out)
+    with xr.open_dataset(results) as ds:
+        case = json.loads(ds.attrs["config_json"])
+        L = case["geometry"]["length"]
+        t_beat = 0.5 * case["field"]["period"]
+        t = ds.time.values / t_beat
+        flux = ds.flux.values
+        acc = ds.accumulated_flow.values
+        nodes = ds.nodes.values
+        shape_t = ds.shape_time.values / t_beat
+    scale_q = L**2 / t_beat  # velocities by L / t_beat, times L
+    paths = []
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    a1.plot(t, flux / scale_q)
+    a1.set_ylabel(r"$q\, t_{beat} / L^2$")
+    a1.axhline(0, color="k", lw=0.6)
+    a2.plot(t, acc / (np.pi * L**2 / 2))
+    a2.set_ylabel(r"$Q / (\pi L^2 / 2)$")
+    a2.set_xlabel(r"$t / t_{beat}$")
+    fig.suptitle("flux (+x convention; the effective stroke is towards -x)")
+    paths.append(_save(fig, out / "flux.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for c in range(nodes.shape[1]):
+        ax.plot(nodes[:, c, -1, 0] / L, nodes[:, c, -1, 1] / L, lw=1, label=f"cilium {c}")
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    ax.set_aspect("equal")
+    ax.set_title("tip trajectories")
+    if nodes.shape[1] <= 8:
+        ax.legend(fontsize=7)
+    paths.append(_save(fig, out / "tips.png"))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    last = shape_t >= max(shape_t[-1] - 1.0, 0.0)
+    idx = np.flatnonzero(last)[:: max(1, np.count_nonzero(last) // 12)]
+    colors = plt.cm.viridis(np.linspace(0, 1, idx.size))
+    for color, k in zip(colors, idx):
+        ax.plot(nodes[k, 0, :, 0] / L, nodes[k, 0, :, 1] / L, color=color, lw=1)
+    ax.set_xlabel("x / L")
+    ax.set_ylabel("y / L")
+    ax.set_aspect("equal")
+    ax.set_title("cilium 0 over the last beat (dark: early)")
+    paths.append(_save(fig, out / "shapes.png"))
+    plt.close(fig)
+    return paths

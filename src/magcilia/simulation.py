@@ -45,12 +45,15 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     n_steps = case.n_steps
     last = n_steps if max_steps is None else min(n_steps, step + max_steps)
     error = None
+    snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
     with _progress(progress, n_steps, step) as advance:
         try:
             while step < last:
                 state, output = model.step(state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
+                if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
+                    model.write_snapshot(out / "fields", snapshots.pop(0), state, output)
                 if step % case.run.checkpoint_every == 0:
                     save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
                 advance(step, state.t)
@@ -61,6 +64,10 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
             raise
     save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
     summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
+    if case.run.figures:
+        from .plots import plot_run
+
+        plot_run(out / "results.nc")
     if error is not None:
         raise RunStopped(f"run stopped: {error}; results up to t = {state.t:.6e} s are in {out}")
     return summary
