@@ -123,3 +123,21 @@ def test_full_beat_end_to_end(tmp_path):
 def test_example_case_files_are_valid():
     for path in (ROOT / "examples" / "cases").glob("*.toml"):
         assert load_case(path).name
+
+
+def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
+    """Measured here: tolerance 1e-6 takes 832 steps against 3000 at dt = 1 us, with the
+    flux curve within 2.3 % of its maximum (a fixed 4 us step: 750 steps, 2.1 %)."""
+    def run(name, **nm):
+        case = Case(name=name, numerics=dict(COARSE["numerics"], **nm),
+                    run=dict(beats=0.3, output_every=10**6, checkpoint_every=10**6, figures=False))
+        summary = run_case(case, tmp_path / name, progress=False)
+        return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
+
+    n_fixed, fixed = run("fixed", dt=1e-6)
+    n_adapt, adapt = run("adaptive", dt=1e-6, adaptive=True, tolerance=1e-6)
+    assert n_adapt < n_fixed / 2
+    assert fixed.shape_time.values[-1] == pytest.approx(adapt.shape_time.values[-1])  # both end at 0.3 beats
+    assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.01 * 100e-6
+    q_on_fixed_times = np.interp(fixed.time.values, adapt.time.values, adapt.flux.values)
+    assert np.max(np.abs(q_on_fixed_times - fixed.flux.values)) < 0.03 * np.max(np.abs(fixed.flux.values))

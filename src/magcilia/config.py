@@ -76,6 +76,10 @@ class Numerics(_Section):
     gamma: float = Field(1.0, ge=0.5, le=2.0)
     beta: float = Field(0.5, gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = "integral"
+    adaptive: bool = Field(False, description="adapt dt to the local error estimate (dt is the first step)")
+    tolerance: float = Field(1e-5, gt=0, lt=1e-1, description="adaptive: local position error per step, in units of L")
+    dt_min: float = Field(1e-8, gt=0, description="adaptive: smallest step [s]")
+    dt_max: float = Field(5e-5, gt=0, description="adaptive: largest step [s]")
     contact_gap: float = Field(1e-6, gt=0, description="lowest height of the beam axis above the wall [m] "
                                "(default h0/2: the axis of a cilium lying on the wall)")
     min_separation: float = Field(0.5e-6, gt=0, description="closest allowed approach of two cilia [m]")

@@ -104,9 +104,10 @@ class CoupledModel:
         couple = magnetic_couple(self.magnetics.magnetization(strips, B), B, strips)
         return self.beams.free(self.beams.couple_load(couple)), couple
 
-    def step(self, state: BeamState) -> tuple[BeamState, StepOutput]:
-        """One coupled step (module docstring)."""
-        b, sc = self.beams, self.scheme
+    def step(self, state: BeamState, dt: float | None = None) -> tuple[BeamState, StepOutput]:
+        """One coupled step (module docstring) of ``dt`` [s] (default: the case's)."""
+        b = self.beams
+        sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
         t_new = state.t + sc.dt
         external, couple = self.magnetic_load(state.q, t_new)
         rel = step_relation(b, sc, state, external)
@@ -115,7 +116,7 @@ class CoupledModel:
         M, w = self.mobility.matrix_and_flux_weights(points)
         u_d = np.zeros(points.size) if self.background is None else self.background.velocity(points).ravel()
         try:
-            v, lam = self._coupled_solve(rel, state, M, u_d)
+            v, lam = self._coupled_solve(rel, state, M, u_d, sc)
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
@@ -161,7 +162,7 @@ class CoupledModel:
             identity += self.background.flux()
         return field, identity
 
-    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray) -> tuple[NDArray, NDArray]:
+    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
 
         The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
@@ -171,7 +172,7 @@ class CoupledModel:
         multipliers ``mu`` on the node y-velocities, found by the active set on
         ``z(mu) = z0 + W mu`` with ``W = E T (M + T)^-1 M E^T``; ``lam = lam~ + E^T mu``.
         """
-        b, sc = self.beams, self.scheme
+        b = self.beams
         nc = b.n_cilia
         per = self._per
         rhs = np.zeros((nc, b.n_free, per.size + 1))
@@ -201,6 +202,13 @@ class CoupledModel:
         lam = lam_net.copy()
         lam[ydofs] += mu
         return v, lam
+
+    def local_error(self, old: BeamState, new: BeamState, dt: float) -> float:
+        """Newmark local truncation error of the node positions, relative to L:
+        ``max |(beta - 1/6) dt^2 (a_{n+1} - a_n)| / L`` over the translational DOFs
+        (Zienkiewicz & Xie, 1991)."""
+        da = (new.a - old.a).reshape(old.a.shape[0], -1, 3)[..., :2]
+        return float(abs(self.scheme.beta - 1.0 / 6.0) * dt**2 * np.max(np.abs(da)) / self.geometry.length)
 
     def _element_spin(self, v: NDArray) -> NDArray:
         """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""

@@ -42,14 +42,19 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     wall0 = time.perf_counter()
     model = CoupledModel(case)
     state, step, recorder = _start(case, model, out, resume)
-    n_steps = case.n_steps
-    last = n_steps if max_steps is None else min(n_steps, step + max_steps)
+    t_end = case.run.beats * case.beat_period
+    fixed_steps = case.n_steps
+    limit = None if max_steps is None else step + max_steps
+    controller = StepController(case) if case.numerics.adaptive else None
     error = None
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
-    with _progress(progress, n_steps, step) as advance:
+    with _progress(progress, fixed_steps if controller is None else None, t_end, step, state.t) as advance:
         try:
-            while step < last:
-                state, output = model.step(state)
+            while _more(controller, step, fixed_steps, state.t, t_end) and (limit is None or step < limit):
+                if controller is None:
+                    state, output = model.step(state)
+                else:
+                    state, output = controller.step(model, state, t_end)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
                 if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
@@ -62,6 +67,9 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
         except KeyboardInterrupt:
             save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
             raise
+    finished = error is None and not _more(controller, step, fixed_steps, state.t, t_end)
+    if finished and (not recorder.shape_t or recorder.shape_t[-1] < state.t):
+        recorder.record_shape(state.t, state.q)  # the final shape is always in the results
     save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
     summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
     if case.run.figures:
@@ -71,6 +79,40 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     if error is not None:
         raise RunStopped(f"run stopped: {error}; results up to t = {state.t:.6e} s are in {out}")
     return summary
+
+
+def _more(controller, step: int, fixed_steps: int, t: float, t_end: float) -> bool:
+    if controller is None:
+        return step < fixed_steps
+    return t < t_end * (1.0 - 1e-12)
+
+
+class StepController:
+    """Adaptive step size from the Newmark local error estimate.
+
+    A step whose error exceeds ``numerics.tolerance`` is redone with a smaller step;
+    after an accepted step ``dt <- dt min(2, max(0.5, 0.9 (tol / err)^(1/3)))`` (the
+    estimate is third order in dt), within ``[dt_min, dt_max]``. The last step lands on
+    the end time.
+    """
+
+    def __init__(self, case: Case):
+        nm = case.numerics
+        self.tol, self.dt_min, self.dt_max = nm.tolerance, nm.dt_min, nm.dt_max
+        self.dt = min(nm.dt, nm.dt_max)
+        self.rejected = 0
+
+    def step(self, model: CoupledModel, state, t_end: float):
+        while True:
+            dt = min(self.dt, t_end - state.t)
+            new, output = model.step(state, dt)
+            err = model.local_error(state, new, dt)
+            factor = 0.9 * (self.tol / max(err, 1e-300)) ** (1.0 / 3.0)
+            if err <= self.tol or dt <= self.dt_min:
+                self.dt = float(np.clip(dt * min(2.0, max(0.5, factor)), self.dt_min, self.dt_max))
+                return new, output
+            self.rejected += 1
+            self.dt = max(dt * max(0.2, factor), self.dt_min)
 
 
 def _start(case: Case, model: CoupledModel, out: Path, resume: bool):
@@ -114,26 +156,26 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
 
 
 class _progress:
-    """A rich progress bar over steps (simulated time, steps per second, time left)."""
+    """A rich progress bar over simulated time (simulated time, steps per second, time left)."""
 
-    def __init__(self, enabled: bool, total: int, done: int):
-        self.enabled, self.total, self.done = enabled, total, done
+    def __init__(self, enabled: bool, total_steps: int | None, t_end: float, done: int, t0: float):
+        self.enabled, self.t_end, self.done, self.t_start = enabled, t_end, done, t0
 
     def __enter__(self):
         if not self.enabled:
             return lambda step, t: None
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
                             TextColumn("{task.fields[rate]:.0f} steps/s"), TimeRemainingColumn())
         self.bar.__enter__()
-        self.task = self.bar.add_task("t = 0 s", total=self.total, completed=self.done, rate=0.0)
-        self.t0, self.s0 = time.perf_counter(), self.done
+        self.task = self.bar.add_task("t = 0 s", total=self.t_end, completed=self.t_start, rate=0.0)
+        self.clock, self.s0 = time.perf_counter(), self.done
 
         def advance(step, t):
-            if step % 50 == 0 or step == self.total:
-                rate = (step - self.s0) / max(time.perf_counter() - self.t0, 1e-9)
-                self.bar.update(self.task, completed=step, description=f"t = {t:.4e} s", rate=rate)
+            if step % 50 == 0:
+                rate = (step - self.s0) / max(time.perf_counter() - self.clock, 1e-9)
+                self.bar.update(self.task, completed=t, description=f"t = {t:.4e} s, step {step}", rate=rate)
 
         return advance
 
