@@ -76,6 +76,10 @@ def main(cells=6, steps=200, baseline_steps=3):
     for pts in shapes:
         f, q = fast_solve(mob, pts, v)
     t_fast = (time.perf_counter() - t0) / steps
+    t0 = time.perf_counter()
+    for pts in shapes:
+        mob.matrix_and_flux_weights(pts)
+    t_mobility = (time.perf_counter() - t0) / steps
     f_last_ref, q_last_ref = refactorised_solve(ch, shapes[-1], v)
 
     print(f"cells {cells}, points {pts0.shape[0]}, unknowns {ch.n_unknowns}")
@@ -85,6 +89,7 @@ def main(cells=6, steps=200, baseline_steps=3):
         est = PointMobility.estimate_nbytes(PeriodicChannel(n * 1.67 * L, 2 * L, n, 1e-3, (28, 30)), 1.1 * L)
         print(f"  Green's function memory, {n:2d} cells : {est / 2**30:8.2f} GiB")
     print(f"re-factorised augmented solve      : {t_base * 1e3:8.1f} ms per step")
+    print(f"mobility + flux weights            : {t_mobility * 1e3:8.2f} ms per step")
     print(f"mobility + flux + dense solve      : {t_fast * 1e3:8.2f} ms per step")
     print(f"speed-up                           : {t_base / t_fast:8.0f} x")
     print(f"forces relative difference         : {np.max(np.abs(f - f_last_ref)) / np.max(np.abs(f_last_ref)):.1e}")

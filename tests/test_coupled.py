@@ -141,3 +141,17 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
     assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.01 * 100e-6
     q_on_fixed_times = np.interp(fixed.time.values, adapt.time.values, adapt.flux.values)
     assert np.max(np.abs(q_on_fixed_times - fixed.flux.values)) < 0.03 * np.max(np.abs(fixed.flux.values))
+
+
+def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_gap():
+    """n = 12: six cilia with phases 30 degrees apart; those whose field points into the
+    wall are pressed onto it at once (this made the plain active set cycle)."""
+    case = Case(name="six", field=dict(phase="12/1"), **COARSE, run=dict(beats=0.02))
+    model = CoupledModel(case)
+    assert model.cell.n_cilia == 6
+    state = model.initial_state()
+    for _ in range(60):
+        state, out = model.step(state)
+    assert np.min(state.q[:, :, 1]) >= model.gap - 1e-15
+    field, identity = model.flux_checks(out)
+    assert out.flux == pytest.approx(identity, rel=1e-9)

@@ -192,7 +192,8 @@ class CoupledModel:
             return v, lam_net
         ydofs = self._y_in_lambda
         Y = sla.cho_solve(A, M[:, ydofs])  # (M + T)^-1 M E^T
-        W = (T @ Y)[ydofs]
+        W = (T @ Y)[ydofs]  # = E (T^-1 + M^-1)^-1 E^T: symmetric positive definite
+        W = 0.5 * (W + W.T)
         try:
             mu = active_set_multipliers(z0, W, bounds)
         except ContactError as err:

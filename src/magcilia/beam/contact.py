@@ -13,7 +13,9 @@ routine serves the coupled solve, with the coupled system's matrix.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
+from scipy.optimize import nnls
 
 
 class ContactError(RuntimeError):
@@ -25,7 +27,8 @@ def active_set_multipliers(z0: NDArray, W: NDArray, bounds: NDArray, max_iterati
 
     Primal-dual active set for the linear complementarity problem of unilateral
     constraints whose constrained quantities depend affinely on the multipliers
-    (``W`` the m x m response matrix, positive definite in the uses here).
+    (``W`` the m x m response matrix, symmetric positive definite in the uses here);
+    if it cycles, a non-negative least-squares solve settles it.
     """
     m = z0.size
     mu = np.zeros(m)
@@ -41,7 +44,26 @@ def active_set_multipliers(z0: NDArray, W: NDArray, bounds: NDArray, max_iterati
         if np.array_equal(new_active, active):
             return mu
         active = new_active
-    raise ContactError("the wall-contact active set did not settle")
+    return _nonnegative_least_squares(z0, W, bounds)
+
+
+def _nonnegative_least_squares(z0: NDArray, W: NDArray, bounds: NDArray) -> NDArray:
+    """Fallback when the active set cycles: for symmetric positive (semi-)definite ``W`` the
+    complementarity problem is the optimality condition of ``min_{mu >= 0} 1/2 mu^T W mu -
+    (bounds - z0)^T mu``, i.e. a non-negative least-squares problem in the Cholesky factor
+    of ``W`` (Lawson-Hanson, finite)."""
+    Ws = 0.5 * (W + W.T)
+    shift = 1e-13 * max(float(np.max(np.abs(np.diag(Ws)))), 1e-300)
+    try:
+        R = sla.cholesky(Ws + shift * np.eye(Ws.shape[0]))
+    except np.linalg.LinAlgError as err:
+        raise ContactError("the wall-contact problem is not positive definite") from err
+    d = sla.solve_triangular(R, bounds - z0, trans="T")
+    mu, _ = nnls(R, d, maxiter=50 * W.shape[0])
+    z = z0 + W @ mu
+    if np.any(z < bounds - 1e-6 * max(np.max(np.abs(bounds)), 1e-300)):
+        raise ContactError("the wall-contact active set did not settle")
+    return mu
 
 
 def solve_with_lower_bounds(

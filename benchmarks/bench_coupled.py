@@ -1,0 +1,82 @@
+"""Benchmark: wall time per coupled step at the reference resolution, against a
+straightforward monolithic solve that re-factorises the augmented sparse system every step.
+
+Reference resolution: dt = 1 us, 40 beam elements, 28 x 30 fluid elements per cell,
+integral-equation magnetics. Cases: in phase (1 cilium) and n = 12 (6 cilia).
+The baseline assembles [[A, -C^T, 0], [-C, 0, P], [0, P^T, S]] (fluid, multipliers,
+beam velocities) and factorises it with SuperLU every step; it must give the same
+beam velocities as the fast step with the wall contact switched off for that comparison.
+
+Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300]
+"""
+
+import argparse
+import time
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from magcilia.beam import step_relation
+from magcilia.config import Case
+from magcilia.coupling import CoupledModel
+
+
+def monolithic_step(model, state):
+    """The naive route: one sparse LU of the whole coupled system per step."""
+    b, sc = model.beams, model.scheme
+    external, _ = model.magnetic_load(state.q, state.t + sc.dt)
+    rel = step_relation(b, sc, state, external)
+    points = model.constrained_points(state.q)
+    ch = model.channel
+    C = ch.interpolation_matrix(points)
+    C = sp.hstack([C, sp.csr_matrix((C.shape[0], ch.n_unknowns - C.shape[1]))])
+    nv = b.n_cilia * b.n_free
+    P = sp.csr_matrix((np.ones(model._per.size * b.n_cilia),
+                       (np.arange(model._per.size * b.n_cilia),
+                        (np.arange(b.n_cilia)[:, None] * b.n_free + model._per[None, :]).ravel())),
+                      shape=(C.shape[0], nv))
+    S = sp.csr_matrix(sla.block_diag(*rel.S))
+    K = sp.bmat([[ch.matrix, -C.T, None], [-C, None, P], [None, P.T, S]], format="csc")
+    rhs = np.concatenate([np.zeros(ch.n_unknowns), np.zeros(C.shape[0]),
+                          (np.einsum("cij,cj->ci", rel.S, rel.v_star) + rel.r).ravel()])
+    lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    return lu.solve(rhs)[-nv:].reshape(b.n_cilia, b.n_free)
+
+
+def main(cilia=(1, 6), steps=300, baseline_steps=3):
+    for n in cilia:
+        phase = "in-phase" if n == 1 else f"{2 * n}/1"
+        case = Case(field=dict(phase=phase))
+        t0 = time.perf_counter()
+        model = CoupledModel(case)
+        t_build = time.perf_counter() - t0
+        state = model.initial_state()
+        for _ in range(50):  # leave the rest state
+            state, _ = model.step(state)
+        t0 = time.perf_counter()
+        s = state
+        for _ in range(steps):
+            s, _ = model.step(s)
+        t_fast = (time.perf_counter() - t0) / steps
+        t0 = time.perf_counter()
+        for _ in range(baseline_steps):
+            v_ref = monolithic_step(model, state)
+        t_base = (time.perf_counter() - t0) / baseline_steps
+        gap, model.gap = model.gap, -np.inf  # the baseline has no wall contact: compare without it
+        fast_next, _ = model.step(state)
+        model.gap = gap
+        diff = np.max(np.abs(fast_next.v - v_ref)) / np.max(np.abs(v_ref))
+        per_beat = t_fast * case.beat_period / case.numerics.dt
+        print(f"{n} cilia ({phase}): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
+              f"({per_beat:6.1f} s per beat); monolithic re-factorised {t_base * 1e3:8.1f} ms; "
+              f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
+    ap.add_argument("--steps", type=int, default=300)
+    a = ap.parse_args()
+    main(tuple(a.cilia), a.steps)
