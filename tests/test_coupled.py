@@ -145,7 +145,7 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 
 def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_gap():
     """n = 12: six cilia with phases 30 degrees apart; those whose field points into the
-    wall are pressed onto it at once (this made the plain active set cycle)."""
+    wall are pressed onto it at once (at the reference resolution this made the plain active set cycle)."""
     case = Case(name="six", field=dict(phase="12/1"), **COARSE, run=dict(beats=0.02))
     model = CoupledModel(case)
     assert model.cell.n_cilia == 6
