@@ -18,7 +18,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from magcilia.fluid import PeriodicChannel, PointMobility
+from magcilia.fluid import MeshGrading, PeriodicChannel, PointMobility
 
 L = 100e-6
 
@@ -56,21 +56,24 @@ def fast_solve(mobility, pts, v):
 
 def main(cells=6, steps=200, baseline_steps=3):
     t0 = time.perf_counter()
-    ch = PeriodicChannel(cells * 1.67 * L, 2 * L, cells, 1e-3, (28, 30))
+    ch = PeriodicChannel(cells * 1.67 * L, 2 * L, cells, 1e-3, (28, 30), grading=MeshGrading.uniform())
     t_factor = time.perf_counter() - t0
     t0 = time.perf_counter()
     mob = ch.mobility(reach_height=1.1 * L)
     t_pre = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     pts0 = cilia_points(ch, 0.0)
-    v = rng.normal(size=pts0.size) * 1e-3
+    # consistent point velocities (those of a real flow): 40 nodes of 2.5 um in 6 um
+    # elements make arbitrary prescribed velocities an ill-posed problem for both routes
+    v = mob.direct_matrix_and_flux_weights(pts0)[0] @ (rng.normal(size=pts0.size) * 1e-7)
 
     t0 = time.perf_counter()
     for k in range(baseline_steps):
         f_ref, q_ref = refactorised_solve(ch, cilia_points(ch, k * 1e-6), v)
     t_base = (time.perf_counter() - t0) / baseline_steps
 
-    fast_solve(mob, pts0, v)  # first call fills the gather cache
+    f0, q0 = fast_solve(mob, pts0, v)  # first call fills the gather cache
+    f0_ref, q0_ref = refactorised_solve(ch, pts0, v)
     shapes = [cilia_points(ch, k * 1e-6) for k in range(steps)]
     t0 = time.perf_counter()
     for pts in shapes:
@@ -80,20 +83,22 @@ def main(cells=6, steps=200, baseline_steps=3):
     for pts in shapes:
         mob.matrix_and_flux_weights(pts)
     t_mobility = (time.perf_counter() - t0) / steps
-    f_last_ref, q_last_ref = refactorised_solve(ch, shapes[-1], v)
 
     print(f"cells {cells}, points {pts0.shape[0]}, unknowns {ch.n_unknowns}")
     print(f"assemble + factorise Stokes matrix : {t_factor:8.2f} s")
     print(f"mobility precompute                : {t_pre:8.2f} s, {mob.nbytes / 2**30:.2f} GiB")
     for n in (6, 12):
-        est = PointMobility.estimate_nbytes(PeriodicChannel(n * 1.67 * L, 2 * L, n, 1e-3, (28, 30)), 1.1 * L)
+        est = PointMobility.estimate_nbytes(
+            PeriodicChannel(n * 1.67 * L, 2 * L, n, 1e-3, (28, 30), grading=MeshGrading.uniform()), 1.1 * L
+        )
         print(f"  Green's function memory, {n:2d} cells : {est / 2**30:8.2f} GiB")
     print(f"re-factorised augmented solve      : {t_base * 1e3:8.1f} ms per step")
     print(f"mobility + flux weights            : {t_mobility * 1e3:8.2f} ms per step")
     print(f"mobility + flux + dense solve      : {t_fast * 1e3:8.2f} ms per step")
     print(f"speed-up                           : {t_base / t_fast:8.0f} x")
-    print(f"forces relative difference         : {np.max(np.abs(f - f_last_ref)) / np.max(np.abs(f_last_ref)):.1e}")
-    print(f"flux relative difference           : {abs(q - q_last_ref) / abs(q_last_ref):.1e}")
+    resid = np.max(np.abs(mob.direct_matrix_and_flux_weights(pts0)[0] @ f0 - v)) / np.max(np.abs(v))
+    print(f"flux relative difference (routes)  : {abs(q0 - q0_ref) / abs(q0_ref):.1e}")
+    print(f"point-velocity residual, fast route: {resid:.1e}")
     print(f"peak resident memory               : {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB")
 
 

@@ -75,7 +75,7 @@ class CoupledModel:
         self.scheme = Newmark(nm.dt, nm.gamma, nm.beta)
         self.field = RotatingField(case.field.amplitude, case.field.period, cell.phases)
         material = MagneticMaterial(m.chi_parallel, m.chi_perpendicular, m.chi_reading)
-        self.magnetics = magnetization_model(material, nm.magnetics, self.geometry, period=cell.width)
+        self.magnetics = magnetization_model(material, nm.magnetics, period=cell.width)
         driving = "pressure_gradient" if case.fluid.pressure_gradient != 0.0 else "none"
         self.channel = PeriodicChannel(cell.width, g.height, cell.n_cilia, case.fluid.viscosity,
                                        nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
@@ -144,7 +144,8 @@ class CoupledModel:
         self.channel.solve_point_forces(output.points, output.forces, drive=drive).write(directory / f"field_{stamp}.vtu")
         nodes = state.q[..., :2].reshape(-1, 2)
         nn = self.beams.n_nodes
-        lines = np.array([[c * nn + i, c * nn + i + 1] for c in range(self.beams.n_cilia) for i in range(nn - 1)])
+        first = (np.arange(self.beams.n_cilia)[:, None] * nn + np.arange(nn - 1)[None, :]).ravel()
+        lines = np.column_stack([first, first + 1])
         mesh = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
         with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
             meshio.write(tmp, mesh, file_format="vtu")
@@ -192,8 +193,7 @@ class CoupledModel:
             return v, lam_net
         ydofs = self._y_in_lambda
         Y = sla.cho_solve(A, M[:, ydofs])  # (M + T)^-1 M E^T
-        W = (T @ Y)[ydofs]  # = E (T^-1 + M^-1)^-1 E^T: symmetric positive definite
-        W = 0.5 * (W + W.T)
+        W = (T @ Y)[ydofs]  # = E (T^-1 + M^-1)^-1 E^T: symmetric positive definite in exact arithmetic
         try:
             mu = active_set_multipliers(z0, W, bounds)
         except ContactError as err:

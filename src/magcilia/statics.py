@@ -26,9 +26,7 @@ from .magnetics import (
 MAGNETIC_MODELS = ("local", "integral")
 
 
-def magnetization_model(
-    material: MagneticMaterial, model: str, geometry: CiliumGeometry, period: float | None = None
-):
+def magnetization_model(material: MagneticMaterial, model: str, period: float | None = None):
     """The magnetization model named ``model`` ("local" thin strip or "integral" equation)."""
     if model == "local":
         return LocalMagnetization(material)
@@ -77,6 +75,6 @@ def static_shape(
     base = [[0.0, 0.0 if gap is None else gap]]
     beams = CiliaBeams(geometry, n_elements, base, clamp_angle)
     field = UniformField(field_strength, field_angle)(0.0)
-    magnetics = magnetization_model(material, model, geometry)
+    magnetics = magnetization_model(material, model)
     q, mu = static_equilibrium(beams, couple_load(beams, magnetics, field), load_steps=load_steps, gap=gap)
     return StaticShape(q[0, :, :2].copy(), q[0, -1, :2].copy(), float(beams.tangent_angles(q)[0, -1]), mu[0])

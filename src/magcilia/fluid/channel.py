@@ -138,6 +138,7 @@ class PeriodicChannel:
         Kf = K[self.free_velocity][:, self.free_velocity]
         Bf = B[self.free_pressure][:, self.free_velocity]
         blocks = [[Kf, -Bf.T], [-Bf, None]]
+        self.pressure_weights = np.asarray(self.Pp.T @ asm(LinearForm(lambda q, w: q), self.pressure_basis))
         self.x_moment = np.asarray(ex)[self.free_velocity]  # int v_x dA on free DOFs [m^2]
         self.flux_functional = self.x_moment / m.width  # q = l . u  [1/m]
         if self.driving == "flux":
@@ -260,8 +261,7 @@ class PeriodicChannel:
         u[self.free_velocity] = z[: self.n_free_velocity]
         p = np.zeros(m.n_pressure)
         p[self.free_pressure] = z[self.n_free_velocity : self.n_free_velocity + self.n_free_pressure]
-        area = np.asarray(self.Pp.T @ asm(LinearForm(lambda q, w: q), self.pressure_basis))
-        p -= (area @ p) / (m.width * m.height)
+        p -= (self.pressure_weights @ p) / (m.width * m.height)
         return ChannelSolution(self, u, p)
 
     def mobility(self, reach_height: float) -> "PointMobility":
