@@ -155,3 +155,17 @@ def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_
     assert np.min(state.q[:, :, 1]) >= model.gap - 1e-15
     field, identity = model.flux_checks(out)
     assert out.flux == pytest.approx(identity, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_six_cilia_at_forty_elements_settle_their_wall_contact():
+    """40 elements per cilium on a 28-wide mesh: many nodes of several cilia on the wall in
+    one step (an ill-conditioned contact response matrix once made this fail at t = 1 us)."""
+    case = Case(name="six40", field=dict(phase="12/1"),
+                numerics=dict(beam_elements=40, fluid_elements=(28, 15), magnetics="local"), run=dict(beats=0.01))
+    model = CoupledModel(case)
+    state = model.initial_state()
+    for _ in range(20):
+        state, out = model.step(state)
+    assert np.min(state.q[:, :, 1]) >= model.gap - 1e-15
+    assert out.flux == pytest.approx(model.flux_checks(out)[1], rel=1e-9)

@@ -171,7 +171,7 @@ class CoupledModel:
         system ``(M + T) lam~ = P v' - u_d`` (well posed even where the fluid mobility
         alone is nearly singular, e.g. several nodes in one element). Wall contact adds
         multipliers ``mu`` on the node y-velocities, found by the active set on
-        ``z(mu) = z0 + W mu`` with ``W = E T (M + T)^-1 M E^T``; ``lam = lam~ + E^T mu``.
+        ``z(mu) = z0 + W mu`` with ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
         """
         b = self.beams
         nc = b.n_cilia
@@ -192,8 +192,14 @@ class CoupledModel:
         if np.all(z0 >= bounds):
             return v, lam_net
         ydofs = self._y_in_lambda
-        Y = sla.cho_solve(A, M[:, ydofs])  # (M + T)^-1 M E^T
-        W = (T @ Y)[ydofs]  # = E (T^-1 + M^-1)^-1 E^T: symmetric positive definite in exact arithmetic
+        # (M + T)^-1 M E^T = E^T - Z with Z = (M + T)^-1 T E^T: formed from the well-scaled T
+        # (not the near-singular M), so that W = E (T - T (M + T)^-1 T) E^T
+        # = E (T^-1 + M^-1)^-1 E^T comes out symmetric positive definite to round-off.
+        Z = sla.cho_solve(A, T[:, ydofs])
+        Y = -Z
+        Y[ydofs, np.arange(ydofs.size)] += 1.0
+        W = T[np.ix_(ydofs, ydofs)] - T[ydofs] @ Z
+        W = 0.5 * (W + W.T)
         try:
             mu = active_set_multipliers(z0, W, bounds)
         except ContactError as err:
