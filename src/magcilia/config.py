@@ -19,7 +19,6 @@ out of range are refused before any work starts, with the key and the allowed ra
 from __future__ import annotations
 
 import tomllib
-from fractions import Fraction
 from pathlib import Path
 from typing import Literal
 
@@ -27,8 +26,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
+from .magnetics.fields import MU0
 
-MU0 = 4e-7 * np.pi
 
 
 class _Section(BaseModel):
@@ -212,10 +211,3 @@ def describe_validation_error(err: ValidationError) -> str:
         loc = ".".join(str(x) for x in e["loc"]) or "case"
         lines.append(f"{loc}: {e['msg']}")
     return "\n".join(lines)
-
-
-def phase_ratio_text(case: Case) -> str:
-    phase = case.field.phase
-    if isinstance(phase, str):
-        return phase
-    return str(Fraction(2 * np.pi / phase).limit_denominator(64)) if phase > 0 else "in-phase"

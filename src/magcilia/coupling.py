@@ -9,12 +9,13 @@ Per step (constraint geometry and magnetization taken at the start of the step):
    pressure gradient;
 4. fictitious-domain coupling: node velocities equal the fluid velocity there,
    ``P v = M lam + u_d``, with ``lam`` the point forces of the beams on the fluid (the
-   fluid pushes the beams with ``-lam``). Eliminating ``lam = M^-1 (P v - u_d)``:
+   fluid pushes the beams with ``-lam``). Eliminating the beams through their step
+   relation (``T = P S^-1 P^T``, ``v' = v* + S^-1 r``):
 
-       (S + P^T M^-1 P) v = S v* + r + P^T M^-1 u_d  (+ contact multipliers)
+       (M + T) lam = P v' - u_d      (+ contact multipliers)
 
-   one small dense solve, with the wall contact (``y >= gap``) as lower bounds on the
-   node velocities (:func:`magcilia.beam.solve_with_lower_bounds`);
+   one small dense SPD solve; the wall contact (``y >= gap``) adds lower bounds on the
+   node y-velocities, solved by an active set (:func:`magcilia.beam.active_set_multipliers`);
 5. Newmark update; flux ``q = w . lam + q_d``; power into the fluid ``lam . P v``.
 """
 
@@ -32,11 +33,12 @@ from .beam import (
     CiliumGeometry,
     ContactError,
     Newmark,
+    active_set_multipliers,
     advance,
     check_separation,
-    active_set_multipliers,
     step_relation,
 )
+from .analytical import point_force_flux
 from .config import Case
 from .fluid import PeriodicChannel
 from .magnetics import MagneticMaterial, RotatingField, Strips, magnetic_couple
@@ -156,9 +158,8 @@ class CoupledModel:
         (periodic channel between two no-slip walls, no imposed gradient)."""
         drive = self.case.fluid.pressure_gradient
         field = self.channel.solve_point_forces(output.points, output.forces, drive=drive).flux()
-        g = self.case.geometry
-        y = output.points[:, 1]
-        identity = float(np.sum(output.forces[:, 0] * y * (g.height - y)) / (2 * self.case.fluid.viscosity * self.cell.width))
+        identity = point_force_flux(output.points, output.forces, self.cell.width, self.case.geometry.height,
+                                    self.case.fluid.viscosity)
         if self.background is not None:
             identity += self.background.flux()
         return field, identity
@@ -223,8 +224,9 @@ class CoupledModel:
         return 0.5 * (omega[:, 1:] + omega[:, :-1])
 
     def _check_inside(self, points: NDArray, t: float) -> None:
-        if np.any(points[:, 1] > self.reach) or np.any(points[:, 1] < 0.0):
-            k = int(np.flatnonzero((points[:, 1] > self.reach) | (points[:, 1] < 0.0))[0])
+        outside = (points[:, 1] > self.reach) | (points[:, 1] < 0.0)
+        if np.any(outside):
+            k = int(np.flatnonzero(outside)[0])
             raise DivergenceError(
                 f"beam node {k} at y = {points[k, 1]:.3e} m left the region the mobility covers "
                 f"(0 <= y <= {self.reach:.3e} m) at t = {t:.6e} s"

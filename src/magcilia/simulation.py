@@ -48,7 +48,7 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     controller = StepController(case) if case.numerics.adaptive else None
     error = None
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
-    with _progress(progress, fixed_steps if controller is None else None, t_end, step, state.t) as advance:
+    with _progress(progress, t_end, step, state.t) as advance:
         try:
             while _more(controller, step, fixed_steps, state.t, t_end) and (limit is None or step < limit):
                 if controller is None:
@@ -158,7 +158,7 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
 class _progress:
     """A rich progress bar over simulated time (simulated time, steps per second, time left)."""
 
-    def __init__(self, enabled: bool, total_steps: int | None, t_end: float, done: int, t0: float):
+    def __init__(self, enabled: bool, t_end: float, done: int, t0: float):
         self.enabled, self.t_end, self.done, self.t_start = enabled, t_end, done, t0
 
     def __enter__(self):
