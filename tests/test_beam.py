@@ -3,7 +3,10 @@
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_bvp
+from scipy.optimize import nnls
 
 from magcilia.analytical import cantilever_frequencies, end_couple_arc
 from magcilia.beam import (
@@ -13,7 +16,10 @@ from magcilia.beam import (
     CiliumGeometry,
     ContactError,
     Newmark,
+    ResponseColumns,
+    active_set_multipliers,
     check_separation,
+    closest_approach,
     static_equilibrium,
 )
 
@@ -234,6 +240,39 @@ def test_crossed_cilia_are_reported_with_the_time():
     with pytest.raises(ContactError, match=r"cilia 0 and 1 .* at t = 1\.5"):
         check_separation(q[..., :2], 167e-6, 1e-6, 1.5e-3)
     check_separation(q[..., :2] * [1, 1] + [[[0, 0]], [[0, 5e-6]]], 1e-3, 1e-6, 0.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_active_set_solves_the_complementarity_problem_as_nnls_does(seed):
+    """For SPD ``W`` the LCP is ``min 1/2 mu W mu - (b - z0) mu, mu >= 0``: compare with
+    Lawson-Hanson NNLS on the Cholesky factor; the on-demand columns give the same answer."""
+    rng = np.random.default_rng(seed)
+    m = 30
+    X = rng.normal(size=(m, m))
+    W = X @ X.T + 0.5 * m * np.eye(m)
+    z0, bounds = rng.normal(size=m), rng.normal(size=m)
+    mu = active_set_multipliers(z0, W, bounds)
+    R = sla.cholesky(W)
+    mu_ref, _ = nnls(R, sla.solve_triangular(R, bounds - z0, trans="T"))
+    assert np.allclose(mu, mu_ref, atol=1e-10)
+    z = z0 + W @ mu
+    assert np.all(mu >= 0) and np.all(z >= bounds - 1e-12) and abs(mu @ (z - bounds)) < 1e-10
+    lazy = ResponseColumns(m, lambda idx: W[:, idx], symmetric=True)
+    assert np.allclose(active_set_multipliers(z0, lazy, bounds), mu, atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-3e-4, 3e-4), min_size=4, max_size=4), st.floats(1e-4, 1e-3))
+def test_bounding_box_distance_never_exceeds_the_closest_approach(offsets, width):
+    from magcilia.beam.contact import _box_distance_lower_bound
+
+    b = CiliaBeams(TAPERED, 8, [[0.0, 1e-6], [0.5 * width, 1e-6]])
+    q = b.q_rest[..., :2].copy()
+    q[0, :, 1] += np.linspace(0, offsets[0], b.n_nodes)
+    q[1, :, 0] += np.linspace(0, offsets[1], b.n_nodes)
+    q[1, :, 1] += np.linspace(0, offsets[2], b.n_nodes) + offsets[3]
+    d, _, _ = closest_approach(q, width)
+    assert np.min(_box_distance_lower_bound(q, width)) <= d + 1e-15
 
 
 @pytest.mark.parametrize(

@@ -33,6 +33,7 @@ from .beam import (
     CiliumGeometry,
     ContactError,
     Newmark,
+    ResponseColumns,
     active_set_multipliers,
     advance,
     check_separation,
@@ -43,6 +44,13 @@ from .config import Case
 from .fluid import PeriodicChannel
 from .magnetics import MagneticMaterial, RotatingField, Strips, magnetic_couple
 from .statics import magnetization_model
+
+
+def E_T(rows: NDArray, active: NDArray, size: int) -> NDArray:
+    """Columns ``active`` of the selection ``E^T`` (size x len(rows)): ``E^T[rows[j], j] = 1``."""
+    out = np.zeros((size, active.size))
+    out[rows[active], np.arange(active.size)] = 1.0
+    return out
 
 
 class DivergenceError(RuntimeError):
@@ -196,16 +204,19 @@ class CoupledModel:
         # (M + T)^-1 M E^T = E^T - Z with Z = (M + T)^-1 T E^T: formed from the well-scaled T
         # (not the near-singular M), so that W = E (T - T (M + T)^-1 T) E^T
         # = E (T^-1 + M^-1)^-1 E^T comes out symmetric positive definite to round-off.
-        Z = sla.cho_solve(A, T[:, ydofs])
-        Y = -Z
-        Y[ydofs, np.arange(ydofs.size)] += 1.0
-        W = T[np.ix_(ydofs, ydofs)] - T[ydofs] @ Z
-        W = 0.5 * (W + W.T)
+        # Only the columns of nodes the active set visits are formed.
+        Z = np.zeros((lam_net.size, ydofs.size))
+
+        def columns(idx):
+            Z[:, idx] = sla.cho_solve(A, T[:, ydofs[idx]])
+            return T[np.ix_(ydofs, ydofs[idx])] - T[ydofs] @ Z[:, idx]
+
         try:
-            mu = active_set_multipliers(z0, W, bounds)
+            mu = active_set_multipliers(z0, ResponseColumns(ydofs.size, columns, symmetric=True), bounds)
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {state.t + sc.dt:.6e} s") from err
-        lam_net = lam_net - Y @ mu
+        a = np.flatnonzero(mu > 0.0)
+        lam_net = lam_net - (E_T(ydofs, a, lam_net.size) - Z[:, a]) @ mu[a]
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         lam = lam_net.copy()
         lam[ydofs] += mu

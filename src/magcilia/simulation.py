@@ -37,7 +37,15 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     (for tests of interruption). A diverging run raises :class:`RunStopped` after writing
     everything up to the last good step.
     """
-    out = Path(out)
+    from threadpoolctl import threadpool_limits
+
+    # The dense matrices of one step are small (at most a few hundred rows): one BLAS
+    # thread is faster than two (docs/performance.md), and a sweep runs one case per core.
+    with threadpool_limits(limits=1):
+        return _run_case(case, Path(out), resume, progress, max_steps)
+
+
+def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: int | None):
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     model = CoupledModel(case)

@@ -8,7 +8,7 @@
 Uses numpy and scipy only; knows nothing of the fluid or the magnetics.
 """
 
-from .contact import ContactError, active_set_multipliers, check_separation, closest_approach, solve_with_lower_bounds
+from .contact import ContactError, ResponseColumns, active_set_multipliers, check_separation, closest_approach, solve_with_lower_bounds
 from .model import CiliaBeams, CiliumGeometry
 from .newmark import BeamState, Newmark, StepRelation, advance, nodal_drag_matrix, step_relation
 from .stepper import BeamStepper, static_equilibrium, wall_dofs
@@ -21,6 +21,7 @@ __all__ = [
     "ContactError",
     "Newmark",
     "StepRelation",
+    "ResponseColumns",
     "active_set_multipliers",
     "advance",
     "check_separation",

@@ -22,29 +22,74 @@ class ContactError(RuntimeError):
     """Raised when the contact active set does not settle, or cilia come too close."""
 
 
-def active_set_multipliers(z0: NDArray, W: NDArray, bounds: NDArray, max_iterations: int | None = None) -> NDArray:
+class ResponseColumns:
+    """Columns of a response matrix ``W``, computed on demand and kept.
+
+    ``columns(idx)`` returns ``W[:, idx]`` (m x len(idx)). The active set only ever needs
+    the columns of the nodes in contact, a handful of the m constrained nodes, so a
+    coupled step forms those columns alone (one small solve each), not the whole ``W``.
+    ``symmetric``: ``W`` is symmetric in exact arithmetic; its square blocks are
+    symmetrised before they are solved with.
+    """
+
+    def __init__(self, m: int, columns, symmetric: bool = False) -> None:
+        self.m, self._columns, self.symmetric = m, columns, symmetric
+        self._W = np.zeros((m, m))
+        self._have = np.zeros(m, dtype=bool)
+
+    @classmethod
+    def dense(cls, W: NDArray) -> "ResponseColumns":
+        return cls(W.shape[0], lambda idx: W[:, idx])
+
+    def __call__(self, idx: NDArray) -> NDArray:
+        missing = idx[~self._have[idx]]
+        if missing.size:
+            self._W[:, missing] = self._columns(missing)
+            self._have[missing] = True
+        return self._W[:, idx]
+
+    def full(self) -> NDArray:
+        return self(np.arange(self.m))
+
+
+def active_set_multipliers(z0: NDArray, W, bounds: NDArray, max_iterations: int | None = None) -> NDArray:
     """Multipliers ``mu >= 0`` with ``z = z0 + W mu >= bounds`` and ``mu (z - bounds) = 0``.
 
     Primal-dual active set for the linear complementarity problem of unilateral
     constraints whose constrained quantities depend affinely on the multipliers
-    (``W`` the m x m response matrix, symmetric positive definite in the uses here);
-    if it cycles, a non-negative least-squares solve settles it.
+    (``W`` the m x m response matrix, symmetric positive definite in the uses here, given
+    as an array or as :class:`ResponseColumns`); if it cycles, a non-negative
+    least-squares solve settles it. (A warm start from the previous step's active set was
+    tried and cycled: in the coupled step ``W`` is nearly singular where nodes in contact
+    share fluid elements; growing the set from the violated constraints settles in a few
+    iterations.)
     """
+    cols = W if isinstance(W, ResponseColumns) else ResponseColumns.dense(np.asarray(W))
     m = z0.size
     mu = np.zeros(m)
     active = z0 < bounds
     tol = 1e-12 * max(np.max(np.abs(bounds)), np.max(np.abs(z0)), 1e-300)
+    seen = set()
     for _ in range(max_iterations or 2 * m + 2):
+        key = np.packbits(active).tobytes()
+        if key in seen:  # the iteration cycles
+            break
+        seen.add(key)
         a = np.flatnonzero(active)
         mu = np.zeros(m)
+        z = z0
         if a.size:
-            mu[a] = np.linalg.solve(W[np.ix_(a, a)], bounds[a] - z0[a])
-        z = z0 + W @ mu
+            Wa = cols(a)
+            Waa = Wa[a]
+            if cols.symmetric:
+                Waa = 0.5 * (Waa + Waa.T)
+            mu[a] = np.linalg.solve(Waa, bounds[a] - z0[a])
+            z = z0 + Wa @ mu[a]
         new_active = (active & (mu > 0.0)) | (~active & (z < bounds - tol))
         if np.array_equal(new_active, active):
             return mu
         active = new_active
-    return _nonnegative_least_squares(z0, W, bounds)
+    return _nonnegative_least_squares(z0, cols.full(), bounds)
 
 
 def _nonnegative_least_squares(z0: NDArray, W: NDArray, bounds: NDArray) -> NDArray:
@@ -104,9 +149,25 @@ def closest_approach(nodes: NDArray, width: float) -> tuple[float, int, int]:
     return best
 
 
+def _box_distance_lower_bound(nodes: NDArray, width: float) -> NDArray:
+    """Distances between the bounding boxes of different cilia (and of each cilium and its
+    images one cell away), (n, n, 3): lower bounds of the node distances [m]."""
+    lo, hi = nodes.min(axis=1), nodes.max(axis=1)  # (n, 2)
+    shift = np.array([-width, 0.0, width])
+    gx = np.maximum(lo[None, :, 0, None] + shift - hi[:, None, 0, None], lo[:, None, 0, None] - hi[None, :, 0, None] - shift)
+    gy = np.maximum(lo[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - hi[None, :, 1])[..., None]
+    d = np.hypot(np.maximum(gx, 0.0), np.maximum(gy, 0.0))
+    n = nodes.shape[0]
+    d[np.arange(n), np.arange(n), 1] = np.inf  # a cilium with itself
+    return d
+
+
 def check_separation(nodes: NDArray, width: float, min_distance: float, time: float) -> None:
     """Raise :class:`ContactError` naming the cilia and the time when two come closer than
-    ``min_distance`` [m]: crossed beams are never simulated silently."""
+    ``min_distance`` [m]: crossed beams are never simulated silently. Pairs whose bounding
+    boxes stay farther apart than ``min_distance`` are skipped (the usual case)."""
+    if not np.any(_box_distance_lower_bound(nodes, width) < min_distance):
+        return
     d, i, j = closest_approach(nodes, width)
     if d < min_distance:
         raise ContactError(
