@@ -135,3 +135,76 @@ def run(
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err
     console.print_json(json.dumps(summary))
+
+
+@app.command()
+def sweep(
+    config: Path = typer.Argument(..., help="Sweep TOML file: a base case and axes (see magcilia.study)."),
+    out: Path = typer.Option(Path("out/sweep"), help="Output directory (cases/<id>, study.nc, study.csv)."),
+    scheduler: str | None = typer.Option(None, help="Address of a running dask scheduler (tcp://host:8786); "
+                                         "default: a local cluster."),
+    workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
+    progress: bool = typer.Option(True, help="Show progress over cases."),
+) -> None:
+    """Run a parameter study; a re-run skips finished cases and resumes interrupted ones."""
+    from .study import Sweep, estimate_cost, run_sweep
+
+    try:
+        study = Sweep.load(config)
+    except (ValueError, OSError) as err:
+        console.print(f"[red]invalid sweep[/red] {config}:\n{err}")
+        raise typer.Exit(2) from err
+    cost, n = estimate_cost(study)
+    console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}; "
+                  f"estimated {cost / 3600:.2f} core-hours in total")
+    path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress)
+    console.print(f"wrote {path} and {path.with_suffix('.csv')}")
+
+
+@app.command()
+def plot(
+    directory: Path = typer.Argument(..., help="A sweep directory (study.nc) or a run directory (results.nc)."),
+    snapshots: bool = typer.Option(True, help="For a run with saved fields: also draw flow snapshots."),
+) -> None:
+    """Figures from saved results (never re-runs): study figures or a run's figures."""
+    from .study import STUDY_FILE
+
+    if (directory / STUDY_FILE).exists():
+        from .study_plots import plot_study
+
+        paths = plot_study(directory)
+    elif (directory / "results.nc").exists():
+        from .plots import plot_run
+
+        paths = plot_run(directory / "results.nc")
+        if snapshots and (directory / "fields").is_dir():
+            from .flow import plot_snapshots
+
+            paths += plot_snapshots(directory)
+    else:
+        console.print(f"[red]error:[/red] {directory} holds neither {STUDY_FILE} nor results.nc")
+        raise typer.Exit(2)
+    for p in paths:
+        console.print(str(p))
+
+
+@app.command()
+def animate(
+    directory: Path = typer.Argument(..., help="A run directory with saved field snapshots."),
+    out: Path | None = typer.Option(None, help="Animation file, .gif or .mp4 (default: DIR/flow.gif)."),
+    particles: bool = typer.Option(True, help="Draw fluid particle paths."),
+    fps: int = typer.Option(12, min=1, help="Frames per second."),
+) -> None:
+    """Animate the cilia and the flow over the saved snapshots (run.snapshot_every)."""
+    from .flow import animate as make_animation
+
+    try:
+        path = make_animation(directory, out, particles=particles, fps=fps)
+    except (FileNotFoundError, ValueError) as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(2) from err
+    console.print(str(path))
+
+
+if __name__ == "__main__":
+    app()

@@ -12,7 +12,7 @@ out of range are refused before any work starts, with the key and the allowed ra
 [field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
 [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
              magnetics = "integral", contact_gap = 1e-6, min_separation = 0.5e-6
-[run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = []
+[run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = [], snapshot_every = 0
 ```
 """
 
@@ -84,7 +84,9 @@ class Numerics(_Section):
     min_separation: float = Field(0.5e-6, gt=0, description="closest allowed approach of two cilia [m]")
     mesh_x_width: float | None = Field(None, gt=0, description="half-width of the refined zone around each base, "
                                        "in units of L (default 1.2: the sweep with a margin)")
-    mesh_x_strength: float = Field(10.0, ge=0, description="element density in the refined zone minus 1")
+    mesh_x_strength: float = Field(20.0, ge=0, description="element density in the refined zone minus 1 "
+                                   "(20: at a / L = 5 the 28 elements of a cell put <= 4 beam spacings per element "
+                                   "where the cilium moves)")
     mesh_y_strength: float = Field(1.5, ge=0)
 
     @field_validator("fluid_elements")
@@ -100,6 +102,8 @@ class Run(_Section):
     output_every: int = Field(100, ge=1, description="steps between recorded shapes")
     checkpoint_every: int = Field(2000, ge=1, description="steps between checkpoints")
     snapshots: tuple[float, ...] = Field((), description="times [s] of field snapshots (VTU, for ParaView)")
+    snapshot_every: int = Field(0, ge=0, description="steps between field snapshots, for animations and "
+                                "particle paths (0: none)")
     figures: bool = Field(True, description="write flux.png, tips.png, shapes.png at the end")
 
 

@@ -142,23 +142,25 @@ class CoupledModel:
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
 
     def write_snapshot(self, directory, t: float, state: BeamState, output: StepOutput) -> None:
-        """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for ParaView."""
+        """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for
+        ParaView; ``<t>`` is the time in ms to 10 ns (:func:`magcilia.flow.snapshot_time`)."""
         import meshio
         from pathlib import Path
 
         from ._atomic import atomic_path
 
         directory = Path(directory)
-        stamp = f"{t * 1e3:09.4f}ms"
+        stamp = f"{t * 1e3:010.5f}ms"
         drive = self.case.fluid.pressure_gradient
-        self.channel.solve_point_forces(output.points, output.forces, drive=drive).write(directory / f"field_{stamp}.vtu")
+        solution = self.channel.solve_point_forces(output.points, output.forces, drive=drive)
+        solution.write(directory / f"field_{stamp}.vtu")
         nodes = state.q[..., :2].reshape(-1, 2)
         nn = self.beams.n_nodes
         first = (np.arange(self.beams.n_cilia)[:, None] * nn + np.arange(nn - 1)[None, :]).ravel()
         lines = np.column_stack([first, first + 1])
-        mesh = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
+        beams = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
         with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
-            meshio.write(tmp, mesh, file_format="vtu")
+            meshio.write(tmp, beams, file_format="vtu")
 
     def flux_checks(self, output: StepOutput) -> tuple[float, float]:
         """The step's flux recomputed two other ways: from the reconstructed velocity field

@@ -11,6 +11,7 @@ from . import __version__
 from .beam import BeamState, ContactError
 from .config import Case
 from .coupling import CoupledModel, DivergenceError
+from .flow import write_collection
 from .recording import (
     SIGN_CONVENTION,
     Recorder,
@@ -67,6 +68,8 @@ def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: in
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
                 if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
                     model.write_snapshot(out / "fields", snapshots.pop(0), state, output)
+                elif case.run.snapshot_every and step % case.run.snapshot_every == 0:
+                    model.write_snapshot(out / "fields", state.t, state, output)
                 if step % case.run.checkpoint_every == 0:
                     save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
                 advance(step, state.t)
@@ -80,6 +83,8 @@ def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: in
         recorder.record_shape(state.t, state.q)  # the final shape is always in the results
     save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
     summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
+    if (out / "fields").is_dir():
+        write_collection(out / "fields")
     if case.run.figures:
         from .plots import plot_run
 

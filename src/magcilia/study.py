@@ -1,0 +1,353 @@
+"""Parameter studies: a base case plus axes, run as independent cases on many cores or a cluster.
+
+A sweep file (TOML) holds a base case (the layout of a case file, under ``[base]``, or
+a path to a case file as ``base_file``) and axes over any case key, written dotted::
+
+    name = "phase-and-spacing"
+    base_file = "../cases/reference_in_phase.toml"   # optional, relative to this file
+    [base.run]
+    beats = 3
+    [axes]
+    "field.phase" = ["in-phase", "12/1", "6/1", "4/1", "12/5"]
+    "geometry.spacing" = [167e-6, 250e-6, 500e-6]
+
+The cases are the Cartesian product of the axes. Every case is validated before any
+runs (a bad value stops the sweep with the case and key named). Each case runs in its
+own directory ``cases/<id>`` with the single-run machinery (checkpoints, atomic files),
+so a re-run skips finished cases and resumes interrupted ones; a failing case is
+recorded with its error and does not stop the others. The cases run as tasks of a
+``dask.distributed`` cluster: a local cluster of one single-threaded worker process per
+core by default, or any running scheduler (``address``), e.g. a Slurm or PBS cluster
+started with dask-jobqueue (docs/study.md).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import math
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from ._atomic import atomic_path
+from .config import Case, describe_validation_error
+
+STUDY_FILE, TABLE_FILE, CASES_DIR = "study.nc", "study.csv", "cases"
+
+
+class SweepSpec(BaseModel):
+    """A sweep file, validated: the base case (a dict in the case layout) and the axes."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = "sweep"
+    base_file: str | None = None
+    base: dict[str, Any] = Field(default_factory=dict)
+    axes: dict[str, tuple[Any, ...]] = Field(..., description="dotted case key -> values")
+
+    @field_validator("axes")
+    @classmethod
+    def _axes(cls, v):
+        if not v:
+            raise ValueError("axes: give at least one axis, e.g. \"field.phase\" = [\"in-phase\", \"12/1\"]")
+        for key, values in v.items():
+            if len(key.split(".")) != 2:
+                raise ValueError(f"axes: {key!r} must be a dotted case key 'section.key', e.g. 'field.phase'")
+            if not values:
+                raise ValueError(f"axes: {key!r} has no values")
+        return v
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    """One case of a sweep: its id, its position on the axes, the validated case."""
+
+    id: str
+    index: tuple[int, ...]
+    values: tuple[Any, ...]
+    case: Case
+
+
+def _merge(base: dict, overrides: dict) -> dict:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for key, value in overrides.items():
+        section, name = key.split(".")
+        out.setdefault(section, {})
+        out[section] = {**out[section], name: value}
+    return out
+
+
+def _slug(value: Any) -> str:
+    text = f"{value:.6g}" if isinstance(value, float) else str(value)
+    return "".join(c if c.isalnum() or c in ".-" else "-" for c in text)
+
+
+def axis_dim(key: str) -> str:
+    """Dimension name of an axis in ``study.nc``: the key's last part (``field.phase`` -> ``phase``)."""
+    return key.split(".")[-1]
+
+
+class Sweep:
+    """The cases of a sweep file, all validated up front."""
+
+    def __init__(self, spec: SweepSpec, root: Path = Path(".")) -> None:
+        self.spec = spec
+        base = {}
+        if spec.base_file is not None:
+            with open(root / spec.base_file, "rb") as fh:
+                base = tomllib.load(fh)
+        base = _merge_nested(base, spec.base)
+        self.axes = {k: list(v) for k, v in spec.axes.items()}
+        dims = [axis_dim(k) for k in self.axes]
+        if len(set(dims)) != len(dims):
+            raise ValueError(f"axes: two axes end in the same key name ({dims}); the dimensions must differ")
+        self.cases: list[SweepCase] = []
+        shape = [range(len(v)) for v in self.axes.values()]
+        for index in itertools.product(*shape):
+            values = tuple(self.axes[k][i] for k, i in zip(self.axes, index))
+            overrides = dict(zip(self.axes, values))
+            cid = "__".join(f"{axis_dim(k)}-{_slug(v)}" for k, v in overrides.items())
+            data = _merge(base, overrides)
+            data["name"] = f"{spec.name}:{cid}"
+            try:
+                case = Case(**data)
+            except ValidationError as err:
+                raise ValueError(f"sweep case {cid}:\n{describe_validation_error(err)}") from err
+            self.cases.append(SweepCase(cid, index, values, case))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Sweep":
+        path = Path(path)
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+        try:
+            spec = SweepSpec(**data)
+        except ValidationError as err:
+            raise ValueError(f"invalid sweep {path}:\n{describe_validation_error(err)}") from err
+        return cls(spec, path.parent)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for v in self.axes.values())
+
+
+def _merge_nested(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _merge_nested(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+# --- running one case (in a worker process) --------------------------------------------------
+def run_sweep_case(case_json: str, directory: str) -> dict:
+    """Run (or resume, or skip when finished) one case in ``directory``; never raises.
+
+    Returns the case's summary dict with ``status`` ``"ok"`` or ``"failed: <error>"``.
+    Runs in a dask worker: imports here, arguments and result plain JSON-able data.
+    """
+    from .simulation import RunStopped, run_case
+
+    case = Case.model_validate_json(case_json)
+    out = Path(directory)
+    summary_path = out / "summary.json"
+    if summary_path.exists():
+        done = json.loads(summary_path.read_text())
+        if done.get("status") == "ok" and done.get("config_json") == case_json:
+            return done
+    resume = (out / "checkpoint.npz").exists() and _checkpoint_matches(out, case_json)
+    t0 = time.perf_counter()
+    try:
+        summary = run_case(case, out, resume=resume, progress=False)
+    except RunStopped as err:
+        summary = {"status": f"failed: {err}"}
+    except Exception as err:  # noqa: BLE001 - a failing case is recorded, the others go on
+        summary = {"status": f"failed: {type(err).__name__}: {err}"}
+    summary.setdefault("wall_time_s", time.perf_counter() - t0)
+    summary["config_json"] = case_json
+    with atomic_path(summary_path) as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _checkpoint_matches(out: Path, case_json: str) -> bool:
+    from .recording import load_checkpoint
+
+    try:
+        return str(load_checkpoint(out / "checkpoint.npz")["config"]) == case_json
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+# --- the sweep on a dask cluster ---------------------------------------------------------------
+def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers: int | None = None,
+              progress: bool = True) -> Path:
+    """Run every case of ``sweep`` into ``out/cases/<id>`` and write ``study.nc`` and ``study.csv``.
+
+    ``address``: a running dask scheduler (``tcp://host:8786``); otherwise a local cluster
+    of ``workers`` single-threaded processes (default: one per core). Returns the path
+    of ``study.nc``.
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    out = Path(out)
+    (out / CASES_DIR).mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps(sweep.spec.model_dump(), indent=2, default=list))
+    cluster = None
+    if address is None:
+        import os
+
+        n = workers or os.cpu_count() or 1
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.WARNING)
+        client = Client(cluster)
+    else:
+        client = Client(address)
+    results: dict[str, dict] = {}
+    try:
+        futures = {
+            client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id),
+                          key=f"magcilia-{c.id}", pure=False): c.id
+            for c in sweep.cases
+        }
+        with _CaseProgress(progress, len(futures)) as bar:
+            for future in as_completed(futures):
+                cid = futures[future]
+                try:
+                    results[cid] = future.result()
+                except Exception as err:  # noqa: BLE001 - e.g. a worker killed: recorded, resumable
+                    results[cid] = {"status": f"failed: {type(err).__name__}: {err}"}
+                bar.update(results[cid])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return write_study(sweep, out, results)
+
+
+class _CaseProgress:
+    """Progress over cases: done / failed / running, and an estimate of the time left."""
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self.enabled, self.total, self.ok, self.failed = enabled, total, 0, 0
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.bar = Progress(TextColumn("cases"), BarColumn(), MofNCompleteColumn(),
+                                TextColumn("{task.description}"), TimeRemainingColumn())
+            self.bar.__enter__()
+            self.task = self.bar.add_task(self._text(), total=self.total)
+        return self
+
+    def _text(self) -> str:
+        return f"ok {self.ok}, failed {self.failed}, running/queued {self.total - self.ok - self.failed}"
+
+    def update(self, summary: dict) -> None:
+        if summary.get("status") == "ok":
+            self.ok += 1
+        else:
+            self.failed += 1
+        if self.enabled:
+            self.bar.update(self.task, advance=1, description=self._text())
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self.bar.__exit__(*exc)
+        return False
+
+
+# --- the combined dataset ------------------------------------------------------------------------
+METRICS = {
+    "net_flow": ("net_flow_normalised", "(Q_p - Q_n) / (pi L^2 / 2), last complete cycle", "1"),
+    "effectiveness": ("effectiveness", "(Q_p - Q_n) / (Q_p + Q_n), last complete cycle", "1"),
+    "Q_p": ("Q_p_m2", "flow along the effective stroke per cycle", "m2"),
+    "Q_n": ("Q_n_m2", "flow against the effective stroke per cycle", "m2"),
+    "cycles": ("cycles_completed", "complete beat cycles run", "1"),
+    "wall_time": ("wall_time_s", "wall time of the case", "s"),
+}
+
+
+def study_dataset(sweep: Sweep, results: dict[str, dict]):
+    """The per-case table as an xarray Dataset with one dimension per axis."""
+    import xarray as xr
+
+    dims = [axis_dim(k) for k in sweep.axes]
+    shape = sweep.shape
+    data = {name: np.full(shape, np.nan) for name in METRICS}
+    wave = np.full(shape, np.nan)
+    dphi = np.full(shape, np.nan)
+    kind = np.full(shape, "", dtype=object)
+    status = np.full(shape, "not run", dtype=object)
+    n_cilia = np.zeros(shape, dtype=int)
+    case_id = np.full(shape, "", dtype=object)
+    for c in sweep.cases:
+        case_id[c.index] = c.id
+        r = results.get(c.id, {})
+        for name, (key, _, _) in METRICS.items():
+            value = r.get(key)
+            data[name][c.index] = np.nan if value is None else float(value)
+        velocity, wave_kind = c.case.wave()
+        wave[c.index], kind[c.index] = velocity, wave_kind
+        dphi[c.index] = c.case.unit_cell.phase_difference
+        n_cilia[c.index] = c.case.unit_cell.n_cilia
+        status[c.index] = r.get("status", "not run")
+    variables = {name: (dims, data[name], {"long_name": text, "units": units})
+                 for name, (_, text, units) in METRICS.items()}
+    variables.update({
+        "phase_difference": (dims, dphi, {"long_name": "phase difference between neighbours", "units": "rad"}),
+        "wave_velocity": (dims, wave, {"long_name": "metachronal wave velocity (+x positive)", "units": "cilia s-1"}),
+        "wave_type": (dims, kind.astype(str), {"long_name": "AM, SM, standing or in-phase"}),
+        "n_cilia": (dims, n_cilia, {"long_name": "cilia in the periodic cell"}),
+        "status": (dims, status.astype(str)),
+        "case_id": (dims, case_id.astype(str), {"long_name": f"the case's directory under {CASES_DIR}/"}),
+    })
+    coords = {axis_dim(k): (axis_dim(k), [str(v) if isinstance(v, str) else v for v in values],
+                            {"long_name": k})
+              for k, values in sweep.axes.items()}
+    ds = xr.Dataset(variables, coords=coords, attrs={
+        "title": f"magcilia study: {sweep.spec.name}",
+        "sweep_json": json.dumps(sweep.spec.model_dump(), default=list),
+        "base_length_m": sweep.cases[0].case.geometry.length,
+    })
+    if "spacing" in coords:
+        ds = ds.assign_coords(a_over_L=("spacing", np.asarray(sweep.axes["geometry.spacing"], float)
+                                        / sweep.cases[0].case.geometry.length))
+    return ds
+
+
+def write_study(sweep: Sweep, out: Path, results: dict[str, dict]) -> Path:
+    """``study.nc`` and ``study.csv`` (one row per case), both written atomically."""
+    ds = study_dataset(sweep, results)
+    path = out / STUDY_FILE
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp)
+    table = ds.to_dataframe().reset_index()
+    with atomic_path(out / TABLE_FILE) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.6g")
+    return path
+
+
+def collect_results(sweep: Sweep, out: str | Path) -> dict[str, dict]:
+    """Summaries already on disk under ``out/cases`` (for re-writing the table without running)."""
+    results = {}
+    for c in sweep.cases:
+        p = Path(out) / CASES_DIR / c.id / "summary.json"
+        if p.exists():
+            results[c.id] = json.loads(p.read_text())
+    return results
+
+
+def estimate_cost(sweep: Sweep) -> tuple[float, int]:
+    """Sum of the cases' estimated wall times [s] and their number (``magcilia info``'s estimate)."""
+    from .simulation import case_info
+
+    return math.fsum(case_info(c.case)["estimated_wall_time_s"] for c in sweep.cases), len(sweep.cases)

@@ -1,0 +1,187 @@
+"""Figures of a parameter study, read from ``study.nc`` and the cases' ``results.nc``
+(never re-running anything). Every figure is written as PNG and as PDF (vector)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .plots import _pyplot, _save
+from .study import CASES_DIR, STUDY_FILE
+
+
+def _save_both(fig, out: Path, stem: str) -> list[Path]:
+    return [_save(fig, out / f"{stem}.png"), _save(fig, out / f"{stem}.pdf")]
+
+
+def _by_spacing(ds):
+    """(label, 1-D sub-dataset over phase sorted by phase difference) for every combination
+    of the other axes (typically the spacing, labelled by a / L)."""
+    import itertools
+
+    others = [d for d in ds.dims if d != "phase"]
+    groups = []
+    for idx in itertools.product(*(range(ds.sizes[d]) for d in others)):
+        g = ds.isel(dict(zip(others, idx)))
+        parts = []
+        for d in others:
+            if d == "spacing":
+                parts.append(f"a/L = {float(g.a_over_L):.3g}")
+            else:
+                parts.append(f"{d} = {g[d].item()}")
+        groups.append((", ".join(parts), g.sortby(g.phase_difference)))
+    return groups
+
+
+def _mark_regions(ax) -> None:
+    """Shade the AM (0 < dphi < pi/2) and SM (pi/2 < dphi < pi) regions, x in units of pi."""
+    ax.axvspan(0.0, 0.5, color="tab:blue", alpha=0.06, lw=0)
+    ax.axvspan(0.5, 1.0, color="tab:red", alpha=0.06, lw=0)
+    ax.axvline(0.5, color="0.5", lw=0.6, ls=":")
+    ymax = ax.get_ylim()[1]
+    ax.text(0.25, ymax, "AM", ha="center", va="top", fontsize=8, color="tab:blue")
+    ax.text(0.75, ymax, "SM", ha="center", va="top", fontsize=8, color="tab:red")
+
+
+def plot_study(directory: str | Path, out: str | Path | None = None) -> list[Path]:
+    """All study figures of ``directory`` (which holds ``study.nc``) into ``out`` (default: same)."""
+    import xarray as xr
+
+    directory = Path(directory)
+    out = directory if out is None else Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with xr.open_dataset(directory / STUDY_FILE) as ds:
+        ds = ds.load()
+    first = _first_case_config(directory)
+    omega = 2 * np.pi / first["field"]["period"]
+    t_beat = 0.5 * first["field"]["period"]
+    paths = _plot_net_flow(ds, out, omega, t_beat)
+    paths += _plot_flows(ds, out)
+    paths += _plot_flux_in_time(ds, directory, out)
+    return paths
+
+
+def _first_case_config(directory: Path) -> dict:
+    for p in sorted((directory / CASES_DIR).glob("*/summary.json")):
+        data = json.loads(p.read_text())
+        if "config_json" in data:
+            return json.loads(data["config_json"])
+    raise FileNotFoundError(f"no case summaries under {directory / CASES_DIR}: run the sweep first")
+
+
+def _plot_net_flow(ds, out: Path, omega: float, t_beat: float) -> list[Path]:
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
+    for label, g in _by_spacing(ds):
+        x = g.phase_difference.values / np.pi
+        a1.plot(x, g.net_flow.values, "o-", ms=4, label=label)
+        a2.plot(x, g.effectiveness.values, "o-", ms=4, label=label)
+    a1.set_ylabel(r"net flow $(Q_p - Q_n) / (\pi L^2 / 2)$")
+    a2.set_ylabel(r"effectiveness $(Q_p - Q_n)/(Q_p + Q_n)$")
+    a2.set_xlabel(r"phase difference $\Delta\phi / \pi$")
+    a1.legend(fontsize=8, loc="lower left")
+    a1.axhline(0, color="k", lw=0.5)
+    # wave velocity on a second axis: +w/dphi (AM), -w/(pi - dphi) (SM), in cilia per t_beat
+    grid = np.linspace(0.02, 0.98, 200)
+    speed = np.where(grid < 0.5, omega / (grid * np.pi), -omega / ((1 - grid) * np.pi)) * t_beat
+    twin = a1.twinx()
+    twin.plot(grid, speed, color="0.55", lw=0.8, ls="--")
+    twin.set_ylim(-15, 15)
+    twin.set_ylabel(r"wave velocity [cilia / $t_{beat}$] (dashed)", color="0.4")
+    for ax in (a1, a2):
+        ax.set_xlim(0, 1)
+        _mark_regions(ax)
+    fig.tight_layout()
+    paths = _save_both(fig, out, "net_flow_effectiveness")
+    plt.close(fig)
+    return paths
+
+
+def _plot_flows(ds, out: Path) -> list[Path]:
+    plt = _pyplot()
+    L = float(ds.attrs["base_length_m"])
+    area = np.pi * L**2 / 2
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    for k, (label, g) in enumerate(_by_spacing(ds)):
+        x = g.phase_difference.values / np.pi
+        color = f"C{k}"
+        ax.plot(x, g.Q_p.values / area, "o-", ms=4, color=color, label=rf"$Q_p$ {label}")
+        ax.plot(x, g.Q_n.values / area, "s--", ms=4, color=color, label=rf"$Q_n$ {label}")
+    ax.set_xlabel(r"phase difference $\Delta\phi / \pi$")
+    ax.set_ylabel(r"flow per cycle $/ (\pi L^2 / 2)$")
+    ax.set_xlim(0, 1)
+    ax.legend(fontsize=7, ncol=2)
+    _mark_regions(ax)
+    fig.tight_layout()
+    paths = _save_both(fig, out, "flows_Qp_Qn")
+    plt.close(fig)
+    return paths
+
+
+def _case_series(directory: Path, case_id: str):
+    import xarray as xr
+
+    path = directory / CASES_DIR / case_id / "results.nc"
+    if not path.exists():
+        return None
+    with xr.open_dataset(path) as r:
+        return r.time.values, r.flux.values, r.accumulated_flow.values
+
+
+def _plot_flux_in_time(ds, directory: Path, out: Path) -> list[Path]:
+    """Flux and accumulated flow versus t/t_beat for in-phase, standing and AM at the first
+    spacing; flux versus t/t_1 for AM against SM at equal wave speed."""
+    plt = _pyplot()
+    first = _first_case_config(directory)
+    L, t_beat = first["geometry"]["length"], 0.5 * first["field"]["period"]
+    label, g = _by_spacing(ds)[0]
+    paths = []
+    picks = []
+    kinds = g.wave_type.values
+    for kind in ("in-phase", "standing", "AM"):
+        where = np.flatnonzero(kinds == kind)
+        if where.size:
+            k = where[len(where) // 2] if kind == "AM" else where[0]
+            picks.append((kind, k))
+    if picks:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.5), sharex=True)
+        for kind, k in picks:
+            series = _case_series(directory, str(g.case_id.values[k]))
+            if series is None:
+                continue
+            t, q, acc = series
+            name = f"{kind}, $\\Delta\\phi = {g.phase_difference.values[k] / np.pi:.3g}\\pi$"
+            a1.plot(t / t_beat, q * t_beat / L**2, lw=1, label=name)
+            a2.plot(t / t_beat, acc / (np.pi * L**2 / 2), lw=1, label=name)
+        a1.set_ylabel(r"flux $q\, t_{beat} / L^2$ (+x)")
+        a2.set_ylabel(r"$Q / (\pi L^2 / 2)$ (+x)")
+        a2.set_xlabel(r"$t / t_{beat}$")
+        a1.legend(fontsize=8)
+        a1.set_title(f"{label}: the effective stroke is towards -x".strip(": "))
+        fig.tight_layout()
+        paths += _save_both(fig, out, "flux_in_phase_standing_AM")
+        plt.close(fig)
+    # AM against SM at equal wave speed: dphi_SM = pi - dphi_AM
+    d = g.phase_difference.values
+    pairs = [(i, j) for i in range(d.size) for j in range(d.size)
+             if kinds[i] == "AM" and kinds[j] == "SM" and abs(d[i] + d[j] - np.pi) < 1e-9]
+    if pairs:
+        fig, ax = plt.subplots(figsize=(6.4, 3.8))
+        for i, j in pairs[:2]:
+            for k in (i, j):
+                series = _case_series(directory, str(g.case_id.values[k]))
+                if series is None:
+                    continue
+                t, q, _ = series
+                t1 = 1.0 / abs(float(g.wave_velocity.values[k]))
+                ax.plot(t / t1, q * t_beat / L**2, lw=1,
+                        label=f"{kinds[k]}, $\\Delta\\phi = {d[k] / np.pi:.3g}\\pi$, $t_1$ = {t1 * 1e3:.3g} ms")
+        ax.set_xlabel(r"$t / t_1$ ($t_1$: the couple's travel time from one cilium to the next)")
+        ax.set_ylabel(r"flux $q\, t_{beat} / L^2$ (+x)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        paths += _save_both(fig, out, "flux_AM_vs_SM")
+        plt.close(fig)
+    return paths

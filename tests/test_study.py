@@ -1,0 +1,210 @@
+"""The study layer: sweeps on a real local dask cluster, resume after a kill, study figures,
+flow snapshots, particle paths and animations."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from PIL import Image
+
+from magcilia.cell import unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
+from magcilia.config import Case
+from magcilia.flow import FieldSeries, animate, particle_paths, plot_snapshots
+from magcilia.simulation import run_case
+from magcilia.study import Sweep, SweepSpec, run_sweep
+from magcilia.study_plots import plot_study
+
+COARSE = {"beam_elements": 10, "fluid_elements": [10, 10], "dt": 5e-6, "magnetics": "local"}
+
+
+def sweep_file(tmp_path: Path, axes: str, beats: float = 1.0, extra: str = "") -> Path:
+    path = tmp_path / "sweep.toml"
+    path.write_text(f"""
+name = "tiny"
+[base.numerics]
+beam_elements = 10
+fluid_elements = [10, 10]
+dt = 5e-6
+magnetics = "local"
+[base.run]
+beats = {beats}
+output_every = 20
+checkpoint_every = 100
+figures = false
+{extra}
+[axes]
+{axes}
+""")
+    return path
+
+
+@pytest.mark.parametrize("p, q, cilia, dphi", [
+    (10, 3, 5, 3 * np.pi / 5),   # SPEC example: W = 5 a
+    (12, 5, 6, 5 * np.pi / 6),   # even p: W = p a / 2
+    (8, 3, 4, 3 * np.pi / 4),
+    (7, 2, 7, 4 * np.pi / 7),    # odd p: W = p a
+    (4, 1, 2, np.pi / 2),        # the standing wave: two cilia in anti-phase
+    (12, 1, 6, np.pi / 6),
+])
+def test_unit_cell_rule_including_even_p(p, q, cilia, dphi):
+    cell = unit_cell_from_ratio(Fraction(p, q), 2.0)
+    assert cell.n_cilia == cilia and cell.width == pytest.approx(2.0 * cilia)
+    assert cell.phase_difference == pytest.approx(dphi)
+    # the couple ~ sin(2 w t - 2 phi_i) must be periodic over the cell: 2 n dphi = 0 mod 2 pi
+    assert np.sin(cilia * cell.phase_difference) == pytest.approx(0.0, abs=1e-12)
+    assert unit_cell_from_angle(dphi, 2.0).n_cilia == cilia
+
+
+def test_wave_velocity_and_classification():
+    w = 2 * np.pi / 20e-3
+    for dphi in np.linspace(0.05, np.pi / 2 - 0.05, 7):
+        v_am, kind_am = wave_velocity(dphi, w)
+        v_sm, kind_sm = wave_velocity(np.pi - dphi, w)
+        assert (kind_am, kind_sm) == ("AM", "SM")
+        assert v_am == pytest.approx(w / dphi) and v_sm == pytest.approx(-v_am)  # equal speed, opposite way
+    assert wave_velocity(np.pi / 2, w) == (0.0, "standing")
+    assert wave_velocity(0.0, w)[1] == wave_velocity(np.pi, w)[1] == "in-phase"
+
+
+def test_bad_sweeps_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="axes"):
+        SweepSpec(axes={})
+    with pytest.raises(ValueError, match="dotted"):
+        SweepSpec(axes={"phase": ["4/1"]})
+    bad = sweep_file(tmp_path, '"field.phase" = ["4/1", "3/2"]')
+    with pytest.raises(ValueError, match=r"phase-3-2[\s\S]*field.phase.*> 2"):
+        Sweep.load(bad)
+    bad = sweep_file(tmp_path, '"geometry.spacing" = [167e-6, 90e-6]')
+    with pytest.raises(ValueError, match=r"spacing-9e-05[\s\S]*spacing"):
+        Sweep.load(bad)
+
+
+def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
+    """Two worker processes; the cases at B0 = 0.5 T fail (the step is too large for so strong
+    a field) and are recorded as failed while the others finish; the table holds what the
+    cases' own files say."""
+    path = sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"field.amplitude" = [22.6e-3, 0.5]', beats=1.0)
+    sweep = Sweep.load(path)
+    out = tmp_path / "out"
+    study = run_sweep(sweep, out, workers=2, progress=False)
+    ds = xr.open_dataset(study)
+    assert dict(ds.sizes) == {"phase": 2, "amplitude": 2}
+    assert list(ds.phase.values) == ["in-phase", "4/1"]
+    status = ds.status.values
+    assert np.all(status[:, 0] == "ok") and all(s.startswith("failed") for s in status[:, 1])
+    for i, phase in enumerate(["in-phase", "4/1"]):
+        case_dir = out / "cases" / str(ds.case_id.values[i, 0])
+        summary = json.loads((case_dir / "summary.json").read_text())
+        with xr.open_dataset(case_dir / "results.nc") as r:
+            assert ds.net_flow.values[i, 0] == pytest.approx(float(r.net_flow.values[-1]), rel=1e-12)
+        assert ds.effectiveness.values[i, 0] == pytest.approx(summary["effectiveness"], rel=1e-12)
+    assert list(ds.wave_type.values[:, 0]) == ["in-phase", "standing"]
+    assert list(ds.n_cilia.values[:, 0]) == [1, 2]
+    table = (out / "study.csv").read_text().splitlines()
+    assert len(table) == 1 + 4 and "net_flow" in table[0] and "status" in table[0]
+    # study figures, read from the saved files
+    paths = plot_study(out)
+    names = {p.name for p in paths}
+    assert {"net_flow_effectiveness.pdf", "net_flow_effectiveness.png", "flows_Qp_Qn.pdf", "flows_Qp_Qn.png",
+            "flux_in_phase_standing_AM.png"} <= names
+    assert all(p.stat().st_size > 5_000 for p in paths)
+
+
+def test_a_killed_sweep_resumes_skips_finished_cases_and_matches_an_uninterrupted_run(tmp_path):
+    path = sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]', beats=0.5)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "magcilia.cli", "sweep", str(path), "--out", str(out), "--workers", "1",
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cases = out / "cases"
+    deadline = time.time() + 120
+    try:  # kill the sweep (client and worker) once one case finished and the other has a checkpoint
+        while time.time() < deadline:
+            done = list(cases.glob("*/summary.json")) if cases.exists() else []
+            ckpt = [p for p in cases.glob("*/checkpoint.npz") if not (p.parent / "summary.json").exists()] \
+                if cases.exists() else []
+            if done and ckpt:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the sweep never reached a finished case plus a checkpointed one")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    finished = done[0]
+    stamp = finished.stat().st_mtime_ns
+    interrupted = ckpt[0].parent
+    sweep = Sweep.load(path)
+    run_sweep(sweep, out, workers=1, progress=False)
+    assert finished.stat().st_mtime_ns == stamp  # skipped, not re-run
+    case = next(c.case for c in sweep.cases if c.id == interrupted.name)
+    run_case(case, tmp_path / "reference", progress=False)
+    a = xr.open_dataset(tmp_path / "reference" / "results.nc")
+    b = xr.open_dataset(interrupted / "results.nc")
+    assert a.sizes["time"] == b.sizes["time"] == case.n_steps + 1
+    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+    ds = xr.open_dataset(out / "study.nc")
+    assert np.all(ds.status.values == "ok")
+
+
+def linear_series(gamma=50.0, c=2e-3, T=4e-3, n=9) -> FieldSeries:
+    """u = ((1 + t / T) gamma y, c): bilinear in space and linear in time, so the snapshot
+    interpolation is exact and the paths are known in closed form."""
+    x, y = np.linspace(0, 1e-3, 11), np.linspace(0, 2e-4, 7)
+    times = np.linspace(0, 2e-3, n)
+    X, Y = np.meshgrid(x, y)
+    vel = np.stack([np.stack([(1 + t / T) * gamma * Y, np.full_like(Y, c)], axis=-1) for t in times])
+    case = json.loads(Case().model_dump_json())
+    return FieldSeries(times, x, y, vel, np.zeros((n, 1, 2, 2)), case)
+
+
+def test_particle_paths_follow_the_exact_solution():
+    gamma, c, T = 2000.0, 2e-3, 4e-3
+    s = linear_series(gamma, c, T)
+    seeds = np.array([[1e-4, 2e-5], [9.5e-4, 5e-5]])
+    times, pos = particle_paths(s, seeds, steps_per_snapshot=2)
+    t = times[:, None]
+    y0, x0 = seeds[None, :, 1], seeds[None, :, 0]
+    y = y0 + c * t
+    # x' = (1 + t/T) gamma (y0 + c t)
+    x = x0 + gamma * (y0 * t + (c + y0 / T) * t**2 / 2 + c * t**3 / (3 * T))
+    assert np.allclose(pos[..., 1], y, rtol=0, atol=1e-15)
+    assert np.allclose(pos[..., 0], x, rtol=0, atol=1e-13)  # RK4 is exact for this cubic path
+    assert pos[-1, 1, 0] > s.width  # x is unwrapped: the particle crossed the periodic seam
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    case = Case(name="snap", numerics=COARSE, field={"phase": "4/1"},
+                run={"beats": 0.3, "output_every": 20, "snapshot_every": 100, "figures": False})
+    run_case(case, out, progress=False)
+    return out
+
+
+def test_snapshots_and_animations_come_from_the_saved_fields(saved_run):
+    series = FieldSeries.load(saved_run)
+    assert series.times.size == 6 and series.beams.shape[1:] == (2, 11, 2)
+    assert (saved_run / "fields" / "fields.pvd").read_text().count("<DataSet") == 6
+    pictures = plot_snapshots(saved_run, times=[series.times[1], series.times[-1]])
+    assert len(pictures) == 2 and all(p.stat().st_size > 20_000 for p in pictures)
+    gif = animate(saved_run, saved_run / "flow.gif", fps=4)
+    with Image.open(gif) as im:
+        assert im.n_frames == 6
+        im.seek(0)
+        first = np.asarray(im.convert("RGB"), dtype=float)
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"), dtype=float)
+    assert np.mean(np.abs(first - last)) > 1.0  # the frames differ
+    mp4 = animate(saved_run, saved_run / "flow.mp4", fps=4)
+    assert mp4.stat().st_size > 10_000
+    with pytest.raises(ValueError, match=".gif or .mp4"):
+        animate(saved_run, saved_run / "flow.avi")
