@@ -261,6 +261,22 @@ def test_active_set_solves_the_complementarity_problem_as_nnls_does(seed):
     assert np.allclose(active_set_multipliers(z0, lazy, bounds), mu, atol=1e-12)
 
 
+def test_contact_fallback_accepts_a_solution_when_every_bound_is_zero():
+    """Regression: the acceptance tolerance was relative to max |bounds| alone, so with all
+    bounds zero (nodes exactly at the gap) a round-off violation of 1e-17 was refused."""
+    from magcilia.beam.contact import _nonnegative_least_squares
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(40, 12))
+    W = X @ X.T  # rank 12: singular, as when several wall nodes share a fluid element
+    mu_true = np.where(rng.random(40) < 0.5, np.abs(rng.normal(size=40)), 0.0)
+    slack = np.where(mu_true > 0, 0.0, np.abs(rng.normal(size=40)))
+    z0 = slack - W @ mu_true  # a consistent problem: z = slack >= 0 at mu = mu_true
+    mu = _nonnegative_least_squares(z0, W, np.zeros(40))
+    z = z0 + W @ mu
+    assert np.all(mu >= 0) and np.min(z) > -1e-9 * np.max(np.abs(z0))
+
+
 @settings(max_examples=50, deadline=None)
 @given(st.lists(st.floats(-3e-4, 3e-4), min_size=4, max_size=4), st.floats(1e-4, 1e-3))
 def test_bounding_box_distance_never_exceeds_the_closest_approach(offsets, width):

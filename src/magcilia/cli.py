@@ -206,5 +206,35 @@ def animate(
     console.print(str(path))
 
 
+
+validate_app = typer.Typer(help="Validation cases of SPEC section 10 (results: docs/validation.md).",
+                           no_args_is_help=True)
+app.add_typer(validate_app, name="validate")
+
+
+@validate_app.command("convergence")
+def validate_convergence(
+    out: Path = typer.Option(Path("out/validation"), help="Output directory (cases/<level>, figures, JSON)."),
+    beats: float = typer.Option(3.0, min=0.5, help="Beat cycles per level."),
+) -> None:
+    """In-phase cilia at a/L = 1.67: dt = 4, 2, 1, 0.5 us and 30/40/60 beam elements (about 20 min here)."""
+    from .validation.convergence import run_convergence
+
+    console.print_json(json.dumps(run_convergence(out, beats=beats)))
+
+
+@validate_app.command("cantilever")
+def validate_cantilever(
+    out: Path = typer.Option(Path("out/cantilever"), help="Output directory."),
+    levels: list[int] = typer.Option([12, 24, 48], help="Beam elements per level (fluid mesh in proportion)."),
+    periods: float = typer.Option(2.0, min=0.1, help="Periods of the pulsating flow."),
+    amplitude: float = typer.Option(10.0, help="Flux amplitude q0 (SPEC: 10)."),
+) -> None:
+    """The flexible cantilever in pulsating flow (after Baaijens 2001), dimensionless units."""
+    from .validation.cantilever import cantilever_study
+
+    console.print_json(json.dumps(cantilever_study(out, levels=tuple(levels), periods=periods, amplitude=amplitude)))
+
+
 if __name__ == "__main__":
     app()

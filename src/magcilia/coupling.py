@@ -5,8 +5,8 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 1. field ``B(t_{n+1})`` at every cilium; magnetization in the current shape; couple;
 2. beam step relation ``S (v - v*) = r + f`` (:mod:`magcilia.beam.newmark`);
 3. fluid: point mobility ``M`` and flux weights ``w`` at the constrained nodes
-   (all beam nodes but the clamped one), background velocity ``u_d`` of a driving
-   pressure gradient;
+   (all beam nodes but the clamped one), background velocity ``u_d`` of an imposed
+   flow (a back pressure; the pulsating flux of the cantilever validation);
 4. fictitious-domain coupling: node velocities equal the fluid velocity there,
    ``P v = M lam + u_d``, with ``lam`` the point forces of the beams on the fluid (the
    fluid pushes the beams with ``-lam``). Eliminating the beams through their step
@@ -17,6 +17,10 @@ Per step (constraint geometry and magnetization taken at the start of the step):
    one small dense SPD solve; the wall contact (``y >= gap``) adds lower bounds on the
    node y-velocities, solved by an active set (:func:`magcilia.beam.active_set_multipliers`);
 5. Newmark update; flux ``q = w . lam + q_d``; power into the fluid ``lam . P v``.
+
+:class:`FictitiousDomainModel` is this step for any beams in the channel;
+:class:`CoupledModel` builds it for a magnetic-cilia :class:`~magcilia.config.Case`, and
+:mod:`magcilia.validation.cantilever` for the flexible cantilever in pulsating flow.
 """
 
 from __future__ import annotations
@@ -53,6 +57,9 @@ def E_T(rows: NDArray, active: NDArray, size: int) -> NDArray:
     return out
 
 
+CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
+
+
 class DivergenceError(RuntimeError):
     """The run left the physically valid state (NaN, a node outside the channel, contact failure)."""
 
@@ -70,36 +77,38 @@ class StepOutput:
     field_power: float
 
 
-class CoupledModel:
-    """All parts of one case, built once: channel (factorised), mobility, beams, field."""
+class FictitiousDomainModel:
+    """Beams clamped in a periodic channel, coupled to the Stokes flow by point collocation:
+    the generic coupled step (module docstring). Subclasses give the loads on the beams
+    (:meth:`loads`) and any imposed background flow (:meth:`background`).
 
-    def __init__(self, case: Case) -> None:
-        self.case = case
-        g, m, nm = case.geometry, case.material, case.numerics
-        cell = case.unit_cell
-        self.cell = cell
-        self.gap = nm.contact_gap
-        self.geometry = CiliumGeometry(g.length, g.h0, g.h1, m.youngs_modulus, m.density)
-        self.beams = CiliaBeams(self.geometry, nm.beam_elements,
-                                [[(i + 0.5) * cell.spacing, self.gap] for i in range(cell.n_cilia)])
-        self.scheme = Newmark(nm.dt, nm.gamma, nm.beta)
-        self.field = RotatingField(case.field.amplitude, case.field.period, cell.phases)
-        material = MagneticMaterial(m.chi_parallel, m.chi_perpendicular, m.chi_reading)
-        self.magnetics = magnetization_model(material, nm.magnetics, period=cell.width)
-        driving = "pressure_gradient" if case.fluid.pressure_gradient != 0.0 else "none"
-        self.channel = PeriodicChannel(cell.width, g.height, cell.n_cilia, case.fluid.viscosity,
-                                       nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
-        self.reach = min(1.1 * g.length + self.gap, 0.5 * (g.length + g.height))
-        self.mobility = self.channel.mobility(self.reach)
-        self.background = None
-        if driving != "none":
-            none = np.zeros((0, 2))
-            self.background = self.channel.solve_point_forces(none, none, drive=case.fluid.pressure_gradient)
-        nodes = np.arange(self.beams.n_nodes - 1)
+    ``reach``: the height [m] below which the mobility covers the beam nodes; ``gap``: the
+    lowest allowed height of a beam node above the wall [m] (``-inf``: no wall contact);
+    ``min_separation``: the closest allowed approach of two beams [m].
+    """
+
+    def __init__(self, beams: CiliaBeams, scheme: Newmark, channel: PeriodicChannel, reach: float,
+                 gap: float = -np.inf, min_separation: float = 0.0) -> None:
+        self.beams, self.scheme, self.channel = beams, scheme, channel
+        self.reach, self.gap, self.min_separation = reach, gap, min_separation
+        self.mobility = channel.mobility(reach)
+        nodes = np.arange(beams.n_nodes - 1)
         per = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)  # (x, y) of free nodes
         self._per = per
-        self._y_in_lambda = np.arange(1, cell.n_cilia * per.size, 2)  # y-components of the node forces
+        self._y_in_lambda = np.arange(1, beams.n_cilia * per.size, 2)  # y-components of the node forces
 
+    # --- what a particular problem supplies ---------------------------------------------------
+    def loads(self, q: NDArray, t: float) -> tuple[NDArray, NDArray | None]:
+        """External nodal load on the free DOFs (n_cilia, n_free) at time ``t`` in shape ``q``,
+        and the distributed couple per length (n_cilia, ne) [N m/m] (or ``None``) that makes it."""
+        return np.zeros((self.beams.n_cilia, self.beams.n_free)), None
+
+    def background(self, points: NDArray, t: float) -> tuple[NDArray | None, float]:
+        """Imposed flow without the beams: its velocity at ``points`` (2k,) [m/s] (or ``None``)
+        and its flux [m^2/s] at time ``t``."""
+        return None, 0.0
+
+    # --- the step --------------------------------------------------------------------------------
     def initial_state(self) -> BeamState:
         return BeamState.at_rest(self.beams)
 
@@ -107,24 +116,19 @@ class CoupledModel:
         """Positions of the constrained nodes (all but the clamped), (n_cilia * n, 2) [m]."""
         return q[:, 1:, :2].reshape(-1, 2)
 
-    def magnetic_load(self, q: NDArray, t: float) -> tuple[NDArray, NDArray]:
-        """Nodal couple load (n_cilia, n_free) and the couple per length (n_cilia, ne)."""
-        B = self.field(t)
-        strips = Strips.from_nodes(q[..., :2], self.beams.element_thickness)
-        couple = magnetic_couple(self.magnetics.magnetization(strips, B), B, strips)
-        return self.beams.free(self.beams.couple_load(couple)), couple
-
     def step(self, state: BeamState, dt: float | None = None) -> tuple[BeamState, StepOutput]:
-        """One coupled step (module docstring) of ``dt`` [s] (default: the case's)."""
+        """One coupled step (module docstring) of ``dt`` [s] (default: the scheme's)."""
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
         t_new = state.t + sc.dt
-        external, couple = self.magnetic_load(state.q, t_new)
+        external, couple = self.loads(state.q, t_new)
         rel = step_relation(b, sc, state, external)
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
         M, w = self.mobility.matrix_and_flux_weights(points)
-        u_d = np.zeros(points.size) if self.background is None else self.background.velocity(points).ravel()
+        u_d, q_d = self.background(points, t_new)
+        if u_d is None:
+            u_d = np.zeros(points.size)
         try:
             v, lam = self._coupled_solve(rel, state, M, u_d, sc)
         except np.linalg.LinAlgError as err:
@@ -132,47 +136,14 @@ class CoupledModel:
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
-        flux = float(w @ lam) + (0.0 if self.background is None else self.background.flux())
+        flux = float(w @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
-        field_power = float(np.sum(couple * self._element_spin(v)) * b.l0)
+        field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
         new = advance(b, sc, state, v)
         if not np.all(np.isfinite(new.q)):
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
-        check_separation(new.q[..., :2], self.cell.width, self.case.numerics.min_separation, t_new)
+        check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
-
-    def write_snapshot(self, directory, t: float, state: BeamState, output: StepOutput) -> None:
-        """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for
-        ParaView; ``<t>`` is the time in ms to 10 ns (:func:`magcilia.flow.snapshot_time`)."""
-        import meshio
-        from pathlib import Path
-
-        from ._atomic import atomic_path
-
-        directory = Path(directory)
-        stamp = f"{t * 1e3:010.5f}ms"
-        drive = self.case.fluid.pressure_gradient
-        solution = self.channel.solve_point_forces(output.points, output.forces, drive=drive)
-        solution.write(directory / f"field_{stamp}.vtu")
-        nodes = state.q[..., :2].reshape(-1, 2)
-        nn = self.beams.n_nodes
-        first = (np.arange(self.beams.n_cilia)[:, None] * nn + np.arange(nn - 1)[None, :]).ravel()
-        lines = np.column_stack([first, first + 1])
-        beams = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
-        with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
-            meshio.write(tmp, beams, file_format="vtu")
-
-    def flux_checks(self, output: StepOutput) -> tuple[float, float]:
-        """The step's flux recomputed two other ways: from the reconstructed velocity field
-        (one sparse solve) and from the exact identity ``sum lam_x y (H - y) / (2 mu W)``
-        (periodic channel between two no-slip walls, no imposed gradient)."""
-        drive = self.case.fluid.pressure_gradient
-        field = self.channel.solve_point_forces(output.points, output.forces, drive=drive).flux()
-        identity = point_force_flux(output.points, output.forces, self.cell.width, self.case.geometry.height,
-                                    self.case.fluid.viscosity)
-        if self.background is not None:
-            identity += self.background.flux()
-        return field, identity
 
     def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
@@ -209,9 +180,17 @@ class CoupledModel:
         # Only the columns of nodes the active set visits are formed.
         Z = np.zeros((lam_net.size, ydofs.size))
 
+        # W is singular where more wall nodes share a fluid element than its quadratic
+        # velocity can distinguish (their contact forces are then not unique): a contact
+        # compliance of 1e-10 of the largest diagonal entry of T makes every active set
+        # solvable and moves the node velocities by that fraction of the contact response.
+        compliance = CONTACT_COMPLIANCE * float(np.max(np.diag(T)))
+
         def columns(idx):
             Z[:, idx] = sla.cho_solve(A, T[:, ydofs[idx]])
-            return T[np.ix_(ydofs, ydofs[idx])] - T[ydofs] @ Z[:, idx]
+            cols = T[np.ix_(ydofs, ydofs[idx])] - T[ydofs] @ Z[:, idx]
+            cols[idx, np.arange(idx.size)] += compliance
+            return cols
 
         try:
             mu = active_set_multipliers(z0, ResponseColumns(ydofs.size, columns, symmetric=True), bounds)
@@ -244,3 +223,79 @@ class CoupledModel:
                 f"beam node {k} at y = {points[k, 1]:.3e} m left the region the mobility covers "
                 f"(0 <= y <= {self.reach:.3e} m) at t = {t:.6e} s"
             )
+
+
+class CoupledModel(FictitiousDomainModel):
+    """All parts of one magnetic-cilia case, built once: channel (factorised), mobility,
+    beams, field, magnetization model."""
+
+    def __init__(self, case: Case) -> None:
+        self.case = case
+        g, m, nm = case.geometry, case.material, case.numerics
+        cell = case.unit_cell
+        self.cell = cell
+        self.geometry = CiliumGeometry(g.length, g.h0, g.h1, m.youngs_modulus, m.density)
+        beams = CiliaBeams(self.geometry, nm.beam_elements,
+                           [[(i + 0.5) * cell.spacing, nm.contact_gap] for i in range(cell.n_cilia)])
+        self.field = RotatingField(case.field.amplitude, case.field.period, cell.phases)
+        material = MagneticMaterial(m.chi_parallel, m.chi_perpendicular, m.chi_reading)
+        self.magnetics = magnetization_model(material, nm.magnetics, period=cell.width)
+        driving = "pressure_gradient" if case.fluid.pressure_gradient != 0.0 else "none"
+        channel = PeriodicChannel(cell.width, g.height, cell.n_cilia, case.fluid.viscosity,
+                                  nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
+        reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
+        super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, reach, gap=nm.contact_gap,
+                         min_separation=nm.min_separation)
+        self.pressure_driven = None
+        if driving != "none":
+            none = np.zeros((0, 2))
+            self.pressure_driven = channel.solve_point_forces(none, none, drive=case.fluid.pressure_gradient)
+
+    def magnetic_load(self, q: NDArray, t: float) -> tuple[NDArray, NDArray]:
+        """Nodal couple load (n_cilia, n_free) and the couple per length (n_cilia, ne)."""
+        B = self.field(t)
+        strips = Strips.from_nodes(q[..., :2], self.beams.element_thickness)
+        couple = magnetic_couple(self.magnetics.magnetization(strips, B), B, strips)
+        return self.beams.free(self.beams.couple_load(couple)), couple
+
+    def loads(self, q: NDArray, t: float) -> tuple[NDArray, NDArray]:
+        """The magnetic couple is the only load on the cilia."""
+        return self.magnetic_load(q, t)
+
+    def background(self, points: NDArray, t: float) -> tuple[NDArray | None, float]:
+        """The flow of the imposed mean pressure gradient (back pressure), steady."""
+        if self.pressure_driven is None:
+            return None, 0.0
+        return self.pressure_driven.velocity(points).ravel(), self.pressure_driven.flux()
+
+    def write_snapshot(self, directory, t: float, state: BeamState, output: StepOutput) -> None:
+        """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for
+        ParaView; ``<t>`` is the time in ms to 10 ns (:func:`magcilia.flow.snapshot_time`)."""
+        import meshio
+        from pathlib import Path
+
+        from ._atomic import atomic_path
+
+        directory = Path(directory)
+        stamp = f"{t * 1e3:010.5f}ms"
+        drive = self.case.fluid.pressure_gradient
+        solution = self.channel.solve_point_forces(output.points, output.forces, drive=drive)
+        solution.write(directory / f"field_{stamp}.vtu")
+        nodes = state.q[..., :2].reshape(-1, 2)
+        nn = self.beams.n_nodes
+        first = (np.arange(self.beams.n_cilia)[:, None] * nn + np.arange(nn - 1)[None, :]).ravel()
+        lines = np.column_stack([first, first + 1])
+        beams = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", lines)])
+        with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
+            meshio.write(tmp, beams, file_format="vtu")
+
+    def flux_checks(self, output: StepOutput) -> tuple[float, float]:
+        """The step's flux recomputed two other ways: from the reconstructed velocity field
+        (one sparse solve) and from the exact identity ``sum lam_x y (H - y) / (2 mu W)``
+        (periodic channel between two no-slip walls, no imposed gradient)."""
+        drive = self.case.fluid.pressure_gradient
+        field = self.channel.solve_point_forces(output.points, output.forces, drive=drive).flux()
+        identity = point_force_flux(output.points, output.forces, self.cell.width, self.case.geometry.height,
+                                    self.case.fluid.viscosity)
+        identity += self.background(output.points, 0.0)[1]
+        return field, identity

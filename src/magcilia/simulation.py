@@ -215,9 +215,15 @@ def case_info(case: Case) -> dict:
         "fluid_unknowns": dofs,
         "steps": case.n_steps,
         "estimated_memory_GiB": green / 2**30,
-        # measured here: 13 ms a step for one cilium of 40 elements at 28 x 30 (docs/performance.md)
-        "estimated_wall_time_s": case.n_steps * (2e-3 + 2.7e-4 * cell.n_cilia * (case.numerics.beam_elements + 1)),
+        "estimated_wall_time_s": case.n_steps * _step_seconds(cell.n_cilia * (case.numerics.beam_elements + 1)),
     }
+
+
+def _step_seconds(nodes: int) -> float:
+    """Wall time of one coupled step [s] for ``nodes`` beam nodes in the cell, fitted to the
+    measurements of docs/performance.md on the 2-core machine (1 cilium x 41 nodes: 5.5 ms;
+    6 x 41: 45 ms; 6 x 21: 13 ms): fixed overhead, per-node work, dense solves."""
+    return 3e-3 + 6e-5 * nodes + 4e-7 * nodes**2
 
 
 def format_info(info: dict) -> str:

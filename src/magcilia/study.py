@@ -159,7 +159,7 @@ def run_sweep_case(case_json: str, directory: str) -> dict:
     summary_path = out / "summary.json"
     if summary_path.exists():
         done = json.loads(summary_path.read_text())
-        if done.get("status") == "ok" and done.get("config_json") == case_json:
+        if done.get("status") == "ok" and _finished_config(out, done) == case_json:
             return done
     resume = (out / "checkpoint.npz").exists() and _checkpoint_matches(out, case_json)
     t0 = time.perf_counter()
@@ -174,6 +174,25 @@ def run_sweep_case(case_json: str, directory: str) -> dict:
     with atomic_path(summary_path) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def _finished_config(out: Path, summary: dict) -> str | None:
+    """The case a finished run was made with (from its summary, or the results.nc of a run
+    made by ``magcilia run``), as the JSON of the current :class:`Case` (keys added since
+    take their defaults)."""
+    text = summary.get("config_json")
+    if text is None:
+        import xarray as xr
+
+        try:
+            with xr.open_dataset(out / "results.nc") as ds:
+                text = ds.attrs.get("config_json")
+        except (OSError, ValueError):
+            return None
+    try:
+        return Case.model_validate_json(text).model_dump_json()
+    except (ValidationError, TypeError):
+        return None
 
 
 def _checkpoint_matches(out: Path, case_json: str) -> bool:

@@ -106,7 +106,7 @@ def _nonnegative_least_squares(z0: NDArray, W: NDArray, bounds: NDArray) -> NDAr
     d = sla.solve_triangular(R, bounds - z0, trans="T")
     mu, _ = nnls(R, d, maxiter=50 * W.shape[0])
     z = z0 + W @ mu
-    if np.any(z < bounds - 1e-6 * max(np.max(np.abs(bounds)), 1e-300)):
+    if np.any(z < bounds - 1e-9 * max(np.max(np.abs(bounds)), np.max(np.abs(z0)), 1e-300)):
         raise ContactError("the wall-contact active set did not settle")
     return mu
 

@@ -1,0 +1,35 @@
+"""The validation machinery: the cantilever in pulsating flow and the order estimates."""
+
+import numpy as np
+import pytest
+
+from magcilia.validation.cantilever import CantileverProblem, observed_order, run_cantilever
+from magcilia.validation.convergence import convergence_case, observed_order_uneven
+
+
+def test_order_estimates_recover_a_known_power_law():
+    n = (30.0, 40.0, 60.0)
+    e = tuple(0.25 + 3.0 * k**-1.5 for k in n)
+    assert observed_order_uneven(e, n) == pytest.approx(1.5, rel=1e-8)
+    assert observed_order_uneven((1.0, 2.0, 1.5), n) is None  # not monotone: no order
+    assert observed_order(1.0 + 2**-2, 1.0 + 4**-2, 1.0 + 8**-2) == pytest.approx(2.0)
+
+
+def test_convergence_levels_are_the_spec_resolutions():
+    assert convergence_case("el30").numerics.fluid_elements == (21, 23)
+    assert convergence_case("el60").numerics.beam_elements == 60
+    assert convergence_case("dt0.5").numerics.dt == 0.5e-6
+    assert convergence_case("dt0.5").run.output_every == 200  # shapes every 100 us at every level
+    with pytest.raises(ValueError, match="convergence level"):
+        convergence_case("dt3")
+
+
+def test_cantilever_holds_the_prescribed_flux_and_responds_linearly_to_a_weak_flow():
+    runs = [run_cantilever(CantileverProblem(beam_elements=8, periods=0.25, flux_amplitude=q0, steps_per_period=80))
+            for q0 in (0.01, 0.02)]
+    for r, q0 in zip(runs, (0.01, 0.02)):
+        prescribed = q0 * np.sin(2 * np.pi * r.times[1:])
+        assert np.allclose(r.flux[1:], prescribed, rtol=0, atol=1e-12 * q0)  # the flux multiplier holds q(t)
+    d1, d2 = (r.tip[-1, 0] - 2.0 for r in runs)
+    assert d1 > 1e-4  # the flow to +x bends it downstream
+    assert d2 / d1 == pytest.approx(2.0, rel=2e-3)  # small deflections: linear in the load
