@@ -192,11 +192,6 @@ class IntegralEquationMagnetization:
         W = self.period
         return (np.pi / W) ** 2 / (2.0 * np.pi * np.sin(np.pi * z / W) ** 2)
 
-    def _side_kernel(self, z: NDArray, a: NDArray, b: NDArray) -> NDArray:
-        """Field (H_x - i H_y) at z of a unit-charge segment a -> b (all images if periodic)."""
-        direction = (b - a) / np.abs(b - a)
-        return np.conj(direction) * np.log(self._s(z - a) / self._s(z - b)) / (2.0 * np.pi)
-
     def interaction_matrix(self, strips: Strips) -> NDArray:
         """``T`` as a (2n, 2n) matrix, rows (target e, component i), columns (source j, component l),
         for the n = nc * ne strips, flattened cilium-major."""
@@ -230,13 +225,22 @@ class IntegralEquationMagnetization:
         return T.reshape(2 * n, 2 * n)
 
     def _exact_pairs(self, z, zc, tau, l, h) -> NDArray:
-        """Exact 2x2 blocks for targets ``z`` and source strips (centre zc, direction tau)."""
+        """Exact 2x2 blocks for targets ``z`` and source strips (centre zc, direction tau).
+
+        Side k runs from corner k to corner k+1 with unit direction ``d_k``; the field
+        (``H_x - i H_y``) of a unit-charge side at ``z`` (all images when periodic) is
+        ``conj(d_k) log(s(z - c_k) / s(z - c_{k+1})) / (2 pi)`` with ``s(u) = sin(pi u / W)``
+        (``u`` alone without a period). The four ``s(z - c_k)`` are evaluated once and
+        shared by the two sides meeting at each corner.
+        """
         half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
         corners = [zc + half_l - half_h, zc + half_l + half_h, zc - half_l + half_h, zc - half_l - half_h]
         normals = [tau, 1j * tau, -tau, -1j * tau]  # outward normals of sides 0-1, 1-2, 2-3, 3-0
+        directions = [1j * tau, -tau, -1j * tau, tau]  # unit directions of the same sides
+        s = [self._s(z - c) for c in corners]
         out = np.zeros(z.shape + (2, 2))
         for k in range(4):
-            g = self._side_kernel(z, corners[k], corners[(k + 1) % 4])
+            g = np.conj(directions[k]) * np.log(s[k] / s[(k + 1) % 4]) / (2.0 * np.pi)
             nu = normals[k]
             hx, hy = g.real, -g.imag
             out[:, 0, 0] += hx * nu.real
