@@ -118,6 +118,19 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     assert all(p.stat().st_size > 5_000 for p in paths)
 
 
+def test_sweep_on_an_existing_scheduler_by_address(tmp_path):
+    """The --scheduler path: a separately started cluster (worker processes), reached by address;
+    a list-valued axis (the fluid mesh) becomes a text coordinate."""
+    from distributed import LocalCluster
+
+    path = sweep_file(tmp_path, '"numerics.fluid_elements" = [[10, 10], [12, 10]]', beats=0.1)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        study = run_sweep(Sweep.load(path), tmp_path / "out", address=cluster.scheduler_address, progress=False)
+    ds = xr.open_dataset(study)
+    assert list(ds.fluid_elements.values) == ["[10, 10]", "[12, 10]"]
+    assert np.all(ds.status.values == "ok") and np.all(ds.wall_time.values > 0)
+
+
 def test_a_killed_sweep_resumes_skips_finished_cases_and_matches_an_uninterrupted_run(tmp_path):
     path = sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]', beats=0.5)
     out = tmp_path / "out"

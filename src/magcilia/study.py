@@ -224,7 +224,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
         import os
 
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.WARNING)
         client = Client(cluster)
     else:
@@ -329,8 +329,8 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
         "status": (dims, status.astype(str)),
         "case_id": (dims, case_id.astype(str), {"long_name": f"the case's directory under {CASES_DIR}/"}),
     })
-    coords = {axis_dim(k): (axis_dim(k), [str(v) if isinstance(v, str) else v for v in values],
-                            {"long_name": k})
+    coords = {axis_dim(k): (axis_dim(k), [v if isinstance(v, (int, float, str)) else str(v) for v in values],
+                            {"long_name": k})  # list values (e.g. fluid_elements) as text
               for k, values in sweep.axes.items()}
     ds = xr.Dataset(variables, coords=coords, attrs={
         "title": f"magcilia study: {sweep.spec.name}",
