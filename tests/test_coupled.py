@@ -62,6 +62,20 @@ def test_resume_gives_the_uninterrupted_result(tmp_path):
     assert np.allclose(a.nodes.values, b.nodes.values, rtol=0, atol=1e-12 * case.geometry.length)
 
 
+def test_cli_resume_reads_the_case_from_the_checkpoint(tmp_path):
+    case = coarse_case(beats=0.02)
+    full = run_case(case, tmp_path / "full", progress=False)
+    run_case(case, tmp_path / "cut", progress=False, max_steps=17)  # as if killed after step 17
+    res = CliRunner().invoke(app, ["run", "--resume", str(tmp_path / "cut"), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    resumed = json.loads((tmp_path / "cut" / "summary.json").read_text())
+    assert resumed["steps"] == full["steps"] == case.n_steps
+    a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("full", "cut"))
+    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+    res = CliRunner().invoke(app, ["run", "--resume", str(tmp_path / "nothing"), "--no-progress"])
+    assert res.exit_code == 2 and "no checkpoint" in res.output
+
+
 def test_a_diverging_run_stops_cleanly_and_keeps_its_data(tmp_path):
     case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=1e-3), run=dict(beats=2.0, output_every=1))
     with pytest.raises(RunStopped, match="left the region|NaN|contact|not positive definite"):

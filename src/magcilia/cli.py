@@ -118,16 +118,30 @@ def info(config: Path | None = typer.Argument(None, help="Case TOML file (defaul
 def run(
     config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case)."),
     out: Path = typer.Option(Path("out/run"), help="Output directory."),
-    resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint in --out."),
+    resume: Path | None = typer.Option(None, "--resume", help="Continue the interrupted run in this directory "
+                                       "(its case is read from the checkpoint; CONFIG, if given, must match)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
-    """Run one coupled case: results.nc, summary.json, checkpoints in --out."""
-    from .simulation import RunStopped, case_info, format_info, run_case
+    """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
+    from .config import Case
+    from .recording import load_checkpoint
+    from .simulation import CHECKPOINT, RunStopped, case_info, format_info, run_case
 
-    case = _load(config)
+    if resume is not None:
+        out = resume
+        if config is None:
+            try:
+                case = Case.model_validate_json(str(load_checkpoint(resume / CHECKPOINT)["config"]))
+            except OSError as err:
+                console.print(f"[red]error:[/red] --resume: no checkpoint in {resume}")
+                raise typer.Exit(2) from err
+        else:
+            case = _load(config)
+    else:
+        case = _load(config)
     console.print(format_info(case_info(case)))
     try:
-        summary = run_case(case, out, resume=resume, progress=progress)
+        summary = run_case(case, out, resume=resume is not None, progress=progress)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err
