@@ -93,6 +93,10 @@ class FieldSeries:
     def beat_period(self) -> float:
         return 0.5 * float(self.case["field"]["period"])
 
+    def max_speed(self) -> float:
+        """Largest |u| over all snapshots, in units of L / t_beat (one colour scale for all frames)."""
+        return float(np.max(np.hypot(self.velocity[..., 0], self.velocity[..., 1]))) / (self.length / self.beat_period)
+
     def velocity_at(self, t: float, points: ArrayLike) -> NDArray:
         """``u(points, t)`` (k, 2) [m/s]: bilinear on the node grid (periodic in x), linear in
         time between snapshots (held constant outside their time range)."""
@@ -216,7 +220,7 @@ def plot_snapshots(run_directory: str | Path, times: list[float] | None = None, 
         picks = last[:: max(1, int(np.ceil(last.size / 8)))]
     else:
         picks = [int(np.argmin(np.abs(series.times - t))) for t in times]
-    vmax = float(np.max(np.hypot(series.velocity[..., 0], series.velocity[..., 1]))) / (series.length / series.beat_period)
+    vmax = series.max_speed()
     files = []
     for k in picks:
         fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
@@ -242,7 +246,7 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
     if path.suffix not in (".gif", ".mp4"):
         raise ValueError(f"animation path must end in .gif or .mp4, got {path.name!r}")
     paths = particle_paths(series, default_seeds(series)) if particles else None
-    vmax = float(np.max(np.hypot(series.velocity[..., 0], series.velocity[..., 1]))) / (series.length / series.beat_period)
+    vmax = series.max_speed()
     fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
     cs = draw_snapshot(ax, series, 0, paths, vmax)
     fig.colorbar(cs, ax=ax, label=r"$|u| / (L / t_{beat})$", shrink=0.8)

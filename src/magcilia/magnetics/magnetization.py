@@ -206,10 +206,12 @@ class IntegralEquationMagnetization:
         if self.period is not None:
             dz = dz - self.period * np.round(dz.real / self.period)  # nearest image
         T = np.zeros((n, 2, n, 2))
-        off = ~np.eye(n, dtype=bool)
-        # far field: line dipoles (all pairs, replaced below where near)
+        # far field: line dipoles (all pairs, replaced below where near). The kernel is even
+        # in z (and W-periodic), so each pair is evaluated once and mirrored.
+        iu = np.triu_indices(n, 1)
         K = np.zeros((n, n), dtype=complex)
-        K[off] = self._dipole_kernel(dz[off])
+        K[iu] = self._dipole_kernel(dz[iu])
+        K = K + K.T
         area = l * h
         T[:, 0, :, 0] = area[None, :] * K.real
         T[:, 0, :, 1] = -area[None, :] * K.imag
