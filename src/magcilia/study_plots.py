@@ -60,7 +60,36 @@ def plot_study(directory: str | Path, out: str | Path | None = None) -> list[Pat
     paths = _plot_net_flow(ds, out, omega, t_beat)
     paths += _plot_flows(ds, out)
     paths += _plot_flux_in_time(ds, directory, out)
+    paths.append(_write_table(ds, out / "table.md"))
     return paths
+
+
+def study_table(ds) -> str:
+    """The study as a Markdown table: net flow and effectiveness per spacing and phase."""
+    groups = _by_spacing(ds)
+    head = "| Δφ / π | n | wave | " + " | ".join(f"{label}: net flow, effectiveness" for label, _ in groups) + " |"
+    rule = "|---|---|---|" + "---|" * len(groups)
+    first = groups[0][1]
+    rows = []
+    for k in range(first.sizes["phase"]):
+        cells = []
+        for _, g in groups:
+            status = str(g.status.values[k])
+            if status == "ok":
+                cells.append(f"{float(g.net_flow.values[k]):.4f}, {float(g.effectiveness.values[k]):.3f}")
+            else:
+                cells.append(status.split(":")[0])
+        rows.append(f"| {float(first.phase_difference.values[k]) / np.pi:.3f} | {first.phase.values[k]} | "
+                    f"{first.wave_type.values[k]} | " + " | ".join(cells) + " |")
+    return "\n".join([head, rule, *rows]) + "\n"
+
+
+def _write_table(ds, path: Path) -> Path:
+    from ._atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text(study_table(ds))
+    return path
 
 
 def _first_case_config(directory: Path) -> dict:
