@@ -115,7 +115,9 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     names = {p.name for p in paths}
     assert {"net_flow_effectiveness.pdf", "net_flow_effectiveness.png", "flows_Qp_Qn.pdf", "flows_Qp_Qn.png",
             "flux_in_phase_standing_AM.png"} <= names
-    assert all(p.stat().st_size > 5_000 for p in paths)
+    assert all(p.stat().st_size > 5_000 for p in paths if p.suffix in (".png", ".pdf"))
+    table = (out / "table.md").read_text().splitlines()
+    assert len(table) == 2 + 2 and "failed" in table[2] and table[3].count("standing") == 1
 
 
 def test_sweep_on_an_existing_scheduler_by_address(tmp_path):
