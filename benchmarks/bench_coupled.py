@@ -7,7 +7,7 @@ The baseline assembles [[A, -C^T, 0], [-C, 0, P], [0, P^T, S]] (fluid, multiplie
 beam velocities) and factorises it with SuperLU every step; it must give the same
 beam velocities as the fast step with the wall contact switched off for that comparison.
 
-Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300]
+Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300]   (BLAS on one thread, as in a run)
 """
 
 import argparse
@@ -75,8 +75,11 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3):
 
 
 if __name__ == "__main__":
+    from threadpoolctl import threadpool_limits
+
     ap = argparse.ArgumentParser()
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args()
-    main(tuple(a.cilia), a.steps)
+    with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
+        main(tuple(a.cilia), a.steps)
