@@ -223,3 +223,19 @@ def test_snapshots_and_animations_come_from_the_saved_fields(saved_run):
     assert mp4.stat().st_size > 10_000
     with pytest.raises(ValueError, match=".gif or .mp4"):
         animate(saved_run, saved_run / "flow.avi")
+
+
+def test_cli_plot_and_animate_read_a_saved_run(saved_run, tmp_path):
+    from typer.testing import CliRunner
+
+    from magcilia.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["plot", str(saved_run)])
+    assert res.exit_code == 0, res.output
+    assert "flux.png" in res.output and "snapshot_" in res.output
+    res = runner.invoke(app, ["animate", str(saved_run), "--out", str(tmp_path / "a.gif"), "--no-particles"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "a.gif").stat().st_size > 10_000
+    res = runner.invoke(app, ["plot", str(tmp_path)])
+    assert res.exit_code == 2 and "neither" in res.output
