@@ -122,6 +122,8 @@ class CiliaBeams:
         self.l0 = geometry.length / self.n_elements
         self.s_nodes = np.linspace(0.0, geometry.length, self.n_nodes)
         self.q_rest = self.straight_configuration()
+        beta0 = self.chords(self.q_rest)[3]  # rest rotations of the nodes against their chords
+        self._rest_rotation = (self.q_rest[:, :-1, 2] - beta0, self.q_rest[:, 1:, 2] - beta0)
 
     # --- reference state ------------------------------------------------------------
     def straight_configuration(self) -> NDArray:
@@ -185,14 +187,12 @@ class CiliaBeams:
         c, s = d[..., 0] / l, d[..., 1] / l
         return l, c, s, np.arctan2(s, c)
 
-    def local_deformation(self, q: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """``(u_l, theta_1l, theta_2l)`` of every element, each (n_cilia, ne)."""
-        l, c, s, beta = self.chords(q)
-        _, _, _, beta0 = self.chords(self.q_rest)
-        rest1 = self.q_rest[:, :-1, 2] - beta0
-        rest2 = self.q_rest[:, 1:, 2] - beta0
-        t1 = _wrap(q[:, :-1, 2] - beta) - rest1
-        t2 = _wrap(q[:, 1:, 2] - beta) - rest2
+    def local_deformation(self, q: NDArray, chords: tuple | None = None) -> tuple[NDArray, NDArray, NDArray]:
+        """``(u_l, theta_1l, theta_2l)`` of every element, each (n_cilia, ne); ``chords`` of
+        ``q`` if already computed."""
+        l, c, s, beta = self.chords(q) if chords is None else chords
+        t1 = _wrap(q[:, :-1, 2] - beta) - self._rest_rotation[0]
+        t2 = _wrap(q[:, 1:, 2] - beta) - self._rest_rotation[1]
         return l - self.l0, t1, t2
 
     def _b_vectors(self, l, c, s):
@@ -201,10 +201,11 @@ class CiliaBeams:
         z = np.stack([s, -c, zero, -s, c, zero], axis=-1)
         return r, z
 
-    def element_forces(self, q: NDArray) -> tuple[NDArray, NDArray]:
+    def element_forces(self, q: NDArray, chords: tuple | None = None) -> tuple[NDArray, NDArray]:
         """Global element internal forces (n_cilia, ne, 6) and local forces (n_cilia, ne, 3)."""
-        l, c, s, _ = self.chords(q)
-        ul, t1, t2 = self.local_deformation(q)
+        chords = self.chords(q) if chords is None else chords
+        l, c, s, _ = chords
+        ul, t1, t2 = self.local_deformation(q, chords)
         N = self.axial_stiffness * ul
         Mb = np.einsum("eij,cej->cei", self.bending_matrix, np.stack([t1, t2], axis=-1))
         r, z = self._b_vectors(l, c, s)
@@ -218,8 +219,14 @@ class CiliaBeams:
 
     def element_tangents(self, q: NDArray) -> NDArray:
         """Consistent element tangent stiffness (n_cilia, ne, 6, 6) [N/m, N, N m]."""
-        l, c, s, _ = self.chords(q)
-        _, fl = self.element_forces(q)
+        return self._forces_and_tangents(q)[1]
+
+    def _forces_and_tangents(self, q: NDArray) -> tuple[NDArray, NDArray]:
+        """Element internal forces (n_cilia, ne, 6) and tangents (n_cilia, ne, 6, 6) from one
+        evaluation of the chords."""
+        chords = self.chords(q)
+        l, c, s, _ = chords
+        fe, fl = self.element_forces(q, chords)
         r, z = self._b_vectors(l, c, s)
         B = np.empty(l.shape + (3, 6))
         B[..., 0, :] = r
@@ -235,7 +242,7 @@ class CiliaBeams:
         rz = r[..., :, None] * z[..., None, :]
         K += (fl[..., 0] / l)[..., None, None] * zz
         K += ((fl[..., 1] + fl[..., 2]) / l**2)[..., None, None] * (rz + np.swapaxes(rz, -1, -2))
-        return K
+        return fe, K
 
     def element_masses(self, q: NDArray) -> NDArray:
         """Consistent element mass in the current chord frame (n_cilia, ne, 6, 6) [kg/m]."""
@@ -271,6 +278,12 @@ class CiliaBeams:
 
     def tangent_stiffness(self, q: NDArray) -> NDArray:
         return self.assemble_matrix(self.element_tangents(q))
+
+    def internal_force_and_tangent(self, q: NDArray) -> tuple[NDArray, NDArray]:
+        """Nodal internal forces (n_cilia, n_dofs) and tangent stiffness (n_cilia, n_dofs,
+        n_dofs) at ``q``, sharing one evaluation of the element kinematics."""
+        fe, ke = self._forces_and_tangents(q)
+        return self.assemble_vector(fe), self.assemble_matrix(ke)
 
     def mass_matrix(self, q: NDArray) -> NDArray:
         return self.assemble_matrix(self.element_masses(q))

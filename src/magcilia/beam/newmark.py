@@ -132,12 +132,13 @@ def step_relation(
         v_star = scheme.zero_increment_velocity(v, a)
     q_star = configuration_update(beams, state.q, scheme.increment(v_star, v, a))
     M = beams.free_matrix(beams.mass_matrix(state.q)) if mass is None else mass
-    K = beams.free_matrix(beams.tangent_stiffness(q_star))
+    f_int, K_full = beams.internal_force_and_tangent(q_star)
+    K = beams.free_matrix(K_full)
     D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
     S = M / (scheme.gamma * scheme.dt) + scheme.gain * K
     S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D
     Ma = np.einsum("cij,cj->ci", M, scheme.acceleration(v_star, v, a))
-    r = external - Ma - beams.free(beams.internal_force(q_star)) - D * v_star
+    r = external - Ma - beams.free(f_int) - D * v_star
     return StepRelation(v_star, S, r)
 
 
