@@ -197,19 +197,21 @@ def _plot_flux_in_time(ds, directory: Path, out: Path) -> list[Path]:
     pairs = [(i, j) for i in range(d.size) for j in range(d.size)
              if kinds[i] == "AM" and kinds[j] == "SM" and abs(d[i] + d[j] - np.pi) < 1e-9]
     if pairs:
-        fig, ax = plt.subplots(figsize=(6.4, 3.8))
-        for i, j in pairs[:2]:
+        fig, axes = plt.subplots(len(pairs), 1, figsize=(6.4, 1.9 * len(pairs) + 0.8), sharex=True, squeeze=False)
+        for ax, (i, j) in zip(axes[:, 0], pairs):
+            t1 = 1.0 / abs(float(g.wave_velocity.values[i]))  # equal for the pair
             for k in (i, j):
                 series = _case_series(directory, str(g.case_id.values[k]))
                 if series is None:
                     continue
                 t, q, _ = series
-                t1 = 1.0 / abs(float(g.wave_velocity.values[k]))
-                ax.plot(t / t1, q * t_beat / L**2, lw=1,
-                        label=f"{kinds[k]}, $\\Delta\\phi = {d[k] / np.pi:.3g}\\pi$, $t_1$ = {t1 * 1e3:.3g} ms")
-        ax.set_xlabel(r"$t / t_1$ ($t_1$: the couple's travel time from one cilium to the next)")
-        ax.set_ylabel(r"flux $q\, t_{beat} / L^2$ (+x)")
-        ax.legend(fontsize=7)
+                last = t >= t[-1] - t_beat  # the last beat, from its start
+                ax.plot((t[last] - t[last][0]) / t1, q[last] * t_beat / L**2, lw=1,
+                        label=f"{kinds[k]}, $\\Delta\\phi = {d[k] / np.pi:.3g}\\pi$")
+            ax.set_ylabel(r"$q\, t_{beat} / L^2$")
+            ax.set_title(f"wave speed {t_beat / t1:.3g} cilia per $t_{{beat}}$ ($t_1$ = {t1 * 1e3:.3g} ms)", fontsize=9)
+            ax.legend(fontsize=7, loc="lower right")
+        axes[-1, 0].set_xlabel(r"$t / t_1$ over the last beat ($t_1$: the couple's travel time to the next cilium)")
         fig.tight_layout()
         paths += _save_both(fig, out, "flux_AM_vs_SM")
         plt.close(fig)
