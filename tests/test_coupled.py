@@ -135,7 +135,10 @@ def test_full_beat_end_to_end(tmp_path):
 
 
 def test_example_case_files_are_valid():
-    for path in (ROOT / "examples" / "cases").glob("*.toml"):
+    paths = list((ROOT / "examples" / "cases").glob("*.toml"))
+    paths += list((ROOT / "examples" / "validation").glob("convergence_*.toml"))
+    assert len(paths) >= 8
+    for path in paths:
         assert load_case(path).name
 
 

@@ -239,3 +239,14 @@ def test_cli_plot_and_animate_read_a_saved_run(saved_run, tmp_path):
     assert (tmp_path / "a.gif").stat().st_size > 10_000
     res = runner.invoke(app, ["plot", str(tmp_path)])
     assert res.exit_code == 2 and "neither" in res.output
+
+
+def test_shipped_sweep_files_are_valid():
+    root = Path(__file__).resolve().parents[1] / "examples"
+    files = sorted(root.glob("study/*.toml")) + sorted(root.glob("validation/sensitivity_*.toml"))
+    assert len(files) >= 6
+    sizes = {f.stem: len(Sweep.load(f).cases) for f in files}
+    assert sizes["reference_study"] == sizes["quick_study"] == 30  # 10 phases x 3 spacings
+    phases = Sweep.load(root / "study" / "reference_study.toml").axes["field.phase"]
+    kinds = {Case(field={"phase": p}).wave()[1] for p in phases}
+    assert kinds == {"in-phase", "AM", "standing", "SM"}
