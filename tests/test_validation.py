@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from magcilia.validation.cantilever import CantileverProblem, observed_order, run_cantilever
-from magcilia.validation.convergence import convergence_case, observed_order_uneven
+from magcilia.validation.cantilever import CantileverProblem, run_cantilever
+from magcilia.validation.convergence import convergence_case
+from magcilia.validation.orders import observed_order, observed_order_uneven
 
 
 def test_order_estimates_recover_a_known_power_law():

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from ..beam import CiliaBeams, CiliumGeometry, Newmark
 from ..coupling import FictitiousDomainModel
 from ..fluid import MeshGrading, PeriodicChannel
+from .orders import order_from_differences
 
 
 @dataclass(frozen=True)
@@ -117,11 +118,6 @@ def run_cantilever(problem: CantileverProblem) -> CantileverResult:
                             time.perf_counter() - wall)
 
 
-def observed_order(coarse: float, medium: float, fine: float, ratio: float = 2.0) -> float:
-    """Convergence order from three levels refined by ``ratio``: ``log(|c - m| / |m - f|) / log(ratio)``."""
-    return float(np.log(abs(coarse - medium) / abs(medium - fine)) / np.log(ratio))
-
-
 def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), periods: float = 2.0,
                      amplitude: float = 10.0) -> dict:
     """Run the levels, write ``cantilever.json`` and the figures, return the summary dict."""
@@ -147,9 +143,9 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     summary["tip_difference_between_levels"] = tip_diff
     summary["velocity_rms_difference_between_levels"] = vel_diff
     summary["velocity_rms"] = float(np.sqrt(np.mean(np.sum(fine.grid_velocity**2, axis=1))))
-    if len(results) >= 3:
-        summary["tip_order"] = float(np.log(tip_diff[-2] / tip_diff[-1]) / np.log(2.0))
-        summary["velocity_order"] = float(np.log(vel_diff[-2] / vel_diff[-1]) / np.log(2.0))
+    if len(results) >= 3:  # levels refined by 2
+        summary["tip_order"] = order_from_differences(tip_diff[-2], tip_diff[-1])
+        summary["velocity_order"] = order_from_differences(vel_diff[-2], vel_diff[-1])
     with atomic_path(out / f"cantilever_q{amplitude:g}.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     plt = _pyplot()

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Case
+from .orders import observed_order, observed_order_uneven, order_from_differences
 
 TIME_STEPS = {"dt4": 4e-6, "dt2": 2e-6, "dt1": 1e-6, "dt0.5": 0.5e-6}
 RESOLUTIONS = {"el30": (30, (21, 23)), "dt1": (40, (28, 30)), "el60": (60, (42, 45))}
@@ -37,25 +38,6 @@ def convergence_case(label: str, beats: float = 3.0) -> Case:
     return Case(name=f"convergence-{label}",
                 numerics={"beam_elements": elements, "fluid_elements": mesh, "dt": dt, "mesh_x_strength": 10.0},
                 run={"beats": beats, "output_every": max(1, int(round(1e-4 / dt))), "figures": False})
-
-
-def observed_order_uneven(e: tuple[float, float, float], n: tuple[float, float, float]) -> float | None:
-    """Order ``p`` from values ``e`` at resolutions ``n`` (coarse to fine) with ``e_i = e* + C n_i^-p``:
-    the root of ``(e0 - e1) / (e1 - e2) = (n0^-p - n1^-p) / (n1^-p - n2^-p)``; ``None`` when the
-    sequence is not monotone (no such p)."""
-    from scipy.optimize import brentq
-
-    r = (e[0] - e[1]) / (e[1] - e[2])
-    if not np.isfinite(r) or r <= 0:
-        return None
-
-    def f(p):
-        return (n[0] ** -p - n[1] ** -p) / (n[1] ** -p - n[2] ** -p) - r
-
-    try:
-        return float(brentq(f, 0.05, 8.0))
-    except ValueError:
-        return None
 
 
 def _load(directory: Path) -> dict:
@@ -96,10 +78,9 @@ def run_convergence(out: str | Path, beats: float = 3.0, run: bool = True) -> di
     dts = list(TIME_STEPS)  # coarse to fine
     summary["dt_tip_difference"] = {f"{a}-{b}": _common_tip(data[a], data[b]) for a, b in zip(dts, dts[1:])}
     d = [data[k]["net_flow"] for k in dts]
-    summary["dt_net_flow_order"] = [float(np.log2(abs(d[i] - d[i + 1]) / abs(d[i + 1] - d[i + 2])))
-                                    for i in range(len(d) - 2)]
+    summary["dt_net_flow_order"] = [observed_order(d[i], d[i + 1], d[i + 2]) for i in range(len(d) - 2)]
     tips = list(summary["dt_tip_difference"].values())
-    summary["dt_tip_order"] = [float(np.log2(tips[i] / tips[i + 1])) for i in range(len(tips) - 1)]
+    summary["dt_tip_order"] = [order_from_differences(tips[i], tips[i + 1]) for i in range(len(tips) - 1)]
     summary["dt_net_flow_extrapolated"] = 2 * d[-1] - d[-2]  # first order: Richardson
     res = ["el30", "dt1", "el60"]
     n = (30.0, 40.0, 60.0)
