@@ -50,13 +50,6 @@ from .magnetics import MagneticMaterial, RotatingField, Strips, magnetic_couple
 from .statics import magnetization_model
 
 
-def E_T(rows: NDArray, active: NDArray, size: int) -> NDArray:
-    """Columns ``active`` of the selection ``E^T`` (size x len(rows)): ``E^T[rows[j], j] = 1``."""
-    out = np.zeros((size, active.size))
-    out[rows[active], np.arange(active.size)] = 1.0
-    return out
-
-
 CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
 
 
@@ -197,7 +190,8 @@ class FictitiousDomainModel:
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {state.t + sc.dt:.6e} s") from err
         a = np.flatnonzero(mu > 0.0)
-        lam_net = lam_net - (E_T(ydofs, a, lam_net.size) - Z[:, a]) @ mu[a]
+        lam_net = lam_net + Z[:, a] @ mu[a]  # lam~ - (E^T - Z) mu, the E^T part scattered
+        lam_net[ydofs[a]] -= mu[a]
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         lam = lam_net.copy()
         lam[ydofs] += mu

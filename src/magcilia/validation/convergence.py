@@ -55,7 +55,7 @@ def _load(directory: Path) -> dict:
 def _common_tip(a: dict, b: dict) -> float:
     """Largest distance between the tips of two runs at their common output times, / L."""
     ta, tb = np.round(a["shape_t"] / 1e-7).astype(np.int64), np.round(b["shape_t"] / 1e-7).astype(np.int64)
-    common, ia, ib = np.intersect1d(ta, tb, return_indices=True)
+    _, ia, ib = np.intersect1d(ta, tb, return_indices=True)
     return float(np.max(np.linalg.norm(a["tip"][ia] - b["tip"][ib], axis=1)) / a["L"])
 
 
