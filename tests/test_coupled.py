@@ -143,8 +143,10 @@ def test_example_case_files_are_valid():
 
 
 def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
-    """Measured here: tolerance 1e-6 takes 832 steps against 3000 at dt = 1 us, with the
-    flux curve within 2.3 % of its maximum (a fixed 4 us step: 750 steps, 2.1 %)."""
+    """Measured here: tolerance 1e-3 takes 1650 steps against 3000 at dt = 1 us, with the
+    flux curve within 2.1 % of its maximum and the nodes within 0.13 % of L at the end
+    (a fixed 4 us step does as well in 750 steps on this coarse start from rest: the
+    adaptive step pays off over the recovery stroke of later beats, docs/validation.md)."""
     def run(name, **nm):
         case = Case(name=name, numerics=dict(COARSE["numerics"], **nm),
                     run=dict(beats=0.3, output_every=10**6, checkpoint_every=10**6, figures=False))
@@ -152,12 +154,30 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
         return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
 
     n_fixed, fixed = run("fixed", dt=1e-6)
-    n_adapt, adapt = run("adaptive", dt=1e-6, adaptive=True, tolerance=1e-6)
-    assert n_adapt < n_fixed / 2
+    n_adapt, adapt = run("adaptive", dt=1e-6, adaptive=True, tolerance=1e-3)
+    assert n_adapt < 0.6 * n_fixed
     assert fixed.shape_time.values[-1] == pytest.approx(adapt.shape_time.values[-1])  # both end at 0.3 beats
-    assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.01 * 100e-6
+    assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.003 * 100e-6
     q_on_fixed_times = np.interp(fixed.time.values, adapt.time.values, adapt.flux.values)
     assert np.max(np.abs(q_on_fixed_times - fixed.flux.values)) < 0.03 * np.max(np.abs(fixed.flux.values))
+
+
+def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
+    """The checkpoint carries the next step size and the states of the error estimate."""
+    case = Case(name="adaptive", numerics=dict(COARSE["numerics"], dt=1e-6, adaptive=True, tolerance=1e-3),
+                run=dict(beats=0.15, output_every=10, checkpoint_every=7, figures=False))
+    full = run_case(case, tmp_path / "full", progress=False)
+    run_case(case, tmp_path / "cut", progress=False, max_steps=25)
+    resumed = run_case(case, tmp_path / "cut", resume=True, progress=False)
+    a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("full", "cut"))
+    assert resumed["steps"] == full["steps"] > 25
+    assert np.array_equal(a.time.values, b.time.values)
+    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+
+
+def test_adaptive_step_needs_a_dissipative_newmark_scheme():
+    with pytest.raises(ValidationError, match=r"numerics.gamma = 0.5 must be > 0.5"):
+        Case(numerics=dict(adaptive=True, gamma=0.5, beta=0.25))
 
 
 def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_gap():

@@ -76,7 +76,7 @@ class Numerics(_Section):
     beta: float = Field(0.5, gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = "integral"
     adaptive: bool = Field(False, description="adapt dt to the local error estimate (dt is the first step)")
-    tolerance: float = Field(1e-5, gt=0, lt=1e-1, description="adaptive: local position error per step, in units of L")
+    tolerance: float = Field(5e-3, gt=0, le=1.0, description="adaptive: local velocity error per step, in units of L / t_beat")
     dt_min: float = Field(1e-8, gt=0, description="adaptive: smallest step [s]")
     dt_max: float = Field(5e-5, gt=0, description="adaptive: largest step [s]")
     contact_gap: float = Field(1e-6, gt=0, description="lowest height of the beam axis above the wall [m] "
@@ -130,6 +130,13 @@ class Case(_Section):
                 f"geometry.spacing = {g.spacing} must exceed 1.02 * length = {1.02 * g.length}: cilia lying "
                 "along the wall would overlap at rest"
             )
+        if nm.adaptive and nm.gamma <= 0.5:
+            raise ValueError(
+                f"numerics.gamma = {nm.gamma} must be > 0.5 with numerics.adaptive = true: the error estimate "
+                "is the (gamma - 1/2) term of the Newmark velocity update (allowed: 0.5 < gamma <= 2)"
+            )
+        if nm.adaptive and nm.dt_min >= nm.dt_max:
+            raise ValueError(f"numerics.dt_min = {nm.dt_min} must be < numerics.dt_max = {nm.dt_max}")
         if nm.contact_gap > g.h0:
             raise ValueError(f"numerics.contact_gap must be <= h0 = {g.h0}, got {nm.contact_gap}")
         widest = self.widest_fluid_element_in_reach()

@@ -25,6 +25,7 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,12 +78,14 @@ class FictitiousDomainModel:
 
     ``reach``: the height [m] below which the mobility covers the beam nodes; ``gap``: the
     lowest allowed height of a beam node above the wall [m] (``-inf``: no wall contact);
-    ``min_separation``: the closest allowed approach of two beams [m].
+    ``min_separation``: the closest allowed approach of two beams [m]; ``velocity_scale``:
+    the velocity [m/s] the adaptive step's error is measured against.
     """
 
     def __init__(self, beams: CiliaBeams, scheme: Newmark, channel: PeriodicChannel, reach: float,
-                 gap: float = -np.inf, min_separation: float = 0.0) -> None:
+                 gap: float = -np.inf, min_separation: float = 0.0, velocity_scale: float = 1.0) -> None:
         self.beams, self.scheme, self.channel = beams, scheme, channel
+        self.velocity_scale = velocity_scale
         self.reach, self.gap, self.min_separation = reach, gap, min_separation
         self.mobility = channel.mobility(reach)
         nodes = np.arange(beams.n_nodes - 1)
@@ -197,12 +200,38 @@ class FictitiousDomainModel:
         lam[ydofs] += mu
         return v, lam
 
-    def local_error(self, old: BeamState, new: BeamState, dt: float) -> float:
-        """Newmark local truncation error of the node positions, relative to L:
-        ``max |(beta - 1/6) dt^2 (a_{n+1} - a_n)| / L`` over the translational DOFs
-        (Zienkiewicz & Xie, 1991)."""
-        da = (new.a - old.a).reshape(old.a.shape[0], -1, 3)[..., :2]
-        return float(abs(self.scheme.beta - 1.0 / 6.0) * dt**2 * np.max(np.abs(da)) / self.geometry.length)
+    def contact_nodes(self, q: NDArray) -> NDArray:
+        """Mask (n_cilia, n_free nodes) of the nodes on the wall: within 1e-3 of the gap of it."""
+        return q[:, 1:, 1] <= self.gap + 1e-3 * abs(self.gap)
+
+    def local_error(self, history: Sequence[BeamState], new: BeamState) -> float:
+        """Leading local error of the Newmark velocity update of the step to ``new``,
+        relative to ``velocity_scale`` ``U``: ``|gamma - 1/2| dt^2 |d^3 x / dt^3| / U``, with the
+        third time derivative of the node positions from the third divided difference of
+        ``history`` (the last three accepted states, oldest first) and ``new``; 0 with a
+        shorter history.
+
+        Positions, not accelerations: wall contact constrains positions, and under the
+        trapezoidal position update (``beta = gamma / 2``) the velocities of the nodes on the
+        wall and near it ring with period two, an oscillation that does not shrink with dt;
+        the positions, ``x_{n+1} - x_n = dt (v_n + v_{n+1}) / 2``, do not carry it. The
+        maximum is over the translational DOFs of the nodes off the wall in all four states
+        (a node landing on or leaving the wall has a velocity jump that the constraint makes
+        exact, not a truncation error).
+        """
+        states = [*history, new]
+        if len(states) < 4:
+            return 0.0
+        t = np.array([s.t for s in states])
+        x = np.stack([s.q[:, 1:, :2] for s in states])
+        on_wall = np.any([self.contact_nodes(s.q) for s in states], axis=0)
+        if np.all(on_wall):
+            return 0.0
+        d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
+        d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
+        jerk = 6.0 * (d2[1] - d2[0]) / (t[3] - t[0])
+        dt = t[3] - t[2]
+        return float(abs(self.scheme.gamma - 0.5) * dt**2 * np.max(np.abs(jerk[~on_wall])) / self.velocity_scale)
 
     def _element_spin(self, v: NDArray) -> NDArray:
         """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""
@@ -239,7 +268,7 @@ class CoupledModel(FictitiousDomainModel):
                                   nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
         reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
         super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, reach, gap=nm.contact_gap,
-                         min_separation=nm.min_separation)
+                         min_separation=nm.min_separation, velocity_scale=g.length / case.beat_period)
         self.pressure_driven = None
         if driving != "none":
             none = np.zeros((0, 2))

@@ -152,12 +152,14 @@ def write_json(path: Path, data: dict) -> Path:
     return path
 
 
-def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_json: str) -> None:
-    """State, step and recorded series in one ``.npz``, written atomically."""
+def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_json: str,
+                    extra: dict | None = None) -> None:
+    """State, step, recorded series and ``extra`` arrays (the adaptive step's) in one
+    ``.npz``, written atomically."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, step=step, t=state.t, q=state.q, v=state.v, a=state.a, config=config_json,
-                     **recorder.arrays())
+                     **(extra or {}), **recorder.arrays())
 
 
 def load_checkpoint(path: Path):

@@ -23,6 +23,10 @@ from .recording import (
 )
 
 CHECKPOINT = "checkpoint.npz"
+# Step-size control: a safety factor and the largest growth per step. Measured on the
+# default case at tolerance 1e-2 (docs/validation.md): 0.9 and 2 rejected 36 % of the tried
+# steps, 0.8 and 1.5 22 %, for about the same number of accepted steps.
+SAFETY, GROWTH = 0.8, 1.5
 
 
 class RunStopped(RuntimeError):
@@ -50,11 +54,18 @@ def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: in
     out.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     model = CoupledModel(case)
-    state, step, recorder = _start(case, model, out, resume)
+    state, step, recorder, saved = _start(case, model, out, resume)
     t_end = case.run.beats * case.beat_period
     fixed_steps = case.n_steps
     limit = None if max_steps is None else step + max_steps
     controller = StepController(case) if case.numerics.adaptive else None
+    if controller is not None and saved is not None:
+        controller.restore(saved, state)
+
+    def checkpoint():
+        extra = {} if controller is None else controller.arrays()
+        save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json(), extra)
+
     error = None
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
     with _progress(progress, t_end, step, state.t) as advance:
@@ -71,17 +82,17 @@ def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: in
                 elif case.run.snapshot_every and step % case.run.snapshot_every == 0:
                     model.write_snapshot(out / "fields", state.t, state, output)
                 if step % case.run.checkpoint_every == 0:
-                    save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
+                    checkpoint()
                 advance(step, state.t)
         except (DivergenceError, ContactError) as err:
             error = str(err)
         except KeyboardInterrupt:
-            save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
+            checkpoint()
             raise
     finished = error is None and not _more(controller, step, fixed_steps, state.t, t_end)
     if finished and (not recorder.shape_t or recorder.shape_t[-1] < state.t):
         recorder.record_shape(state.t, state.q)  # the final shape is always in the results
-    save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json())
+    checkpoint()
     summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
     if (out / "fields").is_dir():
         write_collection(out / "fields")
@@ -101,11 +112,16 @@ def _more(controller, step: int, fixed_steps: int, t: float, t_end: float) -> bo
 
 
 class StepController:
-    """Adaptive step size from the Newmark local error estimate.
+    """Adaptive step size from the local error of the Newmark velocity update.
 
-    A step whose error exceeds ``numerics.tolerance`` is redone with a smaller step;
-    after an accepted step ``dt <- dt min(2, max(0.5, 0.9 (tol / err)^(1/3)))`` (the
-    estimate is third order in dt), within ``[dt_min, dt_max]``. The last step lands on
+    The error estimate (:meth:`~magcilia.coupling.FictitiousDomainModel.local_error`) is
+    ``|gamma - 1/2| dt^2 |d^3x/dt^3|`` in units of ``L / t_beat``, second order in dt, from the
+    positions of the last four states, over the nodes off the wall. A step above
+    ``numerics.tolerance`` is redone with a smaller step; after an accepted step
+    ``dt <- dt min(GROWTH, max(0.5, SAFETY (tol / err)^(1/2)))`` within ``[dt_min, dt_max]``. A step in which a node lands on or leaves the wall is accepted
+    at any estimate and leaves dt as it is: the velocity jump there is the contact
+    constraint, not an error, and shrinking dt would not remove it. Steps land on every
+    beat boundary (the cycle integrals need no interpolation), on the snapshot times and on
     the end time.
     """
 
@@ -113,22 +129,54 @@ class StepController:
         nm = case.numerics
         self.tol, self.dt_min, self.dt_max = nm.tolerance, nm.dt_min, nm.dt_max
         self.dt = min(nm.dt, nm.dt_max)
+        self.beat = case.beat_period
+        self.snapshots = np.sort(np.asarray(case.run.snapshots, dtype=float))
+        self.history: list[BeamState] = []  # the last three accepted states, for the error estimate
         self.rejected = 0
 
-    def step(self, model: CoupledModel, state, t_end: float):
+    def arrays(self) -> dict[str, np.ndarray]:
+        """What a checkpoint needs to continue exactly: the next dt and the history."""
+        h = self.history
+        return dict(adaptive_dt=np.float64(self.dt), history_t=np.array([s.t for s in h]),
+                    history_q=np.array([s.q for s in h]), history_v=np.array([s.v for s in h]),
+                    history_a=np.array([s.a for s in h]))
+
+    def restore(self, data, state: BeamState) -> None:
+        """Continue from :meth:`arrays` saved with ``state`` (the last state of the history)."""
+        self.dt = float(data["adaptive_dt"])
+        h = [BeamState(q, v, a, float(t)) for t, q, v, a in
+             zip(data["history_t"], data["history_q"], data["history_v"], data["history_a"])]
+        self.history = [*h[:-1], state]
+
+    def _landing(self, t: float, t_end: float) -> float:
+        """The next beat boundary, snapshot time or the end after ``t``."""
+        k = np.floor(t / self.beat * (1.0 + 1e-12)) + 1.0
+        later = self.snapshots[self.snapshots > t * (1.0 + 1e-12) + 1e-15]
+        return min(k * self.beat, t_end, *later[:1])
+
+    def step(self, model: CoupledModel, state: BeamState, t_end: float):
+        if not self.history or self.history[-1] is not state:
+            self.history = [state]
+        landing = self._landing(state.t, t_end)
         while True:
-            dt = min(self.dt, t_end - state.t)
+            remaining = landing - state.t
+            # no sliver steps before a landing: take it in one or two even steps
+            dt = remaining if self.dt >= remaining else min(self.dt, 0.5 * remaining)
             new, output = model.step(state, dt)
-            err = model.local_error(state, new, dt)
-            factor = 0.9 * (self.tol / max(err, 1e-300)) ** (1.0 / 3.0)
-            if err <= self.tol or dt <= self.dt_min:
-                self.dt = float(np.clip(dt * min(2.0, max(0.5, factor)), self.dt_min, self.dt_max))
+            err = model.local_error(self.history, new)
+            switched = bool(np.any(model.contact_nodes(state.q) != model.contact_nodes(new.q)))
+            factor = SAFETY * np.sqrt(self.tol / max(err, 1e-300))
+            if err <= self.tol or dt <= self.dt_min or switched:
+                if not switched and dt >= 0.99 * self.dt:  # a step cut short by a landing keeps dt
+                    self.dt = float(np.clip(dt * min(GROWTH, max(0.5, factor)), self.dt_min, self.dt_max))
+                self.history = [*self.history[-2:], new]
                 return new, output
             self.rejected += 1
             self.dt = max(dt * max(0.2, factor), self.dt_min)
 
 
 def _start(case: Case, model: CoupledModel, out: Path, resume: bool):
+    """State, step count, recorder and (for the adaptive step) the checkpoint's arrays."""
     recorder = Recorder(case.run.output_every)
     path = out / CHECKPOINT
     if resume and path.exists():
@@ -136,12 +184,13 @@ def _start(case: Case, model: CoupledModel, out: Path, resume: bool):
         if str(data["config"]) != case.model_dump_json():
             raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case")
         state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
-        return state, int(data["step"]), Recorder.from_arrays(case.run.output_every, data)
+        recorder = Recorder.from_arrays(case.run.output_every, data)
+        return state, int(data["step"]), recorder, (data if "adaptive_dt" in data else None)
     if resume:
         raise ValueError(f"--resume: no checkpoint in {out}")
     state = model.initial_state()
     recorder.record_shape(0.0, state.q)
-    return state, 0, recorder
+    return state, 0, recorder, None
 
 
 def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: float, error: str | None) -> dict:
