@@ -263,6 +263,7 @@ def case_info(case: Case) -> dict:
         "wave_type": kind,
         "fluid_unknowns": dofs,
         "steps": case.n_steps,
+        "adaptive": case.numerics.adaptive,
         "estimated_memory_GiB": green / 2**30,
         "estimated_wall_time_s": case.n_steps * _step_seconds(cell.n_cilia * (case.numerics.beam_elements + 1)),
     }
@@ -282,6 +283,8 @@ def format_info(info: dict) -> str:
         f"unit cell: {info['n_cilia']} cilia, width {info['cell_width_m']:.4e} m, "
         f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
         f"metachronal wave: {info['wave_type']}, {info['wave_velocity_cilia_per_s']:.4g} cilia/s",
-        f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}",
-        f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s",
+        f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
+        + (" at the first dt (the adaptive step takes fewer: docs/validation.md)" if info["adaptive"] else ""),
+        f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"
+        + (" at the first dt" if info["adaptive"] else ""),
     ])
