@@ -142,24 +142,40 @@ def test_example_case_files_are_valid():
         assert load_case(path).name
 
 
-def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
-    """Measured here: tolerance 1e-3 takes 1650 steps against 3000 at dt = 1 us, with the
-    flux curve within 2.1 % of its maximum and the nodes within 0.13 % of L at the end
-    (a fixed 4 us step does as well in 750 steps on this coarse start from rest: the
-    adaptive step pays off over the recovery stroke of later beats, docs/validation.md)."""
+def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance):
     def run(name, **nm):
-        case = Case(name=name, numerics=dict(COARSE["numerics"], **nm),
-                    run=dict(beats=0.3, output_every=10**6, checkpoint_every=10**6, figures=False))
+        case = Case(name=name, numerics=dict(numerics, **nm),
+                    run=dict(beats=beats, output_every=10**6, checkpoint_every=10**6, figures=False))
         summary = run_case(case, tmp_path / name, progress=False)
         return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
 
-    n_fixed, fixed = run("fixed", dt=1e-6)
-    n_adapt, adapt = run("adaptive", dt=1e-6, adaptive=True, tolerance=1e-3)
-    assert n_adapt < 0.6 * n_fixed
+    return run("fixed", dt=1e-6), run("adaptive", dt=1e-6, adaptive=True, tolerance=tolerance)
+
+
+def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
+    """Coarse case from rest, 0.3 beats. Measured here: tolerance 1e-3 takes 752 steps
+    against 3000 at dt = 1 us, with the nodes within 0.28 % of L at the end and the flux
+    curve within 4.7 % of its maximum (a fixed 4 us step does as well in 750 steps on this
+    start from rest: the adaptive step pays off over the beats that follow, see the slow
+    test below and docs/validation.md)."""
+    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, COARSE["numerics"], 0.3, 1e-3)
+    assert n_adapt < 0.3 * n_fixed
     assert fixed.shape_time.values[-1] == pytest.approx(adapt.shape_time.values[-1])  # both end at 0.3 beats
-    assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.003 * 100e-6
+    assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.005 * 100e-6
     q_on_fixed_times = np.interp(fixed.time.values, adapt.time.values, adapt.flux.values)
-    assert np.max(np.abs(q_on_fixed_times - fixed.flux.values)) < 0.03 * np.max(np.abs(fixed.flux.values))
+    assert np.max(np.abs(q_on_fixed_times - fixed.flux.values)) < 0.06 * np.max(np.abs(fixed.flux.values))
+
+
+@pytest.mark.slow
+def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
+    """20 elements, 15 x 15, two beats (about 90 s). Measured here: the second cycle's net
+    flow 0.21871 against 0.21802 at dt = 1 us (+0.32 %; dt = 1 us is itself 0.37 % off dt -> 0
+    at the reference resolution), in 2 891 steps against 20 000."""
+    numerics = dict(beam_elements=20, fluid_elements=(15, 15))
+    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
+    assert n_adapt < 0.25 * n_fixed
+    assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=5e-3)
+    assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=5e-3)
 
 
 def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):

@@ -204,34 +204,33 @@ class FictitiousDomainModel:
         """Mask (n_cilia, n_free nodes) of the nodes on the wall: within 1e-3 of the gap of it."""
         return q[:, 1:, 1] <= self.gap + 1e-3 * abs(self.gap)
 
-    def local_error(self, history: Sequence[BeamState], new: BeamState) -> float:
-        """Leading local error of the Newmark velocity update of the step to ``new``,
-        relative to ``velocity_scale`` ``U``: ``|gamma - 1/2| dt^2 |d^3 x / dt^3| / U``, with the
-        third time derivative of the node positions from the third divided difference of
-        ``history`` (the last three accepted states, oldest first) and ``new``; 0 with a
-        shorter history.
+    def local_errors(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
+        """Leading local error of the Newmark velocity update of the step to ``new``, per
+        translational DOF of the free nodes (n_cilia, n_free nodes, 2), relative to
+        ``velocity_scale`` ``U``: ``|gamma - 1/2| dt^2 |d^3 x / dt^3| / U``, with the third time
+        derivative of the node positions from the third divided difference of ``history``
+        (the last three accepted states, oldest first, at equal steps) and ``new``. Zero for
+        the nodes on the wall in any of the four states (a node landing on or leaving the
+        wall has a velocity jump that the constraint makes exact, not a truncation error).
 
         Positions, not accelerations: wall contact constrains positions, and under the
         trapezoidal position update (``beta = gamma / 2``) the velocities of the nodes on the
         wall and near it ring with period two, an oscillation that does not shrink with dt;
-        the positions, ``x_{n+1} - x_n = dt (v_n + v_{n+1}) / 2``, do not carry it. The
-        maximum is over the translational DOFs of the nodes off the wall in all four states
-        (a node landing on or leaving the wall has a velocity jump that the constraint makes
-        exact, not a truncation error).
+        the positions, ``x_{n+1} - x_n = dt (v_n + v_{n+1}) / 2``, do not carry it.
         """
         states = [*history, new]
-        if len(states) < 4:
-            return 0.0
+        if len(states) != 4:
+            raise ValueError(f"the error estimate needs four states, got {len(states)}")
         t = np.array([s.t for s in states])
         x = np.stack([s.q[:, 1:, :2] for s in states])
         on_wall = np.any([self.contact_nodes(s.q) for s in states], axis=0)
-        if np.all(on_wall):
-            return 0.0
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
         jerk = 6.0 * (d2[1] - d2[0]) / (t[3] - t[0])
         dt = t[3] - t[2]
-        return float(abs(self.scheme.gamma - 0.5) * dt**2 * np.max(np.abs(jerk[~on_wall])) / self.velocity_scale)
+        err = abs(self.scheme.gamma - 0.5) * dt**2 * np.abs(jerk) / self.velocity_scale
+        err[on_wall] = 0.0
+        return err
 
     def _element_spin(self, v: NDArray) -> NDArray:
         """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""

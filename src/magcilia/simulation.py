@@ -23,10 +23,12 @@ from .recording import (
 )
 
 CHECKPOINT = "checkpoint.npz"
-# Step-size control: a safety factor and the largest growth per step. Measured on the
-# default case at tolerance 1e-2 (docs/validation.md): 0.9 and 2 rejected 36 % of the tried
-# steps, 0.8 and 1.5 22 %, for about the same number of accepted steps.
-SAFETY, GROWTH = 0.8, 1.5
+# Step-size control: a safety factor, the largest growth and the least growth worth a
+# change of the step (each change restarts the window of equal steps the estimate needs).
+# SETTLE: the accepted steps at one dt before its estimate counts (two: the window of four
+# equal steps is full). Waiting for six, past most of the transient that a change of dt
+# excites, halved the steps on the default case but let the net flow drift by 1-2 %.
+SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
 
 
 class RunStopped(RuntimeError):
@@ -114,15 +116,25 @@ def _more(controller, step: int, fixed_steps: int, t: float, t_end: float) -> bo
 class StepController:
     """Adaptive step size from the local error of the Newmark velocity update.
 
-    The error estimate (:meth:`~magcilia.coupling.FictitiousDomainModel.local_error`) is
+    The error estimate (:meth:`~magcilia.coupling.FictitiousDomainModel.local_errors`) is
     ``|gamma - 1/2| dt^2 |d^3x/dt^3|`` in units of ``L / t_beat``, second order in dt, from the
-    positions of the last four states, over the nodes off the wall. A step above
-    ``numerics.tolerance`` is redone with a smaller step; after an accepted step
-    ``dt <- dt min(GROWTH, max(0.5, SAFETY (tol / err)^(1/2)))`` within ``[dt_min, dt_max]``. A step in which a node lands on or leaves the wall is accepted
-    at any estimate and leaves dt as it is: the velocity jump there is the contact
-    constraint, not an error, and shrinking dt would not remove it. Steps land on every
-    beat boundary (the cycle integrals need no interpolation), on the snapshot times and on
-    the end time.
+    node positions of the last four states, its maximum over the nodes off the wall. The four states
+    must lie at equal steps with no contact switch between them: a change of dt moves the
+    first-order velocity error of the scheme (and a node landing on or leaving the wall
+    moves every node's velocity) at once, a kink in the paths that a divided difference
+    across it reads as a large error (measured: from a state of 1 us steps, 2 us steps
+    show 40x the estimate of 1 us steps, and halving the step leaves it as large). So:
+
+    * the first two steps after a change of dt, a contact switch or a start are taken
+      without an estimate (the third step's estimate covers them);
+    * a step above ``numerics.tolerance`` is redone with ``dt <- dt max(0.2, SAFETY
+      (tol / err)^(1/2))``, at least ``dt_min``; a step with a contact switch is accepted at
+      any estimate and keeps dt (the jump is the constraint, not an error);
+    * after an accepted step dt grows to ``dt min(GROWTH, SAFETY (tol / err)^(1/2))`` (at
+      most ``dt_max``) only where that is at least ``MIN_GROWTH``, so that dt changes seldom.
+
+    Steps land on every beat boundary (the cycle integrals need no interpolation), on the
+    snapshot times and on the end time.
     """
 
     def __init__(self, case: Case):
@@ -132,6 +144,7 @@ class StepController:
         self.beat = case.beat_period
         self.snapshots = np.sort(np.asarray(case.run.snapshots, dtype=float))
         self.history: list[BeamState] = []  # the last three accepted states, for the error estimate
+        self.steady = 0  # accepted steps since the last change of dt or contact switch
         self.rejected = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -139,7 +152,7 @@ class StepController:
         h = self.history
         return dict(adaptive_dt=np.float64(self.dt), history_t=np.array([s.t for s in h]),
                     history_q=np.array([s.q for s in h]), history_v=np.array([s.v for s in h]),
-                    history_a=np.array([s.a for s in h]))
+                    history_a=np.array([s.a for s in h]), steady=self.steady)
 
     def restore(self, data, state: BeamState) -> None:
         """Continue from :meth:`arrays` saved with ``state`` (the last state of the history)."""
@@ -147,6 +160,7 @@ class StepController:
         h = [BeamState(q, v, a, float(t)) for t, q, v, a in
              zip(data["history_t"], data["history_q"], data["history_v"], data["history_a"])]
         self.history = [*h[:-1], state]
+        self.steady = int(data["steady"])
 
     def _landing(self, t: float, t_end: float) -> float:
         """The next beat boundary, snapshot time or the end after ``t``."""
@@ -156,23 +170,30 @@ class StepController:
 
     def step(self, model: CoupledModel, state: BeamState, t_end: float):
         if not self.history or self.history[-1] is not state:
-            self.history = [state]
+            self.history, self.steady = [state], 0
         landing = self._landing(state.t, t_end)
         while True:
             remaining = landing - state.t
             # no sliver steps before a landing: take it in one or two even steps
             dt = remaining if self.dt >= remaining else min(self.dt, 0.5 * remaining)
             new, output = model.step(state, dt)
-            err = model.local_error(self.history, new)
+            settled = dt == self.dt and self.steady >= SETTLE
+            err = float(np.max(model.local_errors(self.history, new))) if settled else 0.0
             switched = bool(np.any(model.contact_nodes(state.q) != model.contact_nodes(new.q)))
             factor = SAFETY * np.sqrt(self.tol / max(err, 1e-300))
-            if err <= self.tol or dt <= self.dt_min or switched:
-                if not switched and dt >= 0.99 * self.dt:  # a step cut short by a landing keeps dt
-                    self.dt = float(np.clip(dt * min(GROWTH, max(0.5, factor)), self.dt_min, self.dt_max))
-                self.history = [*self.history[-2:], new]
-                return new, output
-            self.rejected += 1
-            self.dt = max(dt * max(0.2, factor), self.dt_min)
+            if err > self.tol and dt > self.dt_min and not switched:
+                self.rejected += 1
+                self.dt = max(dt * max(0.2, factor), self.dt_min)
+                self.history, self.steady = [state], 0
+                continue
+            if switched or dt != self.dt:  # a kink in the paths, or a step cut short by a landing
+                self.history, self.steady = [new], 0
+            elif settled and factor >= MIN_GROWTH and self.dt < self.dt_max:
+                self.dt = min(dt * min(GROWTH, factor), self.dt_max)
+                self.history, self.steady = [new], 0
+            else:
+                self.history, self.steady = [*self.history[-2:], new], self.steady + 1
+            return new, output
 
 
 def _start(case: Case, model: CoupledModel, out: Path, resume: bool):
