@@ -169,8 +169,10 @@ def sweep(
         console.print(f"[red]invalid sweep[/red] {config}:\n{err}")
         raise typer.Exit(2) from err
     cost, n = estimate_cost(study)
+    adaptive = any(c.case.numerics.adaptive for c in study.cases)
     console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}; "
-                  f"estimated {cost / 3600:.2f} core-hours in total")
+                  f"estimated {cost / 3600:.2f} core-hours in total"
+                  + (" at the first dt (the adaptive step takes fewer steps)" if adaptive else ""))
     path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress)
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
 
