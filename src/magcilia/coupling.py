@@ -201,7 +201,8 @@ class FictitiousDomainModel:
         return v, lam
 
     def contact_nodes(self, q: NDArray) -> NDArray:
-        """Mask (n_cilia, n_free nodes) of the nodes on the wall: within 1e-3 of the gap of it."""
+        """Mask (n_cilia, n_free nodes) of the nodes on the wall: at most 0.1 % of the gap above
+        the lowest allowed height."""
         return q[:, 1:, 1] <= self.gap + 1e-3 * abs(self.gap)
 
     def local_errors(self, history: Sequence[BeamState], new: BeamState) -> NDArray:

@@ -25,8 +25,8 @@ from .recording import (
 CHECKPOINT = "checkpoint.npz"
 # Step-size control: a safety factor, the largest growth and the least growth worth a
 # change of the step (each change restarts the window of equal steps the estimate needs).
-# SETTLE: the accepted steps at one dt before its estimate counts (two: the window of four
-# equal steps is full). Waiting for six, past most of the transient that a change of dt
+# SETTLE: the accepted steps at one dt before its estimate counts (at least two, when the
+# window of four equal states is full). Waiting for six, past most of the transient that a change of dt
 # excites, halved the steps on the default case but let the net flow drift by 1-2 %.
 SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
 
@@ -117,13 +117,14 @@ class StepController:
     """Adaptive step size from the local error of the Newmark velocity update.
 
     The error estimate (:meth:`~magcilia.coupling.FictitiousDomainModel.local_errors`) is
-    ``|gamma - 1/2| dt^2 |d^3x/dt^3|`` in units of ``L / t_beat``, second order in dt, from the
-    node positions of the last four states, its maximum over the nodes off the wall. The four states
-    must lie at equal steps with no contact switch between them: a change of dt moves the
-    first-order velocity error of the scheme (and a node landing on or leaving the wall
-    moves every node's velocity) at once, a kink in the paths that a divided difference
-    across it reads as a large error (measured: from a state of 1 us steps, 2 us steps
-    show 40x the estimate of 1 us steps, and halving the step leaves it as large). So:
+    ``|gamma - 1/2| dt^2 |d^3x/dt^3|`` in units of ``L / t_beat``, second order in dt, from
+    the node positions of the last four states; its maximum over the nodes off the wall is
+    compared with ``numerics.tolerance``. The four states must lie at equal steps with no
+    contact switch between them: a change of dt moves the first-order velocity error of the
+    scheme (and a node landing on or leaving the wall moves every node's velocity) at once,
+    a kink in the paths that a divided difference across it reads as a large error
+    (measured from a state reached with 1 us steps: three 2 us steps estimate 40x, three
+    0.5 us steps 20x what three more 1 us steps do). So:
 
     * the first two steps after a change of dt, a contact switch or a start are taken
       without an estimate (the third step's estimate covers them);
