@@ -10,6 +10,7 @@ from pydantic import ValidationError
 from typer.testing import CliRunner
 
 from magcilia.analytical import point_force_flux
+from magcilia.beam import BeamState
 from magcilia.cell import unit_cell_from_ratio, wave_velocity
 from magcilia.cli import app
 from magcilia.config import Case, load_case
@@ -189,6 +190,31 @@ def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
     assert resumed["steps"] == full["steps"] > 25
     assert np.array_equal(a.time.values, b.time.values)
     assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+
+
+def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
+    """Node paths prescribed analytically: y = h + B t^3 has d^3y/dt^3 = 6 B exactly, and
+    x = A sin(w t) has -A w^3 cos(w t) to O(dt); the estimate is |gamma - 1/2| dt^2
+    |d^3x/dt^3| / U, and zero for a node held on the wall."""
+    model = CoupledModel(coarse_case())
+    q0 = model.initial_state().q
+    dt, A, w, B, h = 2e-6, 20e-6, 2 * np.pi / 0.01, 5e3, 30e-6
+
+    def state(t):
+        q = q0.copy()
+        q[:, 1:, 0] = A * np.sin(w * t)
+        q[:, 1:, 1] = h + B * t**3
+        q[:, 1, 1] = model.gap  # node 1 held on the wall
+        return BeamState(q, None, None, t)
+
+    t0 = 3e-3
+    states = [state(t0 + k * dt) for k in range(4)]
+    err = model.local_errors(states[:3], states[3])
+    scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
+    assert np.allclose(err[:, 1:, 1], scale * 6 * B, rtol=1e-6)
+    t_mid = t0 + 1.5 * dt
+    assert np.allclose(err[:, 1:, 0], scale * A * w**3 * abs(np.cos(w * t_mid)), rtol=1e-3)
+    assert np.all(err[:, 0, :] == 0.0)
 
 
 def test_adaptive_step_needs_a_dissipative_newmark_scheme():
