@@ -165,6 +165,29 @@ class LocalMagnetization:
         return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
 
 
+def complex_sin(u: NDArray) -> NDArray:
+    """``sin(a + ib) = sin a cosh b + i cos a sinh b`` from real functions (numpy's complex
+    ``sin`` takes twice as long; this is the hot loop of the integral equation)."""
+    a, b = u.real, u.imag
+    out = np.empty(np.shape(u), dtype=complex)
+    out.real = np.sin(a) * np.cosh(b)
+    out.imag = np.cos(a) * np.sinh(b)
+    return out
+
+
+def complex_log(q: NDArray) -> NDArray:
+    """Principal ``log q = ln|q| + i arg q`` from real functions, 6x faster than numpy's
+    complex ``log``; ``ln|q|`` through ``log1p`` where ``|q|`` is near 1 (the ratios of
+    nearby corner sines), so that it keeps full relative precision there."""
+    x, y = q.real, q.imag
+    r2 = x * x + y * y
+    near_one = np.abs(r2 - 1.0) < 0.5
+    out = np.empty(np.shape(q), dtype=complex)
+    out.real = 0.5 * np.where(near_one, np.log1p((x - 1.0) * (x + 1.0) + y * y), np.log(r2))
+    out.imag = np.arctan2(y, x)
+    return out
+
+
 class IntegralEquationMagnetization:
     """Full model: the collocated integral equation over all strips of the cell.
 
@@ -184,13 +207,13 @@ class IntegralEquationMagnetization:
 
     # --- kernels (complex notation z = x + i y, fields as H_x - i H_y) -------------------
     def _s(self, u: NDArray) -> NDArray:
-        return u if self.period is None else np.sin(np.pi * u / self.period)
+        return u if self.period is None else complex_sin(np.pi * u / self.period)
 
     def _dipole_kernel(self, z: NDArray) -> NDArray:
         if self.period is None:
             return 1.0 / (2.0 * np.pi * z * z)
         W = self.period
-        return (np.pi / W) ** 2 / (2.0 * np.pi * np.sin(np.pi * z / W) ** 2)
+        return (np.pi / W) ** 2 / (2.0 * np.pi * complex_sin(np.pi * z / W) ** 2)
 
     def interaction_matrix(self, strips: Strips) -> NDArray:
         """``T`` as a (2n, 2n) matrix, rows (target e, component i), columns (source j, component l),
@@ -205,23 +228,23 @@ class IntegralEquationMagnetization:
         dz = zc[:, None] - zc[None, :]  # target - source
         if self.period is not None:
             dz = dz - self.period * np.round(dz.real / self.period)  # nearest image
-        T = np.zeros((n, 2, n, 2))
-        # far field: line dipoles (all pairs, replaced below where near). The kernel is even
-        # in z (and W-periodic), so each pair is evaluated once and mirrored.
-        iu = np.triu_indices(n, 1)
-        K = np.zeros((n, n), dtype=complex)
-        K[iu] = self._dipole_kernel(dz[iu])
-        K = K + K.T
-        area = l * h
-        T[:, 0, :, 0] = area[None, :] * K.real
-        T[:, 0, :, 1] = -area[None, :] * K.imag
-        T[:, 1, :, 0] = -area[None, :] * K.imag
-        T[:, 1, :, 1] = -area[None, :] * K.real
-        # near field and self terms: exact side charges (all images when periodic). The
+        # near pairs and self terms: exact side charges (all images when periodic). The
         # self term is the strip's own field at its centre, consistent with the point
         # collocation of the neighbours, so that the end charges of neighbouring strips
         # with equal magnetization cancel exactly.
         near = np.abs(dz) < self.near_factor * np.maximum(l, h)[None, :]
+        # far field: line dipoles, H_x - i H_y = K(z_e - z_j) l_j h_j (M_x + i M_y)_j. The
+        # kernel is even in z (and W-periodic): each pair is evaluated once and mirrored.
+        iu = np.triu_indices(n, 1)
+        K = np.zeros((n, n), dtype=complex)
+        K[iu] = self._dipole_kernel(dz[iu])
+        K += K.T
+        K *= (l * h)[None, :]
+        T = np.empty((n, 2, n, 2))  # [target, i, source, l]
+        T[:, 0, :, 0] = K.real
+        T[:, 0, :, 1] = -K.imag
+        T[:, 1, :, 0] = -K.imag
+        T[:, 1, :, 1] = -K.real
         ie, ij = np.nonzero(near)
         T[ie, :, ij, :] = self._exact_pairs(zc[ie], zc[ij], tau[ij], l[ij], h[ij])
         return T.reshape(2 * n, 2 * n)
@@ -233,23 +256,18 @@ class IntegralEquationMagnetization:
         (``H_x - i H_y``) of a unit-charge side at ``z`` (all images when periodic) is
         ``conj(d_k) log(s(z - c_k) / s(z - c_{k+1})) / (2 pi)`` with ``s(u) = sin(pi u / W)``
         (``u`` alone without a period). The four ``s(z - c_k)`` are evaluated once and
-        shared by the two sides meeting at each corner.
+        shared by the two sides meeting at each corner; all sides and pairs in one array.
         """
         half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
-        corners = [zc + half_l - half_h, zc + half_l + half_h, zc - half_l + half_h, zc - half_l - half_h]
-        normals = [tau, 1j * tau, -tau, -1j * tau]  # outward normals of sides 0-1, 1-2, 2-3, 3-0
-        directions = [1j * tau, -tau, -1j * tau, tau]  # unit directions of the same sides
-        s = [self._s(z - c) for c in corners]
-        out = np.zeros(z.shape + (2, 2))
-        for k in range(4):
-            g = np.conj(directions[k]) * np.log(s[k] / s[(k + 1) % 4]) / (2.0 * np.pi)
-            nu = normals[k]
-            hx, hy = g.real, -g.imag
-            out[:, 0, 0] += hx * nu.real
-            out[:, 0, 1] += hx * nu.imag
-            out[:, 1, 0] += hy * nu.real
-            out[:, 1, 1] += hy * nu.imag
-        return out
+        corners = np.stack([zc + half_l - half_h, zc + half_l + half_h, zc - half_l + half_h, zc - half_l - half_h])
+        rot = np.array([1.0, 1j, -1.0, -1j])[:, None]
+        normals = rot * tau  # outward normals of sides 0-1, 1-2, 2-3, 3-0
+        directions = 1j * normals  # unit directions of the same sides
+        s = self._s(z - corners)  # (4, pairs)
+        g = np.conj(directions) * complex_log(s / np.roll(s, -1, axis=0)) / (2.0 * np.pi)
+        h_xy = np.stack([g.real, -g.imag])  # (2, 4, pairs): field components of each side
+        nu = np.stack([normals.real, normals.imag])  # (2, 4, pairs)
+        return np.einsum("iks,jks->sij", h_xy, nu)
 
     def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
         """Solve ``(I - chi T) M = chi H0`` for M (nc, ne, 2) [A/m]; ``field`` B0 (nc, 2) [T]."""
@@ -261,4 +279,30 @@ class IntegralEquationMagnetization:
         A = np.eye(2 * n) - chi_T.reshape(2 * n, 2 * n)
         H0 = np.broadcast_to(field[:, None, :] / MU0, (nc, ne, 2)).reshape(n, 2)
         rhs = np.matmul(chi, H0[..., None]).reshape(-1)
-        return np.linalg.solve(A, rhs).reshape(nc, ne, 2)
+        return block_jacobi_solve(A, rhs, nc).reshape(nc, ne, 2)
+
+
+def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50) -> NDArray:
+    """Solve ``A x = b`` by block Jacobi iteration, ``x <- x + D^-1 (b - A x)`` with ``D`` the
+    ``n_blocks`` equal diagonal blocks of ``A`` (one cilium each), inverted once.
+
+    The strips of one cilium interact strongly (neighbours' side charges cancel); those of
+    different cilia weakly (dipoles a spacing apart: the coupling is ~``chi h / a`` of the
+    self term), so the iteration contracts by about that factor per sweep and costs a few
+    matrix-vector products instead of the dense LU (2/3 (2n)^3). Stops when the update is
+    below ``rtol`` of the solution; falls back to the dense LU if it has not converged in
+    ``max_iterations`` sweeps (cilia almost touching).
+    """
+    if n_blocks == 1:
+        return np.linalg.solve(A, b)
+    k = A.shape[0] // n_blocks
+    Ab = A.reshape(n_blocks, k, n_blocks, k)
+    idx = np.arange(n_blocks)
+    D_inv = np.linalg.inv(Ab[idx, :, idx, :])  # (n_blocks, k, k)
+    x = np.matmul(D_inv, b.reshape(n_blocks, k, 1)).reshape(-1)
+    for _ in range(max_iterations):
+        dx = np.matmul(D_inv, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
+        x += dx
+        if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
+            return x
+    return np.linalg.solve(A, b)
