@@ -320,3 +320,35 @@ def test_bad_discretisation_and_scheme_are_refused():
 def test_thicker_tip_is_allowed():
     g = CiliumGeometry(h0=1e-6, h1=2e-6)
     assert g.thickness(g.length) == pytest.approx(2e-6)
+
+
+def test_step_relation_is_banded_and_its_banded_solve_is_the_dense_solve():
+    """S couples the DOFs of neighbouring nodes only (|i - j| <= 5): the banded Cholesky
+    solve equals the dense LU for a bent, moving state, and an indefinite S (a step far too
+    large for the geometric stiffness) falls back to the LU."""
+    from magcilia.beam.newmark import BANDWIDTH, StepRelation, step_relation
+
+    b = CiliaBeams(TAPERED, 12, [[0.0, 0.0], [2e-4, 0.0]])
+    rng = np.random.default_rng(4)
+    q = b.q_rest.copy()
+    q[:, :, 2] += np.linspace(0.0, 1.5, b.n_nodes)
+    state = BeamState(q, rng.normal(size=(2, b.n_free)) * 1e-3, rng.normal(size=(2, b.n_free)), 0.0)
+    rel = step_relation(b, Newmark(1e-6), state, np.zeros((2, b.n_free)))
+    i, j = np.indices(rel.S.shape[1:])
+    assert np.all(rel.S[:, np.abs(i - j) > BANDWIDTH] == 0.0)
+    rhs = rng.normal(size=(2, b.n_free, 7))
+    assert np.allclose(rel.solve(rhs), np.linalg.solve(rel.S, rhs), rtol=1e-10, atol=0)
+    X = rng.normal(size=(2, b.n_free, b.n_free))
+    indefinite = StepRelation(rel.v_star, X + np.swapaxes(X, 1, 2), rel.r)
+    assert np.allclose(indefinite.solve(rhs), np.linalg.solve(indefinite.S, rhs), rtol=1e-8, atol=0)
+
+
+def test_active_set_started_from_another_set_reaches_the_same_multipliers():
+    rng = np.random.default_rng(7)
+    m = 25
+    X = rng.normal(size=(m, m))
+    W = X @ X.T + 0.5 * m * np.eye(m)
+    z0, bounds = rng.normal(size=m), rng.normal(size=m)
+    cold = active_set_multipliers(z0, W, bounds)
+    for start in (cold > 0, np.ones(m, bool), rng.random(m) < 0.5):
+        assert np.allclose(active_set_multipliers(z0, W, bounds, start=start), cold, atol=1e-12)

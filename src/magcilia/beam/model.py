@@ -237,7 +237,7 @@ class CiliaBeams:
         D = np.zeros(l.shape + (3, 3))
         D[..., 0, 0] = self.axial_stiffness
         D[..., 1:, 1:] = self.bending_matrix
-        K = np.einsum("ceki,cekl,celj->ceij", B, D, B)
+        K = np.swapaxes(B, -1, -2) @ D @ B
         zz = z[..., :, None] * z[..., None, :]
         rz = r[..., :, None] * z[..., None, :]
         K += (fl[..., 0] / l)[..., None, None] * zz
@@ -252,7 +252,7 @@ class CiliaBeams:
             T[..., k, k], T[..., k, k + 1] = c, s
             T[..., k + 1, k], T[..., k + 1, k + 1] = -s, c
             T[..., k + 2, k + 2] = 1.0
-        return np.einsum("ceki,ekl,celj->ceij", T, self.local_mass, T)
+        return np.swapaxes(T, -1, -2) @ self.local_mass @ T
 
     # --- assembly -------------------------------------------------------------------
     def assemble_vector(self, fe: NDArray) -> NDArray:

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .._validate import non_negative, positive
@@ -89,6 +90,9 @@ def nodal_drag_matrix(beams: CiliaBeams, coefficient: float) -> NDArray:
     return d.reshape(-1)[3:]
 
 
+BANDWIDTH = 5  # half-bandwidth of S on the free DOFs: the 6 DOFs of an element's two nodes
+
+
 @dataclass(frozen=True)
 class StepRelation:
     """``v_{n+1} = v_star + S^{-1} (r + f)`` on the free DOFs, per cilium.
@@ -102,7 +106,30 @@ class StepRelation:
 
     def velocities(self, forces: NDArray | None = None) -> NDArray:
         rhs = self.r if forces is None else self.r + forces
-        return self.v_star + np.linalg.solve(self.S, rhs[..., None])[..., 0]
+        return self.v_star + self.solve(rhs[..., None])[..., 0]
+
+    def solve(self, rhs: NDArray) -> NDArray:
+        """``S^-1 rhs`` per cilium, ``rhs`` (n_cilia, n_free, k).
+
+        An element couples two neighbouring nodes only, so ``S`` is banded with
+        ``|i - j| <= 5`` (3 DOFs per node); it is symmetric positive definite for the time
+        steps in use (the mass term ``M / (gamma dt)`` dominates), and solved by the banded
+        Cholesky factorisation, O(n) instead of the O(n^3) dense LU. Where the factorisation
+        fails (a step so large that the geometric stiffness makes ``S`` indefinite) the dense
+        LU is used.
+        """
+        nc, n, _ = self.S.shape
+        u = min(BANDWIDTH, n - 1)
+        ab = np.zeros((nc, u + 1, n))  # upper band storage: ab[u + i - j, j] = S[i, j]
+        for d in range(u + 1):
+            ab[:, u - d, d:] = np.diagonal(self.S, d, axis1=1, axis2=2)
+        out = np.empty(np.shape(rhs))
+        try:
+            for c in range(nc):
+                out[c] = sla.solveh_banded(ab[c], rhs[c], check_finite=False)
+        except np.linalg.LinAlgError:
+            return np.linalg.solve(self.S, rhs)
+        return out
 
 
 def configuration_update(beams: CiliaBeams, q: NDArray, dq_free: NDArray) -> NDArray:

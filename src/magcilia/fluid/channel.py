@@ -206,11 +206,13 @@ class PeriodicChannel:
         pts = self.wrap_points(points)
         nodes, weights = self.mesh.q2_weights(pts)
         k = pts.shape[0]
-        rows = (2 * np.arange(k)[:, None, None] + np.arange(2)[None, None, :]) * np.ones((1, 9, 1), int)
-        cols = self.velocity_to_free[2 * nodes[:, :, None] + np.arange(2)[None, None, :]]
-        vals = np.broadcast_to(weights[:, :, None], cols.shape)
+        # row 2p + c holds the 9 node weights of point p for component c; wall nodes dropped
+        cols = self.velocity_to_free[2 * nodes[:, None, :] + np.arange(2)[None, :, None]]  # (k, 2, 9)
         keep = cols >= 0
-        return sp.csr_matrix((vals[keep], (rows[keep], cols[keep])), shape=(2 * k, self.n_free_velocity))
+        vals = np.broadcast_to(weights[:, None, :], cols.shape)
+        indptr = np.zeros(2 * k + 1, dtype=np.int64)
+        np.cumsum(keep.sum(axis=2).ravel(), out=indptr[1:])
+        return sp.csr_matrix((vals[keep], cols[keep], indptr), shape=(2 * k, self.n_free_velocity))
 
     def _drive_vector(self, drive: float) -> NDArray:
         """The right-hand side of the driving: body force ``G e_x`` or flux row."""
