@@ -248,3 +248,47 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
         state, out = model.step(state)
     assert np.min(state.q[:, :, 1]) >= model.gap - 1e-15
     assert out.flux == pytest.approx(model.flux_checks(out)[1], rel=1e-9)
+
+
+def test_wall_response_is_the_contact_response_of_the_coupled_system():
+    """``_WallResponse`` (Cholesky factor of M + T, columns on demand) against the dense
+    ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
+    ``(M + T) lam = T E^T mu``."""
+    import scipy.linalg as sla
+
+    from magcilia.coupling import _WallResponse, _block_diagonal
+
+    rng = np.random.default_rng(5)
+    nc, k = 3, 8
+    X = rng.normal(size=(nc * k, nc * k))
+    Mob = X @ X.T + 1e-3 * np.eye(nc * k)
+    B = rng.normal(size=(nc, k, k))
+    T = _block_diagonal(B @ np.swapaxes(B, 1, 2) + k * np.eye(k))
+    ydofs = np.arange(1, nc * k, 2)
+    c = 1e-10 * np.max(np.diag(T))
+    resp = _WallResponse(sla.cho_factor(Mob + T)[0], T, ydofs, c)
+    W = np.linalg.inv(np.linalg.inv(T) + np.linalg.inv(Mob))[np.ix_(ydofs, ydofs)] + c * np.eye(ydofs.size)
+    a = np.array([0, 3, 4, 9])
+    mu = rng.random(a.size)
+    assert np.allclose(resp.block(a), W[np.ix_(a, a)], rtol=1e-9, atol=1e-9 * np.abs(W).max())
+    assert np.allclose(resp.response(a, mu), W[:, a] @ mu, rtol=1e-9, atol=1e-9 * np.abs(W).max())
+    assert np.allclose(resp.full(), W, rtol=1e-9, atol=1e-9 * np.abs(W).max())
+    E_mu = np.zeros(nc * k)
+    E_mu[ydofs[a]] = mu
+    assert np.allclose(resp.forces(a, mu), np.linalg.solve(Mob + T, T @ E_mu) - E_mu, atol=1e-12)
+
+
+def test_contact_hint_changes_the_iterations_not_the_result():
+    """Six cilia pressed onto the wall: the steps started from the last contact set equal
+    those that start every active set cold (to 1e-10 L: the 1e-10 contact compliance
+    amplifies round-off; measured 4e-12 L after 40 steps)."""
+    case = Case(name="six", field=dict(phase="12/1"), **COARSE, run=dict(beats=0.02))
+    warm, cold = CoupledModel(case), CoupledModel(case)
+    s_warm = s_cold = warm.initial_state()
+    for _ in range(40):
+        s_warm, out_warm = warm.step(s_warm)
+        cold._contact_hint = None
+        s_cold, out_cold = cold.step(s_cold)
+    assert warm._contact_hint is not None and warm._contact_hint.sum() > 5
+    assert np.allclose(s_warm.q, s_cold.q, rtol=0, atol=1e-10 * case.geometry.length)
+    assert out_warm.flux == pytest.approx(out_cold.flux, rel=1e-9)

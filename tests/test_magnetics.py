@@ -224,3 +224,50 @@ def test_bad_field_and_model_are_refused():
         UniformField(-1.0)
     with pytest.raises(ValueError, match="magnetic model"):
         static_shape(model="dipolar")
+
+
+def test_complex_sin_and_log_from_real_functions_match_numpy():
+    """The hot-loop kernels: equal to numpy's complex sin/log to round-off, including ratios
+    near 1 (the far sides of a strip, through log1p) and far from it."""
+    from magcilia.magnetics.magnetization import complex_log, complex_sin
+
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=2000) + 1j * rng.normal(size=2000)
+    assert np.allclose(complex_sin(z), np.sin(z), rtol=1e-14, atol=0)
+    q = np.concatenate([z, 1.0 + 1e-7 * z, 1e-5 * z, 1e5 * z])
+    ref = np.log(q)
+    assert np.max(np.abs(complex_log(q) - ref) / np.abs(ref)) < 1e-13
+
+
+def test_block_jacobi_solve_is_the_dense_solve_and_falls_back_when_blocks_couple_strongly():
+    from magcilia.magnetics.magnetization import block_jacobi_solve
+
+    rng = np.random.default_rng(1)
+    nb, k = 4, 12
+    D = rng.normal(size=(nb, k, k)) + 4 * np.eye(k)
+    A = 1e-2 * rng.normal(size=(nb * k, nb * k))
+    for c in range(nb):
+        A[c * k:(c + 1) * k, c * k:(c + 1) * k] = D[c]
+    b = rng.normal(size=nb * k)
+    assert np.allclose(block_jacobi_solve(A, b, nb), np.linalg.solve(A, b), rtol=1e-12, atol=0)
+    strong = A + 3.0 * rng.normal(size=A.shape)  # iteration diverges: the dense LU answers
+    assert np.allclose(block_jacobi_solve(strong, b, nb), np.linalg.solve(strong, b), rtol=1e-10, atol=0)
+
+
+def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
+    """Three bent cilia in a periodic cell: the block-Jacobi magnetization satisfies the
+    collocated equation ``(I - chi T) M = chi H0`` assembled independently."""
+    from magcilia.magnetics.magnetization import susceptibility_tensors
+
+    s = np.linspace(0.0, L, 21)
+    nodes = np.stack([np.stack([a + 0.6 * s * np.cos(0.8 * s / L), 0.6 * s * np.sin(0.8 * s / L) + 1e-6], -1)
+                      for a in (0.0, 1.67 * L, 3.34 * L)])
+    strips = Strips.from_nodes(nodes, np.full(20, 2e-6))
+    model = IntegralEquationMagnetization(MagneticMaterial(4.6, 0.8), period=5.01 * L)
+    B = np.array([[3e-3, 20e-3], [-10e-3, 15e-3], [12e-3, -5e-3]])
+    M = model.magnetization(strips, B).reshape(-1)
+    chi = susceptibility_tensors(strips, 4.6, 0.8).reshape(-1, 2, 2)
+    T = model.interaction_matrix(strips)
+    lhs = M - np.einsum("eij,ejk->eik", chi, T.reshape(-1, 2, T.shape[1])).reshape(T.shape) @ M
+    rhs = np.einsum("eij,ej->ei", chi, np.repeat(B, 20, axis=0) / MU0).reshape(-1)
+    assert np.allclose(lhs, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())

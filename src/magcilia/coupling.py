@@ -38,7 +38,6 @@ from .beam import (
     CiliumGeometry,
     ContactError,
     Newmark,
-    ResponseColumns,
     active_set_multipliers,
     advance,
     check_separation,
@@ -71,6 +70,83 @@ class StepOutput:
     field_power: float
 
 
+def _block_diagonal(blocks: NDArray) -> NDArray:
+    """Dense block-diagonal matrix of ``blocks`` (nb, k, k)."""
+    nb, k, _ = blocks.shape
+    out = np.zeros((nb, k, nb, k))
+    out[np.arange(nb), :, np.arange(nb), :] = blocks
+    return out.reshape(nb * k, nb * k)
+
+
+class _WallResponse:
+    """The response ``W = E (T^-1 + M^-1)^-1 E^T`` of the wall nodes' y-velocities to their
+    contact forces ``mu`` in the coupled step (:meth:`FictitiousDomainModel._coupled_solve`),
+    in the form :func:`~magcilia.beam.active_set_multipliers` asks for.
+
+    With ``M + T = U^T U`` (``U`` the Cholesky factor of the step) and ``Y = U^-T T E^T``:
+    ``W = E T E^T - Y^T Y`` (+ the contact compliance on the diagonal), formed from the
+    well-scaled ``T``, not the near-singular ``M``, so it is symmetric positive definite
+    to round-off. A contact force ``mu`` changes the net fluid forces by
+    ``(A^-1 T - I) E^T mu`` and the y-velocities by ``E T (E^T - A^-1 T E^T) mu = W mu``.
+    Only the columns of ``Y`` of the nodes the active set visits are formed (one
+    triangular solve each); the response of all nodes to the active ones comes from one
+    more triangular solve and a product with ``T``, not from all of ``W``.
+    """
+
+    def __init__(self, U: NDArray, T: NDArray, ydofs: NDArray, compliance: float) -> None:
+        self.U, self.T, self.ydofs, self.compliance = U, T, ydofs, compliance
+        self.m = ydofs.size
+        self._Y = np.zeros((T.shape[0], self.m))
+        self._gram = np.zeros((self.m, self.m))  # Y^T Y, for the columns formed so far
+        self._have = np.zeros(self.m, dtype=bool)
+
+    def _form(self, a: NDArray) -> None:
+        """Form the columns of ``Y`` (and their Gram products) of the nodes ``a`` not yet formed."""
+        missing = a[~self._have[a]]
+        if missing.size == 0:
+            return
+        rhs = self.T[:, self.ydofs[missing]]
+        Ynew = sla.solve_triangular(self.U, rhs, trans="T", check_finite=False)
+        self._Y[:, missing] = Ynew
+        self._have[missing] = True
+        have = np.flatnonzero(self._have)
+        G = Ynew.T @ self._Y[:, have]
+        self._gram[np.ix_(missing, have)] = G
+        self._gram[np.ix_(have, missing)] = G.T
+
+    def _w_block(self, rows: NDArray, cols: NDArray) -> NDArray:
+        W = self.T[np.ix_(self.ydofs[rows], self.ydofs[cols])] - self._gram[np.ix_(rows, cols)]
+        if rows is cols:
+            W = 0.5 * (W + W.T)
+            W[np.diag_indices_from(W)] += self.compliance
+        return W
+
+    def block(self, a: NDArray) -> NDArray:
+        """``W[a][:, a]``."""
+        self._form(a)
+        return self._w_block(a, a)
+
+    def forces(self, a: NDArray, mu_a: NDArray) -> NDArray:
+        """Change of the net forces on the fluid, ``(A^-1 T - I) E^T mu``."""
+        self._form(a)
+        mu = np.zeros(self.m)
+        mu[a] = mu_a
+        d = sla.solve_triangular(self.U, self._Y @ mu, check_finite=False)
+        d[self.ydofs] -= mu
+        return d
+
+    def response(self, a: NDArray, mu_a: NDArray) -> NDArray:
+        """``W[:, a] mu_a``: the change of the y-velocities of all wall-constrained nodes."""
+        dz = -(self.T @ self.forces(a, mu_a))[self.ydofs]
+        dz[a] += self.compliance * mu_a
+        return dz
+
+    def full(self) -> NDArray:
+        """All of ``W`` (the fallback of a cycling active set)."""
+        every = np.arange(self.m)
+        return self.block(every)
+
+
 class FictitiousDomainModel:
     """Beams clamped in a periodic channel, coupled to the Stokes flow by point collocation:
     the generic coupled step (module docstring). Subclasses give the loads on the beams
@@ -92,6 +168,10 @@ class FictitiousDomainModel:
         per = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)  # (x, y) of free nodes
         self._per = per
         self._y_in_lambda = np.arange(1, beams.n_cilia * per.size, 2)  # y-components of the node forces
+        # The last contact set found: where the next step's active set starts. A hint, not
+        # state: the contact problem has one solution whatever the start (it changes the
+        # iterations, ~9 to ~1 when few nodes land or lift in a step, not the result).
+        self._contact_hint: NDArray | None = None
 
     # --- what a particular problem supplies ---------------------------------------------------
     def loads(self, q: NDArray, t: float) -> tuple[NDArray, NDArray | None]:
@@ -157,9 +237,9 @@ class FictitiousDomainModel:
         rhs = np.zeros((nc, b.n_free, per.size + 1))
         rhs[:, per, np.arange(per.size)] = 1.0
         rhs[:, :, -1] = rel.r
-        sol = np.linalg.solve(rel.S, rhs)  # one batched solve: S^-1 [P^T | r]
+        sol = rel.solve(rhs)  # S^-1 [P^T | r], banded
         Sinv_Pt, Sinv_r = sol[..., :-1], sol[..., -1]
-        T = sla.block_diag(*Sinv_Pt[:, per, :])
+        T = _block_diagonal(Sinv_Pt[:, per, :])
         v_prime = rel.v_star + Sinv_r
         A = sla.cho_factor(M + T)
         lam_net = sla.cho_solve(A, v_prime[:, per].reshape(-1) - u_d)
@@ -168,36 +248,24 @@ class FictitiousDomainModel:
         bounds = rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
         z0 = v[:, 1::3].reshape(-1)
         if np.all(z0 >= bounds):
+            self._contact_hint = None
             return v, lam_net
-        ydofs = self._y_in_lambda
-        # (M + T)^-1 M E^T = E^T - Z with Z = (M + T)^-1 T E^T: formed from the well-scaled T
-        # (not the near-singular M), so that W = E (T - T (M + T)^-1 T) E^T
-        # = E (T^-1 + M^-1)^-1 E^T comes out symmetric positive definite to round-off.
-        # Only the columns of nodes the active set visits are formed.
-        Z = np.zeros((lam_net.size, ydofs.size))
-
         # W is singular where more wall nodes share a fluid element than its quadratic
         # velocity can distinguish (their contact forces are then not unique): a contact
         # compliance of 1e-10 of the largest diagonal entry of T makes every active set
         # solvable and moves the node velocities by that fraction of the contact response.
         compliance = CONTACT_COMPLIANCE * float(np.max(np.diag(T)))
-
-        def columns(idx):
-            Z[:, idx] = sla.cho_solve(A, T[:, ydofs[idx]])
-            cols = T[np.ix_(ydofs, ydofs[idx])] - T[ydofs] @ Z[:, idx]
-            cols[idx, np.arange(idx.size)] += compliance
-            return cols
-
+        response = _WallResponse(A[0], T, self._y_in_lambda, compliance)
         try:
-            mu = active_set_multipliers(z0, ResponseColumns(ydofs.size, columns, symmetric=True), bounds)
+            mu = active_set_multipliers(z0, response, bounds, start=self._contact_hint)
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {state.t + sc.dt:.6e} s") from err
+        self._contact_hint = mu > 0.0
         a = np.flatnonzero(mu > 0.0)
-        lam_net = lam_net + Z[:, a] @ mu[a]  # lam~ - (E^T - Z) mu, the E^T part scattered
-        lam_net[ydofs[a]] -= mu[a]
+        lam_net = lam_net + response.forces(a, mu[a])
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         lam = lam_net.copy()
-        lam[ydofs] += mu
+        lam[self._y_in_lambda] += mu
         return v, lam
 
     def contact_nodes(self, q: NDArray) -> NDArray:

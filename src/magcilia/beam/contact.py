@@ -30,6 +30,10 @@ class ResponseColumns:
     coupled step forms those columns alone (one small solve each), not the whole ``W``.
     ``symmetric``: ``W`` is symmetric in exact arithmetic; its square blocks are
     symmetrised before they are solved with.
+
+    What :func:`active_set_multipliers` asks of a response (any object with these three
+    methods will do): :meth:`block` ``W[a][:, a]``, :meth:`response` ``W[:, a] mu_a`` and
+    :meth:`full` ``W``.
     """
 
     def __init__(self, m: int, columns, symmetric: bool = False) -> None:
@@ -51,45 +55,65 @@ class ResponseColumns:
     def full(self) -> NDArray:
         return self(np.arange(self.m))
 
+    def block(self, a: NDArray) -> NDArray:
+        """``W[a][:, a]``, symmetrised when ``W`` is symmetric."""
+        Waa = self(a)[a]
+        return 0.5 * (Waa + Waa.T) if self.symmetric else Waa
 
-def active_set_multipliers(z0: NDArray, W, bounds: NDArray, max_iterations: int | None = None) -> NDArray:
+    def response(self, a: NDArray, mu_a: NDArray) -> NDArray:
+        """``W[:, a] mu_a``: the change of all constrained quantities (m,)."""
+        return self(a) @ mu_a
+
+
+def active_set_multipliers(
+    z0: NDArray, W, bounds: NDArray, max_iterations: int | None = None, start: NDArray | None = None
+) -> NDArray:
     """Multipliers ``mu >= 0`` with ``z = z0 + W mu >= bounds`` and ``mu (z - bounds) = 0``.
 
     Primal-dual active set for the linear complementarity problem of unilateral
     constraints whose constrained quantities depend affinely on the multipliers
     (``W`` the m x m response matrix, symmetric positive definite in the uses here, given
-    as an array or as :class:`ResponseColumns`); if it cycles, a non-negative
-    least-squares solve settles it. (A warm start from the previous step's active set was
-    tried and cycled: in the coupled step ``W`` is nearly singular where nodes in contact
-    share fluid elements; growing the set from the violated constraints settles in a few
-    iterations.)
+    as an array or as a response object such as :class:`ResponseColumns`). The iteration
+    grows the set from the violated constraints (``z0 < bounds``), or first from ``start``
+    (a mask of m, e.g. the previous time step's contact set: the solution is unique for SPD
+    ``W``, so a start only changes how many iterations it takes). If it cycles, a
+    non-negative least-squares solve settles it. (In the coupled step ``W`` is nearly
+    singular where nodes in contact share fluid elements; a cycling warm start is
+    abandoned for the cold one.)
     """
-    cols = W if isinstance(W, ResponseColumns) else ResponseColumns.dense(np.asarray(W))
+    cols = W if hasattr(W, "block") else ResponseColumns.dense(np.asarray(W))
+    limit = max_iterations or 2 * z0.size + 2
+    if start is not None:
+        mu = _active_set(z0, cols, bounds, np.asarray(start, dtype=bool), limit)
+        if mu is not None:
+            return mu
+    mu = _active_set(z0, cols, bounds, z0 < bounds, limit)
+    if mu is not None:
+        return mu
+    return _nonnegative_least_squares(z0, cols.full(), bounds)
+
+
+def _active_set(z0: NDArray, cols, bounds: NDArray, active: NDArray, max_iterations: int) -> NDArray | None:
+    """The active-set iteration from ``active``; ``None`` when it cycles or runs out."""
     m = z0.size
-    mu = np.zeros(m)
-    active = z0 < bounds
     tol = 1e-12 * max(np.max(np.abs(bounds)), np.max(np.abs(z0)), 1e-300)
     seen = set()
-    for _ in range(max_iterations or 2 * m + 2):
+    for _ in range(max_iterations):
         key = np.packbits(active).tobytes()
         if key in seen:  # the iteration cycles
-            break
+            return None
         seen.add(key)
         a = np.flatnonzero(active)
         mu = np.zeros(m)
         z = z0
         if a.size:
-            Wa = cols(a)
-            Waa = Wa[a]
-            if cols.symmetric:
-                Waa = 0.5 * (Waa + Waa.T)
-            mu[a] = np.linalg.solve(Waa, bounds[a] - z0[a])
-            z = z0 + Wa @ mu[a]
+            mu[a] = np.linalg.solve(cols.block(a), bounds[a] - z0[a])
+            z = z0 + cols.response(a, mu[a])
         new_active = (active & (mu > 0.0)) | (~active & (z < bounds - tol))
         if np.array_equal(new_active, active):
             return mu
         active = new_active
-    return _nonnegative_least_squares(z0, cols.full(), bounds)
+    return None
 
 
 def _nonnegative_least_squares(z0: NDArray, W: NDArray, bounds: NDArray) -> NDArray:
