@@ -8,6 +8,7 @@ beam velocities) and factorises it with SuperLU every step; it must give the sam
 beam velocities as the fast step with the wall contact switched off for that comparison.
 
 Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300]   (BLAS on one thread, as in a run)
+      python benchmarks/bench_coupled.py --parts                 (where a step's time goes)
 """
 
 import argparse
@@ -74,12 +75,49 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3):
               f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
 
 
+def parts(cilia=(1, 6), warm=300, repeat=200):
+    """Where a step's time goes: each part of :meth:`FictitiousDomainModel.step` timed alone
+    (best of 5 x ``repeat`` calls) on the state ``warm`` steps from rest."""
+    import timeit
+
+    from magcilia.magnetics import Strips
+
+    for n in cilia:
+        model = CoupledModel(Case(field=dict(phase="in-phase" if n == 1 else f"{2 * n}/1")))
+        s = model.initial_state()
+        for _ in range(warm):
+            s, _ = model.step(s)
+        sc, t = model.scheme, s.t + model.scheme.dt
+        external, _ = model.loads(s.q, t)
+        rel = step_relation(model.beams, sc, s, external)
+        points = model.constrained_points(s.q)
+        M, _ = model.mobility.matrix_and_flux_weights(points)
+        u = np.zeros(points.size)
+        strips = Strips.from_nodes(s.q[..., :2], model.beams.element_thickness)
+        timed = {
+            "magnetics (all)": lambda: model.loads(s.q, t),
+            "  interaction matrix": lambda: model.magnetics.interaction_matrix(strips),
+            "beam step relation": lambda: step_relation(model.beams, sc, s, external),
+            "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
+            "coupled solve (beam solves, Cholesky, contact)": lambda: model._coupled_solve(rel, s, M, u, sc),
+            "whole step": lambda: model.step(s),
+        }
+        print(f"{n} cilia, {int(model.contact_nodes(s.q).sum())} nodes on the wall after {warm} steps:")
+        for name, f in timed.items():
+            ms = min(timeit.repeat(f, number=repeat, repeat=5)) / repeat * 1e3
+            print(f"  {name:48s} {ms:7.3f} ms")
+
+
 if __name__ == "__main__":
     from threadpoolctl import threadpool_limits
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--parts", action="store_true", help="time each part of the step instead")
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
-        main(tuple(a.cilia), a.steps)
+        if a.parts:
+            parts(tuple(a.cilia))
+        else:
+            main(tuple(a.cilia), a.steps)

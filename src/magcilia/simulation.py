@@ -294,8 +294,9 @@ def case_info(case: Case) -> dict:
 def _step_seconds(nodes: int) -> float:
     """Wall time of one coupled step [s] for ``nodes`` beam nodes in the cell, fitted to the
     measurements of docs/performance.md on the 2-core machine, one BLAS thread (1 cilium x
-    41 nodes: 4.7 ms; 6 x 41: 38 ms; 6 x 21: 13 ms): fixed overhead, per-node work, dense solves."""
-    return 3.6e-3 + 5.3e-6 * nodes + 5.5e-7 * nodes**2
+    41 nodes: 1.87 ms; 6 x 41: 17.3 ms): fixed overhead and the dense solves and products,
+    whose size grows with the nodes."""
+    return 1.43e-3 + 2.62e-7 * nodes**2
 
 
 def format_info(info: dict) -> str:

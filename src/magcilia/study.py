@@ -230,11 +230,16 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     else:
         client = Client(address)
     results: dict[str, dict] = {}
+    from .simulation import case_info
+
     try:
+        # longest first (submitted first, and dask runs higher priorities first): the
+        # longest cases must not be the last ones left, each on one worker while the others idle
+        cost = {c.id: int(case_info(c.case)["estimated_wall_time_s"]) for c in sweep.cases}
         futures = {
             client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id),
-                          key=f"magcilia-{c.id}", pure=False): c.id
-            for c in sweep.cases
+                          key=f"magcilia-{c.id}", pure=False, priority=cost[c.id]): c.id
+            for c in sorted(sweep.cases, key=lambda c: -cost[c.id])
         }
         with _CaseProgress(progress, len(futures)) as bar:
             for future in as_completed(futures):
