@@ -250,3 +250,15 @@ def test_shipped_sweep_files_are_valid():
     phases = Sweep.load(root / "study" / "reference_study.toml").axes["field.phase"]
     kinds = {Case(field={"phase": p}).wave()[1] for p in phases}
     assert kinds == {"in-phase", "AM", "standing", "SM"}
+
+
+def test_sweeps_submit_the_cases_with_most_cilia_first():
+    """Longest first: the six-cilium cells before the in-phase case, whatever the axis order."""
+    from magcilia.study import longest_first
+
+    root = Path(__file__).resolve().parents[1] / "examples"
+    sweep = Sweep.load(root / "study" / "reference_study_adaptive.toml")
+    order = longest_first(sweep.cases)
+    cilia = [c.case.unit_cell.n_cilia for c, _ in order]
+    assert [cost for _, cost in order] == sorted((cost for _, cost in order), reverse=True)
+    assert cilia[:6] == [6] * 6 and cilia[-3:] == [1] * 3

@@ -230,16 +230,11 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     else:
         client = Client(address)
     results: dict[str, dict] = {}
-    from .simulation import case_info
-
     try:
-        # longest first (submitted first, and dask runs higher priorities first): the
-        # longest cases must not be the last ones left, each on one worker while the others idle
-        cost = {c.id: int(case_info(c.case)["estimated_wall_time_s"]) for c in sweep.cases}
         futures = {
             client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id),
-                          key=f"magcilia-{c.id}", pure=False, priority=cost[c.id]): c.id
-            for c in sorted(sweep.cases, key=lambda c: -cost[c.id])
+                          key=f"magcilia-{c.id}", pure=False, priority=cost): c.id
+            for c, cost in longest_first(sweep.cases)
         }
         with _CaseProgress(progress, len(futures)) as bar:
             for future in as_completed(futures):
@@ -368,6 +363,16 @@ def collect_results(sweep: Sweep, out: str | Path) -> dict[str, dict]:
         if p.exists():
             results[c.id] = json.loads(p.read_text())
     return results
+
+
+def longest_first(cases) -> list[tuple]:
+    """``(case, estimated seconds)`` in the order a sweep submits them: longest first, as
+    dask runs higher priorities first, so that the longest cases are not the last ones
+    left, each on one worker while the others idle."""
+    from .simulation import case_info
+
+    costs = [(c, int(case_info(c.case)["estimated_wall_time_s"])) for c in cases]
+    return sorted(costs, key=lambda pair: -pair[1])
 
 
 def estimate_cost(sweep: Sweep) -> tuple[float, int]:
