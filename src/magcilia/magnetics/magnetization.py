@@ -41,6 +41,7 @@ the thin-plate factors, ``chi = chi' / (1 - N chi')``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -165,6 +166,15 @@ class LocalMagnetization:
         return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
 
 
+@lru_cache(maxsize=8)
+def _upper_pairs(n: int) -> tuple[NDArray, NDArray]:
+    """``np.triu_indices(n, 1)``, kept (read-only): the pairs of strips are the same every step."""
+    pairs = np.triu_indices(n, 1)
+    for a in pairs:
+        a.flags.writeable = False
+    return pairs
+
+
 def complex_sin(u: NDArray) -> NDArray:
     """``sin(a + ib) = sin a cosh b + i cos a sinh b`` from real functions (numpy's complex
     ``sin`` takes twice as long; this is the hot loop of the integral equation)."""
@@ -235,7 +245,7 @@ class IntegralEquationMagnetization:
         near = np.abs(dz) < self.near_factor * np.maximum(l, h)[None, :]
         # far field: line dipoles, H_x - i H_y = K(z_e - z_j) l_j h_j (M_x + i M_y)_j. The
         # kernel is even in z (and W-periodic): each pair is evaluated once and mirrored.
-        iu = np.triu_indices(n, 1)
+        iu = _upper_pairs(n)
         K = np.zeros((n, n), dtype=complex)
         K[iu] = self._dipole_kernel(dz[iu])
         K += K.T
