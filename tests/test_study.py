@@ -262,3 +262,19 @@ def test_sweeps_submit_the_cases_with_most_cilia_first():
     cilia = [c.case.unit_cell.n_cilia for c, _ in order]
     assert [cost for _, cost in order] == sorted((cost for _, cost in order), reverse=True)
     assert cilia[:6] == [6] * 6 and cilia[-3:] == [1] * 3
+
+
+def test_time_series_figures_take_the_first_spacing_whose_cases_were_saved(tmp_path):
+    """A study table may hold a row run elsewhere (no case files here): the flux-in-time
+    figures then come from the first spacing whose cases are all on disk."""
+    from magcilia.study import study_dataset
+    from magcilia.study_plots import _group_with_series
+
+    sweep = Sweep.load(sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"geometry.spacing" = [167e-6, 250e-6]'))
+    ds = study_dataset(sweep, {})
+    assert _group_with_series(ds, tmp_path)[0] == "a/L = 1.67"  # none saved: the first
+    for cid in ds.case_id.values[:, 1]:
+        (tmp_path / "cases" / str(cid)).mkdir(parents=True)
+        (tmp_path / "cases" / str(cid) / "results.nc").write_bytes(b"")
+    label, g = _group_with_series(ds, tmp_path)
+    assert label == "a/L = 2.5" and list(g.case_id.values) == list(ds.case_id.values[:, 1])

@@ -159,13 +159,24 @@ def _case_series(directory: Path, case_id: str):
         return r.time.values, r.flux.values, r.accumulated_flow.values
 
 
+def _group_with_series(ds, directory: Path):
+    """The first group (spacing) all of whose cases have their time series saved under
+    ``directory`` (a study table can hold rows run elsewhere); the first group if none has."""
+    groups = _by_spacing(ds)
+    for label, g in groups:
+        if all((directory / CASES_DIR / str(cid) / "results.nc").exists() for cid in g.case_id.values):
+            return label, g
+    return groups[0]
+
+
 def _plot_flux_in_time(ds, directory: Path, out: Path) -> list[Path]:
     """Flux and accumulated flow versus t/t_beat for in-phase, standing and AM at the first
-    spacing; flux versus t/t_1 for AM against SM at equal wave speed."""
+    spacing whose cases have saved time series; flux versus t/t_1 for AM against SM at
+    equal wave speed."""
     plt = _pyplot()
     first = _first_case_config(directory)
     L, t_beat = first["geometry"]["length"], 0.5 * first["field"]["period"]
-    label, g = _by_spacing(ds)[0]
+    label, g = _group_with_series(ds, directory)
     paths = []
     picks = []
     kinds = g.wave_type.values
