@@ -262,15 +262,24 @@ class CiliaBeams:
         out[:, 3:] += fe[..., 3:].reshape(fe.shape[0], -1)
         return out
 
+    @cached_property
+    def _assembly_index(self) -> list[tuple[NDArray, NDArray]]:
+        """Per parity of the elements (those of one parity share no node): the elements and
+        the flat positions of their 6 x 6 entries in an (n_dofs, n_dofs) matrix."""
+        out = []
+        for parity in (0, 1):
+            e = np.arange(parity, self.n_elements, 2)
+            idx = 3 * e[:, None] + np.arange(6)[None, :]  # (ne', 6)
+            out.append((e, (idx[:, :, None] * self.n_dofs + idx[:, None, :]).reshape(-1)))
+        return out
+
     def assemble_matrix(self, ke: NDArray) -> NDArray:
         """Sum element matrices (n_cilia, ne, 6, 6) into dense (n_cilia, n_dofs, n_dofs)."""
         nc = ke.shape[0]
-        out = np.zeros((nc, self.n_dofs, self.n_dofs))
-        for parity in (0, 1):  # elements of one parity share no node: plain fancy-index add
-            e = np.arange(parity, self.n_elements, 2)
-            idx = 3 * e[:, None] + np.arange(6)[None, :]  # (ne', 6)
-            out[:, idx[:, :, None], idx[:, None, :]] += ke[:, e]
-        return out
+        out = np.zeros((nc, self.n_dofs * self.n_dofs))
+        for e, flat in self._assembly_index:  # no repeated index within a parity: plain add
+            out[:, flat] += ke[:, e].reshape(nc, -1)
+        return out.reshape(nc, self.n_dofs, self.n_dofs)
 
     def internal_force(self, q: NDArray) -> NDArray:
         """Nodal internal forces (n_cilia, n_dofs) [N/m per unit depth; moments N m/m]."""
