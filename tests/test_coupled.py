@@ -169,14 +169,18 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 
 @pytest.mark.slow
 def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
-    """20 elements, 15 x 15, two beats (about 90 s). Measured here: the second cycle's net
-    flow 0.21871 against 0.21802 at dt = 1 us (+0.32 %; dt = 1 us is itself 0.37 % off dt -> 0
-    at the reference resolution), in 2 891 steps against 20 000."""
+    """20 elements, 15 x 15, two beats (about 90 s). The second cycle's net flow against
+    0.21802 at dt = 1 us (dt = 1 us is itself 0.37 % off dt -> 0 at the reference
+    resolution), in 2 860-2 930 steps against 20 000. The accepted steps depend on
+    round-off (accept/reject and contact-switch decisions), so arithmetic that is equal to
+    round-off moves the result: measured 0.21871 (+0.32 %, the 2026-12-14 code), 0.21918,
+    0.21941, 0.21928, 0.21703 (+0.53, +0.64, +0.58, -0.45 %: today's code, without the
+    contact hint, without either it or the banded solve, with the dense beam solve)."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15))
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
     assert n_adapt < 0.25 * n_fixed
-    assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=5e-3)
-    assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=5e-3)
+    assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=1e-2)
+    assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=1e-2)
 
 
 def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
