@@ -177,7 +177,7 @@ def _upper_pairs(n: int) -> tuple[NDArray, NDArray]:
 
 def complex_sin(u: NDArray) -> NDArray:
     """``sin(a + ib) = sin a cosh b + i cos a sinh b`` from real functions (numpy's complex
-    ``sin`` takes twice as long; this is the hot loop of the integral equation)."""
+    ``sin`` takes 1.7x as long; this is the hot loop of the integral equation)."""
     a, b = u.real, u.imag
     out = np.empty(np.shape(u), dtype=complex)
     out.real = np.sin(a) * np.cosh(b)
