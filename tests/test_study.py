@@ -278,3 +278,17 @@ def test_time_series_figures_take_the_first_spacing_whose_cases_were_saved(tmp_p
         (tmp_path / "cases" / str(cid) / "results.nc").write_bytes(b"")
     label, g = _group_with_series(ds, tmp_path)
     assert label == "a/L = 2.5" and list(g.case_id.values) == list(ds.case_id.values[:, 1])
+
+
+def test_local_cluster_workers_keep_the_default_memory_allocator():
+    """dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which made a 6-cilium case
+    1.6x slower (docs/performance.md); the sweep's local cluster unsets it."""
+    import os
+
+    from distributed import Client
+
+    from magcilia.study import local_cluster
+
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert list(env.values()) == [None]

@@ -213,7 +213,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     of ``workers`` single-threaded processes (default: one per core). Returns the path
     of ``study.nc``.
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
 
     out = Path(out)
     (out / CASES_DIR).mkdir(parents=True, exist_ok=True)
@@ -221,11 +221,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
         tmp.write_text(json.dumps(sweep.spec.model_dump(), indent=2, default=list))
     cluster = None
     if address is None:
-        import os
-
-        n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.WARNING)
+        cluster = local_cluster(workers)
         client = Client(cluster)
     else:
         client = Client(address)
@@ -363,6 +359,27 @@ def collect_results(sweep: Sweep, out: str | Path) -> dict[str, dict]:
         if p.exists():
             results[c.id] = json.loads(p.read_text())
     return results
+
+
+def local_cluster(workers: int | None = None):
+    """A dask ``LocalCluster`` of ``workers`` single-threaded worker processes (default: one
+    per core), with glibc's default memory allocation in the workers.
+
+    dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also freezes
+    glibc's mmap threshold at 128 KiB: every temporary array above that (a step makes many)
+    is then mapped and unmapped afresh. Measured (2026-12-15): a 6-cilium case that takes
+    90 s in a plain process took 147 s with that variable set (46 s of system time) and
+    145-148 s in a dask worker; the variable is unset here.
+    """
+    import os
+
+    import dask
+    from distributed import LocalCluster
+
+    n = workers or os.cpu_count() or 1
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.WARNING)
 
 
 def longest_first(cases) -> list[tuple]:
