@@ -289,6 +289,10 @@ def test_local_cluster_workers_keep_the_default_memory_allocator():
 
     from magcilia.study import local_cluster
 
-    with local_cluster(1) as cluster, Client(cluster) as client:
-        env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    os.environ["MALLOC_TRIM_THRESHOLD_"] = "65536"  # as an earlier nanny of this process leaves it
+    try:
+        with local_cluster(1) as cluster, Client(cluster) as client:
+            env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    finally:
+        os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     assert list(env.values()) == [None]

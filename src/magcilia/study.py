@@ -369,7 +369,9 @@ def local_cluster(workers: int | None = None):
     glibc's mmap threshold at 128 KiB: every temporary array above that (a step makes many)
     is then mapped and unmapped afresh. Measured (2026-12-15): a 6-cilium case that takes
     90 s in a plain process took 147 s with that variable set (46 s of system time) and
-    145-148 s in a dask worker; the variable is unset here.
+    145-148 s in a dask worker. The workers here start without it: it is left out of the
+    nanny's environment and, while they spawn, out of this process's (where an earlier
+    nanny of the same process leaves it behind).
     """
     import os
 
@@ -377,9 +379,14 @@ def local_cluster(workers: int | None = None):
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.WARNING)
+    inherited = os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    try:
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                silence_logs=logging.WARNING)
+    finally:
+        if inherited is not None:
+            os.environ["MALLOC_TRIM_THRESHOLD_"] = inherited
 
 
 def longest_first(cases) -> list[tuple]:
