@@ -24,6 +24,11 @@ from magcilia.config import Case
 from magcilia.coupling import CoupledModel
 
 
+def phase_of(n_cilia: int) -> str:
+    """The benchmark's case with ``n_cilia`` per cell: in phase, or n = 2 n_cilia (AM)."""
+    return "in-phase" if n_cilia == 1 else f"{2 * n_cilia}/1"
+
+
 def monolithic_step(model, state):
     """The naive route: one sparse LU of the whole coupled system per step."""
     b, sc = model.beams, model.scheme
@@ -48,7 +53,7 @@ def monolithic_step(model, state):
 
 def main(cilia=(1, 6), steps=300, baseline_steps=3):
     for n in cilia:
-        phase = "in-phase" if n == 1 else f"{2 * n}/1"
+        phase = phase_of(n)
         case = Case(field=dict(phase=phase))
         t0 = time.perf_counter()
         model = CoupledModel(case)
@@ -83,7 +88,7 @@ def parts(cilia=(1, 6), warm=300, repeat=200):
     from magcilia.magnetics import Strips
 
     for n in cilia:
-        model = CoupledModel(Case(field=dict(phase="in-phase" if n == 1 else f"{2 * n}/1")))
+        model = CoupledModel(Case(field=dict(phase=phase_of(n))))
         s = model.initial_state()
         for _ in range(warm):
             s, _ = model.step(s)

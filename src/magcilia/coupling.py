@@ -114,17 +114,14 @@ class _WallResponse:
         self._gram[np.ix_(missing, have)] = G
         self._gram[np.ix_(have, missing)] = G.T
 
-    def _w_block(self, rows: NDArray, cols: NDArray) -> NDArray:
-        W = self.T[np.ix_(self.ydofs[rows], self.ydofs[cols])] - self._gram[np.ix_(rows, cols)]
-        if rows is cols:
-            W = 0.5 * (W + W.T)
-            W[np.diag_indices_from(W)] += self.compliance
-        return W
-
     def block(self, a: NDArray) -> NDArray:
         """``W[a][:, a]``."""
         self._form(a)
-        return self._w_block(a, a)
+        ya = self.ydofs[a]
+        W = self.T[np.ix_(ya, ya)] - self._gram[np.ix_(a, a)]
+        W = 0.5 * (W + W.T)
+        W[np.diag_indices_from(W)] += self.compliance
+        return W
 
     def forces(self, a: NDArray, mu_a: NDArray) -> NDArray:
         """Change of the net forces on the fluid, ``(A^-1 T - I) E^T mu``."""
