@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from magcilia.validation.cantilever import CantileverProblem, run_cantilever
+from magcilia.validation.cantilever import CantileverProblem, CantileverResult, release_time, run_cantilever
 from magcilia.validation.convergence import convergence_case
 from magcilia.validation.orders import observed_order, observed_order_uneven
 
@@ -34,3 +34,13 @@ def test_cantilever_holds_the_prescribed_flux_and_responds_linearly_to_a_weak_fl
     d1, d2 = (r.tip[-1, 0] - 2.0 for r in runs)
     assert d1 > 1e-4  # the flow to +x bends it downstream
     assert d2 / d1 == pytest.approx(2.0, rel=2e-3)  # small deflections: linear in the load
+
+
+def test_release_time_is_where_the_tip_first_passes_back_over_the_clamp_after_the_reversal():
+    p = CantileverProblem(period=2.0)
+    t = np.linspace(0.0, 4.0, 401)  # two periods, in time units (T = 2)
+    x = 0.5 * p.width + np.sin(np.pi * (t - 0.3))  # back over the clamp first at t = 1.3, i.e. 0.65 T
+    r = CantileverResult(12, t, np.column_stack([x, np.full_like(t, 0.5)]), np.zeros_like(t), np.zeros((1, 2)), 0.0)
+    assert release_time(r, p) == pytest.approx(0.65, abs=1e-5)  # linear interpolation of a sine near its zero
+    never = CantileverResult(12, t, np.column_stack([np.full_like(t, 3.0), x]), np.zeros_like(t), np.zeros((1, 2)), 0.0)
+    assert release_time(never, p) is None

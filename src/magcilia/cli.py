@@ -245,11 +245,14 @@ def validate_cantilever(
     levels: list[int] = typer.Option([12, 24, 48], help="Beam elements per level (fluid mesh in proportion)."),
     periods: float = typer.Option(2.0, min=0.1, help="Periods of the pulsating flow."),
     amplitude: float = typer.Option(10.0, help="Flux amplitude q0 (SPEC: 10)."),
+    steps_per_period: int = typer.Option(800, min=20, help="Time steps per period of the flow."),
 ) -> None:
     """The flexible cantilever in pulsating flow (after Baaijens 2001), dimensionless units."""
     from .validation.cantilever import cantilever_study
 
-    console.print_json(json.dumps(cantilever_study(out, levels=tuple(levels), periods=periods, amplitude=amplitude)))
+    summary = cantilever_study(out, levels=tuple(levels), periods=periods, amplitude=amplitude,
+                               steps_per_period=steps_per_period)
+    console.print_json(json.dumps(summary))
 
 
 if __name__ == "__main__":

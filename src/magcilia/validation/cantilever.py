@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..beam import CiliaBeams, CiliumGeometry, Newmark
 from ..coupling import FictitiousDomainModel
 from ..fluid import MeshGrading, PeriodicChannel
-from .orders import order_from_differences
+from .orders import observed_order, order_from_differences
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class CantileverProblem:
     viscosity: float = 10.0
     flux_amplitude: float = 10.0
     period: float = 1.0
-    steps_per_period: int = 200
+    steps_per_period: int = 800
     periods: float = 2.0
 
     @property
@@ -118,9 +118,31 @@ def run_cantilever(problem: CantileverProblem) -> CantileverResult:
                             time.perf_counter() - wall)
 
 
+def release_time(result: CantileverResult, problem: CantileverProblem) -> float | None:
+    """First time [T units] after the flux reverses (``t > T/2``) that the tip passes back
+    over the clamp (``x_tip = x_clamp``), linearly interpolated; ``None`` if it does not.
+
+    At large amplitude the cantilever lies blown flat downstream and is released late by
+    the reversed flow: this time is what the levels differ in most.
+    """
+    x = result.tip[:, 0] - 0.5 * problem.width
+    t = result.times / problem.period
+    after = np.flatnonzero((t[1:] > 0.5) & (x[:-1] >= 0.0) & (x[1:] < 0.0))
+    if after.size == 0:
+        return None
+    i = after[0]
+    return float(t[i] + (t[i + 1] - t[i]) * x[i] / (x[i] - x[i + 1]))
+
+
 def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), periods: float = 2.0,
-                     amplitude: float = 10.0) -> dict:
-    """Run the levels, write ``cantilever.json`` and the figures, return the summary dict."""
+                     amplitude: float = 10.0, steps_per_period: int = 800) -> dict:
+    """Run the levels at ``steps_per_period`` time steps a period, write
+    ``cantilever_q<amplitude>.json`` and the figures, return the summary dict.
+
+    The default of 800 steps a period holds the time-step error of the release time to
+    about 0.003 T at 12 and 24 elements (docs/validation.md), well below the differences
+    between the levels; 200 steps a period does not (0.02 T).
+    """
     import json
 
     from .._atomic import atomic_path
@@ -128,11 +150,14 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results = [run_cantilever(CantileverProblem(beam_elements=n, periods=periods, flux_amplitude=amplitude))
-               for n in levels]
-    p = CantileverProblem(periods=periods, flux_amplitude=amplitude)
+    problems = [CantileverProblem(beam_elements=n, periods=periods, flux_amplitude=amplitude,
+                                  steps_per_period=steps_per_period) for n in levels]
+    results = [run_cantilever(problem) for problem in problems]
+    p = problems[0]
     fine = results[-1]
-    summary = {"flux_amplitude": amplitude, "levels": list(levels), "wall_time_s": [r.wall_time for r in results],
+    summary = {"flux_amplitude": amplitude, "steps_per_period": steps_per_period, "levels": list(levels),
+               "wall_time_s": [r.wall_time for r in results],
+               "release_time_T": [release_time(r, p) for r in results],
                "flux_error": [float(np.max(np.abs(r.flux[1:] - [p.flux(t) for t in r.times[1:]]))) for r in results],
                "max_tip_x_displacement": [float(np.max(r.tip[:, 0] - 0.5 * p.width)) for r in results],
                "min_tip_x_displacement": [float(np.min(r.tip[:, 0] - 0.5 * p.width)) for r in results]}
@@ -146,12 +171,16 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     if len(results) >= 3:  # levels refined by 2
         summary["tip_order"] = order_from_differences(tip_diff[-2], tip_diff[-1])
         summary["velocity_order"] = order_from_differences(vel_diff[-2], vel_diff[-1])
+    release = summary["release_time_T"]
+    if len(results) >= 3 and None not in release[-3:]:
+        summary["release_time_order"] = observed_order(*release[-3:])
     with atomic_path(out / f"cantilever_q{amplitude:g}.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     plt = _pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
     for r in results:
         label = f"{r.beam_elements} beam elements, fluid {CantileverProblem(beam_elements=r.beam_elements).fluid_elements}"
+        label += f", {steps_per_period} steps/T"
         a1.plot(r.tip[:, 0] - 0.5 * p.width, r.tip[:, 1], lw=1, label=label)
         a2.plot(r.times / p.period, r.tip[:, 0] - 0.5 * p.width, lw=1, label=label)
     a1.set_xlabel("tip x - x_clamp [H]")
