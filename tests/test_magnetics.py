@@ -50,7 +50,7 @@ def test_rectangle_demagnetisation_factors_match_the_averaged_exact_field(aspect
     xg, wg = np.polynomial.legendre.leggauss(200)
     X, Y = np.meshgrid(xg * l / 2, xg * h / 2)
     z = (X + 1j * Y).ravel()
-    blocks = ie._exact_pairs(z, np.zeros_like(z), np.ones_like(z), np.full(z.size, l), np.full(z.size, h))
+    blocks = ie._exact_pairs(z, np.ones(1, dtype=complex), np.full(1, l), np.full(1, h), np.zeros(z.size, dtype=int))
     average = np.tensordot(np.outer(wg, wg).ravel() / 4, blocks, axes=1)
     n_par, n_perp = rectangle_demagnetisation_factors(aspect)
     assert -average[0, 0] == pytest.approx(n_par, rel=1e-5)
@@ -249,9 +249,21 @@ def test_block_jacobi_solve_is_the_dense_solve_and_falls_back_when_blocks_couple
     for c in range(nb):
         A[c * k:(c + 1) * k, c * k:(c + 1) * k] = D[c]
     b = rng.normal(size=nb * k)
-    assert np.allclose(block_jacobi_solve(A, b, nb), np.linalg.solve(A, b), rtol=1e-12, atol=0)
+    exact = np.linalg.solve(A, b)
+    x, inverse, sweeps = block_jacobi_solve(A, b, nb)
+    assert np.allclose(x, exact, rtol=1e-12, atol=0)
+    # the inverses of a nearby matrix (the last time step's) and a start: the same solution
+    moved = A + 1e-3 * rng.normal(size=A.shape)
+    x_moved, _, sweeps_moved = block_jacobi_solve(moved, b, nb, inverse=inverse, start=x)
+    assert np.allclose(x_moved, np.linalg.solve(moved, b), rtol=1e-12, atol=0)
+    assert sweeps_moved >= 1
+    # inverses that do not fit at all: refreshed, still the solution
+    wrong = np.repeat(np.eye(k)[None] * 50.0, nb, axis=0)
+    x_wrong, refreshed, _ = block_jacobi_solve(A, b, nb, max_iterations=20, inverse=wrong)
+    assert np.allclose(x_wrong, exact, rtol=1e-12, atol=0)
+    assert not np.allclose(refreshed, wrong)
     strong = A + 3.0 * rng.normal(size=A.shape)  # iteration diverges: the dense LU answers
-    assert np.allclose(block_jacobi_solve(strong, b, nb), np.linalg.solve(strong, b), rtol=1e-10, atol=0)
+    assert np.allclose(block_jacobi_solve(strong, b, nb)[0], np.linalg.solve(strong, b), rtol=1e-10, atol=0)
 
 
 def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
@@ -271,3 +283,37 @@ def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
     lhs = M - np.einsum("eij,ejk->eik", chi, T.reshape(-1, 2, T.shape[1])).reshape(T.shape) @ M
     rhs = np.einsum("eij,ej->ei", chi, np.repeat(B, 20, axis=0) / MU0).reshape(-1)
     assert np.allclose(lhs, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
+
+
+def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_evaluation():
+    """The near-pair blocks through the addition formula (sines per strip and per corner
+    offset) against the defining formula ``log(sin(pi (z - c_k)/W) / sin(pi (z - c_k+1)/W))``
+    evaluated in numpy's extended precision (long double): equal to double round-off,
+    including neighbouring strips, whose corner distances are a small difference of
+    positions 100 strip lengths from the origin."""
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.skip("no extended precision long double on this platform")
+    s = np.linspace(0.0, L, 41)
+    nodes = np.stack([np.stack([x0 + 0.6 * s * np.cos(0.8 * s / L), 0.6 * s * np.sin(0.8 * s / L) + 1e-6], -1)
+                      for x0 in (0.3 * L, 1.97 * L, 3.64 * L)])
+    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 40))
+    W = 5.01 * L
+    model = IntegralEquationMagnetization(MagneticMaterial(), period=W, near_factor=8.0)
+    T = model.interaction_matrix(strips).reshape(120, 2, 120, 2)
+    c = strips.centers.reshape(-1, 2).astype(np.longdouble)
+    t = strips.tangents.reshape(-1, 2).astype(np.longdouble)
+    l = strips.lengths.reshape(-1).astype(np.longdouble)
+    h = strips.thickness.reshape(-1).astype(np.longdouble)
+    pi = np.longdouble(np.pi)  # the double pi: the same function of the same inputs
+    worst = 0.0
+    for e, j in [(e, j) for e in (0, 5, 39, 45, 80, 119) for j in range(120) if abs(j - e) <= 3 and j // 40 == e // 40]:
+        z = c[e, 0] + 1j * c[e, 1]
+        zc, tau = c[j, 0] + 1j * c[j, 1], t[j, 0] + 1j * t[j, 1]
+        hl, hh = 0.5 * l[j] * tau, 0.5 * h[j] * 1j * tau
+        corners = np.array([zc + hl - hh, zc + hl + hh, zc - hl + hh, zc - hl - hh])
+        normals = np.array([1, 1j, -1, -1j]) * tau
+        sines = np.sin(pi * (z - corners) / np.longdouble(W))
+        g = np.conj(1j * normals) * np.log(sines / np.roll(sines, -1)) / (2 * pi)
+        ref = np.einsum("ik,jk->ij", np.stack([g.real, -g.imag]), np.stack([normals.real, normals.imag]))
+        worst = max(worst, float(np.max(np.abs(T[e, :, j, :] - ref)) / np.max(np.abs(ref))))
+    assert worst < 2e-14  # the direct evaluation in double precision: 4.5e-14

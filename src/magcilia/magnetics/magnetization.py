@@ -41,8 +41,6 @@ the thin-plate factors, ``chi = chi' / (1 - N chi')``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -166,23 +164,22 @@ class LocalMagnetization:
         return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
 
 
-@lru_cache(maxsize=8)
-def _upper_pairs(n: int) -> tuple[NDArray, NDArray]:
-    """``np.triu_indices(n, 1)``, kept (read-only): the pairs of strips are the same every step."""
-    pairs = np.triu_indices(n, 1)
-    for a in pairs:
-        a.flags.writeable = False
-    return pairs
-
-
 def complex_sin(u: NDArray) -> NDArray:
     """``sin(a + ib) = sin a cosh b + i cos a sinh b`` from real functions (numpy's complex
     ``sin`` takes 1.7x as long; this is the hot loop of the integral equation)."""
-    a, b = u.real, u.imag
-    out = np.empty(np.shape(u), dtype=complex)
-    out.real = np.sin(a) * np.cosh(b)
-    out.imag = np.cos(a) * np.sinh(b)
-    return out
+    return complex_sin_cos(u)[0]
+
+
+def complex_sin_cos(u: NDArray) -> tuple[NDArray, NDArray]:
+    """``sin u`` and ``cos u`` for complex ``u = a + ib`` from the four real functions they
+    share: ``sin u = sin a cosh b + i cos a sinh b``, ``cos u = cos a cosh b - i sin a sinh b``."""
+    a, b = np.real(u), np.imag(u)
+    sa, ca, chb, shb = np.sin(a), np.cos(a), np.cosh(b), np.sinh(b)
+    sin = np.empty(np.shape(u), dtype=complex)
+    cos = np.empty(np.shape(u), dtype=complex)
+    sin.real, sin.imag = sa * chb, ca * shb
+    cos.real, cos.imag = ca * chb, -sa * shb
+    return sin, cos
 
 
 def complex_log(q: NDArray) -> NDArray:
@@ -207,6 +204,9 @@ class IntegralEquationMagnetization:
     farther ones as line dipoles (``inf`` = exact everywhere).
     """
 
+    # block-Jacobi sweeps above which the kept block inverses are refreshed (see magnetization)
+    REFRESH_AFTER_SWEEPS = 10
+
     def __init__(self, material: MagneticMaterial, period: float | None = None, near_factor: float = 8.0):
         self.material = material
         self.period = None if period is None else positive("period", period)
@@ -214,16 +214,50 @@ class IntegralEquationMagnetization:
             raise ValueError(f"near_factor must be > 0 (inf: exact everywhere), got {near_factor!r}")
         self.near_factor = float(near_factor)
         self.chi_par, self.chi_perp = material.intrinsic()
+        # The last solve's block inverses and magnetization: where the next solve starts. A
+        # hint, not state: the iteration converges to the solution of the equations (to
+        # 1e-14) from any start; it changes the sweeps and saves the inversion, not the result.
+        self._jacobi_hint: tuple[NDArray | None, NDArray | None] = (None, None)
 
     # --- kernels (complex notation z = x + i y, fields as H_x - i H_y) -------------------
-    def _s(self, u: NDArray) -> NDArray:
-        return u if self.period is None else complex_sin(np.pi * u / self.period)
+    def _sines(self, z: NDArray) -> tuple[NDArray, NDArray]:
+        """``sin(pi z / W)`` and ``cos(pi z / W)`` (periodic cell of width W)."""
+        return complex_sin_cos((np.pi / self.period) * z)
 
-    def _dipole_kernel(self, z: NDArray) -> NDArray:
+    def _dipole_kernels(self, zc: NDArray, sin_c: NDArray | None, cos_c: NDArray | None) -> NDArray:
+        """The line-dipole kernel ``K(z_e - z_j)`` for all pairs (n, n) of centres ``zc``
+        (the diagonal is left finite, for the self terms to replace).
+
+        Periodic: ``(pi/W)^2 / (2 pi sin^2(u_e - u_j))`` with ``u = pi z / W``, the pair sines
+        from the centres' own (``sin_c``, ``cos_c``) by ``sin(u_e - u_j) = sin u_e cos u_j -
+        cos u_e sin u_j``: 2n transcendental evaluations instead of n^2, and ``sin^2`` needs
+        no nearest image. Far pairs have ``|u_e - u_j| >= pi near_factor l / W``, so the
+        cancellation in the difference costs at most a factor ``W / (near_factor l)`` of
+        round-off (about 1e-14). Alone in space: ``1 / (2 pi (z_e - z_j)^2)``.
+        """
+        n = zc.size
         if self.period is None:
-            return 1.0 / (2.0 * np.pi * z * z)
-        W = self.period
-        return (np.pi / W) ** 2 / (2.0 * np.pi * complex_sin(np.pi * z / W) ** 2)
+            pair = np.subtract.outer(zc, zc)
+            pair *= pair
+            pair[np.diag_indices(n)] = 1.0
+            return 1.0 / (2.0 * np.pi) / pair
+        pair = np.multiply.outer(sin_c, cos_c)
+        pair -= np.multiply.outer(cos_c, sin_c)
+        pair *= pair
+        pair[np.diag_indices(n)] = 1.0
+        return (np.pi / self.period) ** 2 / (2.0 * np.pi) / pair
+
+    def _near_pairs(self, centers: NDArray, reach: NDArray) -> tuple[NDArray, NDArray]:
+        """Pairs ``(e, j)`` (targets, sources) whose centres lie closer than ``reach[j]``
+        (nearest image when periodic), self pairs included."""
+        dx = np.subtract.outer(centers[:, 0], centers[:, 0])
+        if self.period is not None:
+            dx -= self.period * np.rint(dx / self.period)
+        dy = np.subtract.outer(centers[:, 1], centers[:, 1])
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return np.nonzero(dx < (reach * reach)[None, :])
 
     def interaction_matrix(self, strips: Strips) -> NDArray:
         """``T`` as a (2n, 2n) matrix, rows (target e, component i), columns (source j, component l),
@@ -235,46 +269,51 @@ class IntegralEquationMagnetization:
         n = c.shape[0]
         zc = c[:, 0] + 1j * c[:, 1]
         tau = t[:, 0] + 1j * t[:, 1]
-        dz = zc[:, None] - zc[None, :]  # target - source
-        if self.period is not None:
-            dz = dz - self.period * np.round(dz.real / self.period)  # nearest image
-        # near pairs and self terms: exact side charges (all images when periodic). The
-        # self term is the strip's own field at its centre, consistent with the point
-        # collocation of the neighbours, so that the end charges of neighbouring strips
-        # with equal magnetization cancel exactly.
-        near = np.abs(dz) < self.near_factor * np.maximum(l, h)[None, :]
-        # far field: line dipoles, H_x - i H_y = K(z_e - z_j) l_j h_j (M_x + i M_y)_j. The
-        # kernel is even in z (and W-periodic): each pair is evaluated once and mirrored.
-        iu = _upper_pairs(n)
-        K = np.zeros((n, n), dtype=complex)
-        K[iu] = self._dipole_kernel(dz[iu])
-        K += K.T
+        sin_c, cos_c = (None, None) if self.period is None else self._sines(zc)
+        # far field: line dipoles, H_x - i H_y = K(z_e - z_j) l_j h_j (M_x + i M_y)_j
+        K = self._dipole_kernels(zc, sin_c, cos_c)
         K *= (l * h)[None, :]
         T = np.empty((n, 2, n, 2))  # [target, i, source, l]
         T[:, 0, :, 0] = K.real
         T[:, 0, :, 1] = -K.imag
         T[:, 1, :, 0] = -K.imag
         T[:, 1, :, 1] = -K.real
-        ie, ij = np.nonzero(near)
-        T[ie, :, ij, :] = self._exact_pairs(zc[ie], zc[ij], tau[ij], l[ij], h[ij])
+        # near pairs and self terms: exact side charges (all images when periodic). The
+        # self term is the strip's own field at its centre, consistent with the point
+        # collocation of the neighbours, so that the end charges of neighbouring strips
+        # with equal magnetization cancel exactly.
+        ie, ij = self._near_pairs(c, self.near_factor * np.maximum(l, h))
+        T[ie, :, ij, :] = self._exact_pairs(zc[ie] - zc[ij], tau, l, h, ij)
         return T.reshape(2 * n, 2 * n)
 
-    def _exact_pairs(self, z, zc, tau, l, h) -> NDArray:
-        """Exact 2x2 blocks for targets ``z`` and source strips (centre zc, direction tau).
+    def _exact_pairs(self, dz: NDArray, tau: NDArray, l: NDArray, h: NDArray, source: NDArray) -> NDArray:
+        """Exact 2x2 blocks (pairs, 2, 2) of the source strips ``source`` (indices into the
+        strips' directions ``tau``, lengths ``l`` and thicknesses ``h``) at targets ``dz``
+        from their centres (pairs,).
 
         Side k runs from corner k to corner k+1 with unit direction ``d_k``; the field
         (``H_x - i H_y``) of a unit-charge side at ``z`` (all images when periodic) is
         ``conj(d_k) log(s(z - c_k) / s(z - c_{k+1})) / (2 pi)`` with ``s(u) = sin(pi u / W)``
-        (``u`` alone without a period). The four ``s(z - c_k)`` are evaluated once and
-        shared by the two sides meeting at each corner; all sides and pairs in one array.
+        (``u`` alone without a period). With the corners ``c_k = z_j + o_k`` at the offsets
+        ``o_k = (+-l tau +- i h tau) / 2`` from the source centre and ``a = pi dz / W``,
+        ``b_k = pi o_k / W``: ``s(z - c_k) = sin a cos b_k - cos a sin b_k``, so that the pairs
+        need two transcendental functions each (not four corners' worth) and the small
+        differences ``a - b_k`` of neighbouring strips keep full relative precision (the
+        offsets are formed exactly, not as differences of positions). Each ``s(z - c_k)``
+        is shared by the two sides meeting at corner k; all sides and pairs in one array.
         """
         half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
-        corners = np.stack([zc + half_l - half_h, zc + half_l + half_h, zc - half_l + half_h, zc - half_l - half_h])
+        offsets = np.stack([half_l - half_h, half_l + half_h, -half_l + half_h, -half_l - half_h])  # (4, n)
         rot = np.array([1.0, 1j, -1.0, -1j])[:, None]
-        normals = rot * tau  # outward normals of sides 0-1, 1-2, 2-3, 3-0
-        directions = 1j * normals  # unit directions of the same sides
-        s = self._s(z - corners)  # (4, pairs)
-        g = np.conj(directions) * complex_log(s / np.roll(s, -1, axis=0)) / (2.0 * np.pi)
+        normals = (rot * tau)[:, source]  # outward normals of sides 0-1, 1-2, 2-3, 3-0
+        if self.period is None:
+            s = dz - offsets[:, source]  # (4, pairs)
+        else:
+            sin_a, cos_a = self._sines(dz)
+            sin_b, cos_b = self._sines(offsets)
+            s = sin_a * cos_b[:, source]
+            s -= cos_a * sin_b[:, source]
+        g = np.conj(1j * normals) * complex_log(s / np.roll(s, -1, axis=0)) / (2.0 * np.pi)
         h_xy = np.stack([g.real, -g.imag])  # (2, 4, pairs): field components of each side
         nu = np.stack([normals.real, normals.imag])  # (2, 4, pairs)
         return np.einsum("iks,jks->sij", h_xy, nu)
@@ -289,30 +328,57 @@ class IntegralEquationMagnetization:
         A = np.eye(2 * n) - chi_T.reshape(2 * n, 2 * n)
         H0 = np.broadcast_to(field[:, None, :] / MU0, (nc, ne, 2)).reshape(n, 2)
         rhs = np.matmul(chi, H0[..., None]).reshape(-1)
-        return block_jacobi_solve(A, rhs, nc).reshape(nc, ne, 2)
+        inverse, start = self._jacobi_start(rhs.size)
+        M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
+        # keep the block inverses while they converge in few sweeps (they stay good while
+        # the shapes change by a small fraction of an element), refresh them otherwise
+        self._jacobi_hint = (inverse if sweeps <= self.REFRESH_AFTER_SWEEPS else None, M)
+        return M.reshape(nc, ne, 2)
+
+    def _jacobi_start(self, size: int) -> tuple[NDArray | None, NDArray | None]:
+        """The last solve's block inverses and magnetization, where they fit this system."""
+        inverse, start = self._jacobi_hint
+        if start is None or start.size != size:
+            return None, None
+        return inverse, start
 
 
-def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50) -> NDArray:
+def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
+                       inverse: NDArray | None = None, start: NDArray | None = None) -> tuple[NDArray, NDArray | None, int]:
     """Solve ``A x = b`` by block Jacobi iteration, ``x <- x + D^-1 (b - A x)`` with ``D`` the
-    ``n_blocks`` equal diagonal blocks of ``A`` (one cilium each), inverted once.
+    ``n_blocks`` equal diagonal blocks of ``A`` (one cilium each).
 
     The strips of one cilium interact strongly (neighbours' side charges cancel); those of
     different cilia weakly (dipoles a spacing apart: the coupling is ~``chi h / a`` of the
     self term), so the iteration contracts by about that factor per sweep and costs a few
-    matrix-vector products instead of the dense LU (2/3 (2n)^3). Stops when the update is
-    below ``rtol`` of the solution; falls back to the dense LU if it has not converged in
-    ``max_iterations`` sweeps (cilia almost touching).
+    matrix-vector products instead of the dense LU (2/3 (2n)^3).
+
+    ``inverse`` (n_blocks, k, k): block inverses to iterate with instead of inverting ``D``,
+    e.g. those of the last time step, whose shapes differ by a small fraction of an element.
+    Any such approximation of ``D^-1`` still converges to the solution of ``A x = b``, only
+    in more sweeps; if it has not converged in ``max_iterations``, ``D`` is inverted afresh.
+    ``start``: the first iterate (default ``D^-1 b``). Stops when the update is below
+    ``rtol`` of the solution; falls back to the dense LU if the fresh inverse has not
+    converged either (cilia almost touching).
+
+    Returns ``(x, inverse, sweeps)``: the inverse iterated with last (``None`` for one
+    block, solved directly) and the number of sweeps it took.
     """
     if n_blocks == 1:
-        return np.linalg.solve(A, b)
+        return np.linalg.solve(A, b), None, 0
     k = A.shape[0] // n_blocks
-    Ab = A.reshape(n_blocks, k, n_blocks, k)
-    idx = np.arange(n_blocks)
-    D_inv = np.linalg.inv(Ab[idx, :, idx, :])  # (n_blocks, k, k)
-    x = np.matmul(D_inv, b.reshape(n_blocks, k, 1)).reshape(-1)
-    for _ in range(max_iterations):
-        dx = np.matmul(D_inv, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
-        x += dx
-        if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
-            return x
-    return np.linalg.solve(A, b)
+    for fresh in (inverse is None, True):
+        if fresh:
+            idx = np.arange(n_blocks)
+            inverse = np.linalg.inv(A.reshape(n_blocks, k, n_blocks, k)[idx, :, idx, :])
+        x = np.matmul(inverse, b.reshape(n_blocks, k, 1)).reshape(-1) if start is None else start.copy()
+        for sweep in range(1, max_iterations + 1):
+            dx = np.matmul(inverse, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
+            x += dx
+            if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
+                return x, inverse, sweep
+            if not np.all(np.isfinite(x)):
+                break
+        if fresh:
+            break
+    return np.linalg.solve(A, b), None, max_iterations
