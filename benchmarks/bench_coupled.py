@@ -7,7 +7,8 @@ The baseline assembles [[A, -C^T, 0], [-C, 0, P], [0, P^T, S]] (fluid, multiplie
 beam velocities) and factorises it with SuperLU every step; it must give the same
 beam velocities as the fast step with the wall contact switched off for that comparison.
 
-Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300]   (BLAS on one thread, as in a run)
+Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--threads 2]   (BLAS on one thread, as in a run;
+      --threads 2 forms the mobility in a second thread, as magcilia run --threads 2)
       python benchmarks/bench_coupled.py --parts                 (where a step's time goes)
 """
 
@@ -51,12 +52,12 @@ def monolithic_step(model, state):
     return lu.solve(rhs)[-nv:].reshape(b.n_cilia, b.n_free)
 
 
-def main(cilia=(1, 6), steps=300, baseline_steps=3):
+def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1):
     for n in cilia:
         phase = phase_of(n)
         case = Case(field=dict(phase=phase))
         t0 = time.perf_counter()
-        model = CoupledModel(case)
+        model = CoupledModel(case, threads=threads)
         t_build = time.perf_counter() - t0
         state = model.initial_state()
         for _ in range(50):  # leave the rest state
@@ -75,7 +76,8 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3):
         model.gap = gap
         diff = np.max(np.abs(fast_next.v - v_ref)) / np.max(np.abs(v_ref))
         per_beat = t_fast * case.beat_period / case.numerics.dt
-        print(f"{n} cilia ({phase}): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
+        model.close()
+        print(f"{n} cilia ({phase}, {threads} thread(s)): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
               f"({per_beat:6.1f} s per beat); monolithic re-factorised {t_base * 1e3:8.1f} ms; "
               f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
 
@@ -119,10 +121,11 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--threads", type=int, default=1, choices=(1, 2), help="threads of the coupled step")
     ap.add_argument("--parts", action="store_true", help="time each part of the step instead")
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
         if a.parts:
             parts(tuple(a.cilia))
         else:
-            main(tuple(a.cilia), a.steps)
+            main(tuple(a.cilia), a.steps, threads=a.threads)

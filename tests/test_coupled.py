@@ -296,3 +296,21 @@ def test_contact_hint_changes_the_iterations_not_the_result():
     assert warm._contact_hint is not None and warm._contact_hint.sum() > 5
     assert np.allclose(s_warm.q, s_cold.q, rtol=0, atol=1e-10 * case.geometry.length)
     assert out_warm.flux == pytest.approx(out_cold.flux, rel=1e-9)
+
+
+def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
+    """``threads = 2`` only moves the mobility to a second thread: the same arithmetic, so
+    three metachronal cilia with integral magnetics take identical steps."""
+    numerics = dict(COARSE["numerics"], magnetics="integral")
+    case = Case(name="threads", numerics=numerics, field=dict(phase="6/1"),
+                run=dict(beats=0.01, output_every=5, checkpoint_every=100, figures=False))
+    assert case.unit_cell.n_cilia == 3
+    one = run_case(case, tmp_path / "one", progress=False)
+    two = run_case(case, tmp_path / "two", progress=False, threads=2)
+    a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("one", "two"))
+    assert one["steps"] == two["steps"] == case.n_steps
+    assert np.array_equal(a.flux.values, b.flux.values)
+    assert np.array_equal(a.nodes.values, b.nodes.values)
+    with pytest.raises(ValueError, match="threads must be 1 or 2"):
+        run_case(case, tmp_path / "three", progress=False, threads=3)
+    assert not (tmp_path / "three").exists()  # refused before any work

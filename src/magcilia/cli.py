@@ -121,6 +121,8 @@ def run(
     resume: Path | None = typer.Option(None, "--resume", help="Continue the interrupted run in this directory "
                                        "(its case is read from the checkpoint; CONFIG, if given, must match)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    threads: int = typer.Option(1, min=1, max=2, help="2: form the fluid mobility in a second thread "
+                                "(same results; faster for several cilia on two free cores)."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from .config import Case
@@ -141,7 +143,7 @@ def run(
         case = _load(config)
     console.print(format_info(case_info(case)))
     try:
-        summary = run_case(case, out, resume=resume is not None, progress=progress)
+        summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err

@@ -26,6 +26,7 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +77,25 @@ def _block_diagonal(blocks: NDArray) -> NDArray:
     out = np.zeros((nb, k, nb, k))
     out[np.arange(nb), :, np.arange(nb), :] = blocks
     return out.reshape(nb * k, nb * k)
+
+
+def check_threads(threads: int) -> int:
+    """``threads`` if it is 1 or 2 (the step has two parts that can overlap), else ValueError."""
+    if threads not in (1, 2):
+        raise ValueError(f"threads must be 1 or 2, got {threads!r}")
+    return threads
+
+
+def _fluid_thread(threads: int) -> ThreadPoolExecutor | None:
+    """A one-thread pool for the fluid's part of the step (``threads = 2``), or ``None``.
+
+    The mobility (the sparse products with the stored Green's function) depends on the
+    node positions only, so it can be formed while the main thread computes the
+    magnetization, the step relation and the beam solves; numpy and scipy release the
+    interpreter lock in both, so the two overlap on two cores (with one BLAS thread each).
+    Worth it for several cilia; a sweep that runs one case per core leaves it at 1.
+    """
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="magcilia-fluid") if threads == 2 else None
 
 
 class _WallResponse:
@@ -152,12 +172,16 @@ class FictitiousDomainModel:
     ``reach``: the height [m] below which the mobility covers the beam nodes; ``gap``: the
     lowest allowed height of a beam node above the wall [m] (``-inf``: no wall contact);
     ``min_separation``: the closest allowed approach of two beams [m]; ``velocity_scale``:
-    the velocity [m/s] the adaptive step's error is measured against.
+    the velocity [m/s] the adaptive step's error is measured against; ``threads``: 2 forms
+    the fluid mobility in a second thread while the main thread does the magnetics and
+    the beam (:func:`_fluid_thread`; the same arithmetic, so the same results).
     """
 
     def __init__(self, beams: CiliaBeams, scheme: Newmark, channel: PeriodicChannel, reach: float,
-                 gap: float = -np.inf, min_separation: float = 0.0, velocity_scale: float = 1.0) -> None:
+                 gap: float = -np.inf, min_separation: float = 0.0, velocity_scale: float = 1.0,
+                 threads: int = 1) -> None:
         self.beams, self.scheme, self.channel = beams, scheme, channel
+        self._pool = _fluid_thread(check_threads(threads))
         self.velocity_scale = velocity_scale
         self.reach, self.gap, self.min_separation = reach, gap, min_separation
         self.mobility = channel.mobility(reach)
@@ -181,6 +205,12 @@ class FictitiousDomainModel:
         and its flux [m^2/s] at time ``t``."""
         return None, 0.0
 
+    def close(self) -> None:
+        """Stop the fluid thread, if any (the model can still step, in one thread)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
     # --- the step --------------------------------------------------------------------------------
     def initial_state(self) -> BeamState:
         return BeamState.at_rest(self.beams)
@@ -194,16 +224,18 @@ class FictitiousDomainModel:
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
         t_new = state.t + sc.dt
-        external, couple = self.loads(state.q, t_new)
-        rel = step_relation(b, sc, state, external)
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
-        M, w = self.mobility.matrix_and_flux_weights(points)
+        fluid = None if self._pool is None else self._pool.submit(self.mobility.matrix_and_flux_weights, points)
+        external, couple = self.loads(state.q, t_new)
+        rel = step_relation(b, sc, state, external)
+        beam = self._beam_solves(rel)
+        M, w = self.mobility.matrix_and_flux_weights(points) if fluid is None else fluid.result()
         u_d, q_d = self.background(points, t_new)
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
-            v, lam = self._coupled_solve(rel, state, M, u_d, sc)
+            v, lam = self._coupled_solve(rel, state, M, u_d, sc, beam)
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
@@ -218,7 +250,18 @@ class FictitiousDomainModel:
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
 
-    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
+    def _beam_solves(self, rel) -> tuple[NDArray, NDArray]:
+        """``S^-1 P^T`` (n_cilia, n_free, 2 n) and ``S^-1 r`` (n_cilia, n_free) of the step
+        relation, in one banded solve per cilium."""
+        b, per = self.beams, self._per
+        rhs = np.zeros((b.n_cilia, b.n_free, per.size + 1))
+        rhs[:, per, np.arange(per.size)] = 1.0
+        rhs[:, :, -1] = rel.r
+        sol = rel.solve(rhs)
+        return sol[..., :-1], sol[..., -1]
+
+    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray, sc: Newmark,
+                       beam: tuple[NDArray, NDArray] | None = None) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
 
         The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
@@ -231,11 +274,7 @@ class FictitiousDomainModel:
         b = self.beams
         nc = b.n_cilia
         per = self._per
-        rhs = np.zeros((nc, b.n_free, per.size + 1))
-        rhs[:, per, np.arange(per.size)] = 1.0
-        rhs[:, :, -1] = rel.r
-        sol = rel.solve(rhs)  # S^-1 [P^T | r], banded
-        Sinv_Pt, Sinv_r = sol[..., :-1], sol[..., -1]
+        Sinv_Pt, Sinv_r = self._beam_solves(rel) if beam is None else beam
         T = _block_diagonal(Sinv_Pt[:, per, :])
         v_prime = rel.v_star + Sinv_r
         A = sla.cho_factor(M + T)
@@ -315,10 +354,12 @@ class FictitiousDomainModel:
 
 class CoupledModel(FictitiousDomainModel):
     """All parts of one magnetic-cilia case, built once: channel (factorised), mobility,
-    beams, field, magnetization model."""
+    beams, field, magnetization model. ``threads``: 1, or 2 to form the fluid mobility in a
+    second thread (:class:`FictitiousDomainModel`)."""
 
-    def __init__(self, case: Case) -> None:
+    def __init__(self, case: Case, threads: int = 1) -> None:
         self.case = case
+        check_threads(threads)  # before the build
         g, m, nm = case.geometry, case.material, case.numerics
         cell = case.unit_cell
         self.cell = cell
@@ -333,7 +374,8 @@ class CoupledModel(FictitiousDomainModel):
                                   nm.fluid_elements, grading=case.mesh_grading(), driving=driving)
         reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
         super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, reach, gap=nm.contact_gap,
-                         min_separation=nm.min_separation, velocity_scale=g.length / case.beat_period)
+                         min_separation=nm.min_separation, velocity_scale=g.length / case.beat_period,
+                         threads=threads)
         self.pressure_driven = None
         if driving != "none":
             none = np.zeros((0, 2))

@@ -10,7 +10,7 @@ import numpy as np
 from . import __version__
 from .beam import BeamState, ContactError
 from .config import Case
-from .coupling import CoupledModel, DivergenceError
+from .coupling import CoupledModel, DivergenceError, check_threads
 from .flow import write_collection
 from .recording import (
     SIGN_CONVENTION,
@@ -35,27 +35,36 @@ class RunStopped(RuntimeError):
     """The run stopped early (divergence, contact failure); finished work was written."""
 
 
-def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None):
+def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
+             threads: int = 1):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
     ``checkpoint.npz``. With ``resume`` the run continues from the checkpoint in ``out``
     (the case must be the same). ``max_steps`` stops after that many steps of this call
-    (for tests of interruption). A diverging run raises :class:`RunStopped` after writing
-    everything up to the last good step.
+    (for tests of interruption). ``threads = 2`` forms the fluid mobility in a second
+    thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results, faster
+    for several cilia on two free cores). A diverging run raises :class:`RunStopped` after
+    writing everything up to the last good step.
     """
     from threadpoolctl import threadpool_limits
+
+    check_threads(threads)
+    wall0 = time.perf_counter()
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two (docs/performance.md), and a sweep runs one case per core.
     with threadpool_limits(limits=1):
-        return _run_case(case, Path(out), resume, progress, max_steps)
+        model = CoupledModel(case, threads=threads)
+        try:
+            return _run_case(case, model, Path(out), resume, progress, max_steps, wall0)
+        finally:
+            model.close()
 
 
-def _run_case(case: Case, out: Path, resume: bool, progress: bool, max_steps: int | None):
+def _run_case(case: Case, model: CoupledModel, out: Path, resume: bool, progress: bool, max_steps: int | None,
+              wall0: float):
     out.mkdir(parents=True, exist_ok=True)
-    wall0 = time.perf_counter()
-    model = CoupledModel(case)
     state, step, recorder, saved = _start(case, model, out, resume)
     t_end = case.run.beats * case.beat_period
     fixed_steps = case.n_steps
