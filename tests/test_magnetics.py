@@ -226,14 +226,16 @@ def test_bad_field_and_model_are_refused():
         static_shape(model="dipolar")
 
 
-def test_complex_sin_and_log_from_real_functions_match_numpy():
-    """The hot-loop kernels: equal to numpy's complex sin/log to round-off, including ratios
-    near 1 (the far sides of a strip, through log1p) and far from it."""
-    from magcilia.magnetics.magnetization import complex_log, complex_sin
+def test_complex_sin_cos_and_log_from_real_functions_match_numpy():
+    """The hot-loop kernels: equal to numpy's complex sin/cos/log to round-off, including
+    ratios near 1 (the far sides of a strip, through log1p) and far from it."""
+    from magcilia.magnetics.magnetization import complex_log, complex_sin_cos
 
     rng = np.random.default_rng(0)
     z = rng.normal(size=2000) + 1j * rng.normal(size=2000)
-    assert np.allclose(complex_sin(z), np.sin(z), rtol=1e-14, atol=0)
+    sin, cos = complex_sin_cos(z)
+    assert np.allclose(sin, np.sin(z), rtol=1e-14, atol=0)
+    assert np.allclose(cos, np.cos(z), rtol=1e-14, atol=0)
     q = np.concatenate([z, 1.0 + 1e-7 * z, 1e-5 * z, 1e5 * z])
     ref = np.log(q)
     assert np.max(np.abs(complex_log(q) - ref) / np.abs(ref)) < 1e-13

@@ -164,15 +164,11 @@ class LocalMagnetization:
         return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
 
 
-def complex_sin(u: NDArray) -> NDArray:
-    """``sin(a + ib) = sin a cosh b + i cos a sinh b`` from real functions (numpy's complex
-    ``sin`` takes 1.7x as long; this is the hot loop of the integral equation)."""
-    return complex_sin_cos(u)[0]
-
-
 def complex_sin_cos(u: NDArray) -> tuple[NDArray, NDArray]:
     """``sin u`` and ``cos u`` for complex ``u = a + ib`` from the four real functions they
-    share: ``sin u = sin a cosh b + i cos a sinh b``, ``cos u = cos a cosh b - i sin a sinh b``."""
+    share: ``sin u = sin a cosh b + i cos a sinh b``, ``cos u = cos a cosh b - i sin a sinh b``
+    (numpy's complex ``sin`` alone takes 1.7x as long as both; the kernels of the integral
+    equation need both, by the addition formula)."""
     a, b = np.real(u), np.imag(u)
     sa, ca, chb, shb = np.sin(a), np.cos(a), np.cosh(b), np.sinh(b)
     sin = np.empty(np.shape(u), dtype=complex)

@@ -119,7 +119,7 @@ def run_cantilever(problem: CantileverProblem) -> CantileverResult:
 
 
 def release_time(result: CantileverResult, problem: CantileverProblem) -> float | None:
-    """First time [T units] after the flux reverses (``t > T/2``) that the tip passes back
+    """First time (in periods T) after the flux reverses (``t > T/2``) that the tip passes back
     over the clamp (``x_tip = x_clamp``), linearly interpolated; ``None`` if it does not.
 
     At large amplitude the cantilever lies blown flat downstream and is released late by
@@ -135,11 +135,11 @@ def release_time(result: CantileverResult, problem: CantileverProblem) -> float 
 
 
 def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), periods: float = 2.0,
-                     amplitude: float = 10.0, steps_per_period: int = 800) -> dict:
+                     amplitude: float = 10.0, steps_per_period: int = CantileverProblem.steps_per_period) -> dict:
     """Run the levels at ``steps_per_period`` time steps a period, write
     ``cantilever_q<amplitude>.json`` and the figures, return the summary dict.
 
-    The default of 800 steps a period holds the time-step error of the release time to
+    The default, 800 steps a period, holds the time-step error of the release time to
     about 0.003 T at 12 and 24 elements (docs/validation.md), well below the differences
     between the levels; 200 steps a period does not (0.02 T).
     """
