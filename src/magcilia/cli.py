@@ -122,7 +122,7 @@ def run(
                                        "(its case is read from the checkpoint; CONFIG, if given, must match)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
     threads: int = typer.Option(1, min=1, max=2, help="2: form the fluid mobility in a second thread "
-                                "(same results; faster for several cilia on two free cores)."),
+                                "(same results; for several cilia on two free cores)."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from .config import Case

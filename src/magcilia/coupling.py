@@ -93,7 +93,8 @@ def _fluid_thread(threads: int) -> ThreadPoolExecutor | None:
     node positions only, so it can be formed while the main thread computes the
     magnetization, the step relation and the beam solves; numpy and scipy release the
     interpreter lock in both, so the two overlap on two cores (with one BLAS thread each).
-    Worth it for several cilia; a sweep that runs one case per core leaves it at 1.
+    Meant for several cilia (the overlap is measured, the whole-step gain not yet clearly:
+    docs/performance.md); a sweep that runs one case per core leaves it at 1.
     """
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="magcilia-fluid") if threads == 2 else None
 

@@ -43,8 +43,9 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     ``checkpoint.npz``. With ``resume`` the run continues from the checkpoint in ``out``
     (the case must be the same). ``max_steps`` stops after that many steps of this call
     (for tests of interruption). ``threads = 2`` forms the fluid mobility in a second
-    thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results, faster
-    for several cilia on two free cores). A diverging run raises :class:`RunStopped` after
+    thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; the two
+    parts overlap, the gain of the whole step is not yet shown, docs/performance.md). A
+    diverging run raises :class:`RunStopped` after
     writing everything up to the last good step.
     """
     from threadpoolctl import threadpool_limits
