@@ -10,7 +10,7 @@ import numpy as np
 from . import __version__
 from .beam import BeamState, ContactError
 from .config import Case
-from .coupling import CoupledModel, DivergenceError, check_threads
+from .coupling import CoupledModel, DivergenceError
 from .flow import write_collection
 from .recording import (
     SIGN_CONVENTION,
@@ -45,12 +45,11 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     (for tests of interruption). ``threads = 2`` forms the fluid mobility in a second
     thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; the two
     parts overlap, the gain of the whole step is not yet shown, docs/performance.md). A
-    diverging run raises :class:`RunStopped` after
-    writing everything up to the last good step.
+    diverging run raises :class:`RunStopped` after writing everything up to the last good
+    step.
     """
     from threadpoolctl import threadpool_limits
 
-    check_threads(threads)
     wall0 = time.perf_counter()
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS

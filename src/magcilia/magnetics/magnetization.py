@@ -362,19 +362,31 @@ def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-1
     """
     if n_blocks == 1:
         return np.linalg.solve(A, b), None, 0
+    if inverse is not None:
+        x, sweeps = _jacobi_sweeps(A, b, inverse, start, rtol, max_iterations)
+        if x is not None:
+            return x, inverse, sweeps
     k = A.shape[0] // n_blocks
-    for fresh in (inverse is None, True):
-        if fresh:
-            idx = np.arange(n_blocks)
-            inverse = np.linalg.inv(A.reshape(n_blocks, k, n_blocks, k)[idx, :, idx, :])
-        x = np.matmul(inverse, b.reshape(n_blocks, k, 1)).reshape(-1) if start is None else start.copy()
-        for sweep in range(1, max_iterations + 1):
-            dx = np.matmul(inverse, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
-            x += dx
-            if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
-                return x, inverse, sweep
-            if not np.all(np.isfinite(x)):
-                break
-        if fresh:
-            break
+    idx = np.arange(n_blocks)
+    inverse = np.linalg.inv(A.reshape(n_blocks, k, n_blocks, k)[idx, :, idx, :])
+    x, sweeps = _jacobi_sweeps(A, b, inverse, start, rtol, max_iterations)
+    if x is not None:
+        return x, inverse, sweeps
     return np.linalg.solve(A, b), None, max_iterations
+
+
+def _jacobi_sweeps(A: NDArray, b: NDArray, inverse: NDArray, start: NDArray | None, rtol: float,
+                   max_iterations: int) -> tuple[NDArray | None, int]:
+    """Block-Jacobi sweeps with the block inverses ``inverse`` from ``start`` (default
+    ``D^-1 b``): ``(x, sweeps)`` once the update is below ``rtol`` of ``x``, ``(None, sweeps)``
+    if that has not happened in ``max_iterations`` sweeps or the iterate is not finite."""
+    n_blocks, k, _ = inverse.shape
+    x = np.matmul(inverse, b.reshape(n_blocks, k, 1)).reshape(-1) if start is None else start.copy()
+    for sweep in range(1, max_iterations + 1):
+        dx = np.matmul(inverse, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
+        x += dx
+        if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
+            return x, sweep
+        if not np.all(np.isfinite(x)):
+            break
+    return None, sweep
