@@ -317,6 +317,28 @@ def test_bad_discretisation_and_scheme_are_refused():
         Newmark(0.0)
 
 
+@settings(max_examples=25, deadline=None)
+@given(n=st.integers(1, 30), bandwidth=st.integers(0, 6), k=st.integers(1, 5), seed=st.integers(0, 2**16))
+def test_banded_cholesky_solve_equals_lapack_banded_solve(n, bandwidth, k, seed):
+    """The compiled banded Cholesky solve against LAPACK's (``scipy.linalg.solveh_banded``)
+    for random symmetric positive definite band matrices, several at once."""
+    from magcilia.beam.newmark import banded_cholesky_solve
+
+    rng = np.random.default_rng(seed)
+    b = min(bandwidth, n - 1)
+    i, j = np.indices((n, n))
+    X = rng.uniform(-1.0, 1.0, size=(3, n, n)) * (np.abs(i - j) <= b)
+    S = X + np.swapaxes(X, 1, 2) + 4.0 * (b + 1) * np.eye(n)  # strictly diagonally dominant
+    rhs = rng.normal(size=(3, n, k))
+    x, definite = banded_cholesky_solve(S, rhs, b)
+    assert definite
+    for c in range(3):
+        ab = np.zeros((b + 1, n))
+        for d in range(b + 1):
+            ab[b - d, d:] = np.diagonal(S[c], d)
+        assert np.allclose(x[c], sla.solveh_banded(ab, rhs[c]), rtol=1e-12, atol=1e-12)
+
+
 def test_thicker_tip_is_allowed():
     g = CiliumGeometry(h0=1e-6, h1=2e-6)
     assert g.thickness(g.length) == pytest.approx(2e-6)

@@ -254,13 +254,29 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
     assert out.flux == pytest.approx(model.flux_checks(out)[1], rel=1e-9)
 
 
+def test_cholesky_in_place_is_the_lower_factor_of_the_upper_triangle():
+    """The factor equals numpy's Cholesky of the symmetric matrix whose upper triangle was
+    given (the lower triangle of the input is never read), and a matrix that is not
+    positive definite raises ``LinAlgError``, which the step turns into a DivergenceError."""
+    from magcilia.coupling import cholesky_in_place
+
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(30, 30))
+    S = X @ X.T + np.eye(30)
+    given = np.triu(S) + np.tril(rng.normal(size=(30, 30)), -1)  # junk below the diagonal
+    factor = cholesky_in_place(given.copy())
+    assert factor.flags.f_contiguous
+    L = np.tril(factor)
+    assert np.allclose(L, np.linalg.cholesky(S), rtol=0, atol=1e-12 * np.abs(L).max())
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        cholesky_in_place(S - 2.0 * np.max(np.linalg.eigvalsh(S)) * np.eye(30))
+
+
 def test_wall_response_is_the_contact_response_of_the_coupled_system():
-    """``_WallResponse`` (Cholesky factor of M + T, columns on demand) against the dense
+    """``_WallResponse`` (lower Cholesky factor of M + T, columns on demand) against the dense
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
     ``(M + T) lam = T E^T mu``."""
-    import scipy.linalg as sla
-
-    from magcilia.coupling import _WallResponse, _block_diagonal
+    from magcilia.coupling import _WallResponse, _block_diagonal, cholesky_in_place
 
     rng = np.random.default_rng(5)
     nc, k = 3, 8
@@ -270,7 +286,7 @@ def test_wall_response_is_the_contact_response_of_the_coupled_system():
     T = _block_diagonal(B @ np.swapaxes(B, 1, 2) + k * np.eye(k))
     ydofs = np.arange(1, nc * k, 2)
     c = 1e-10 * np.max(np.diag(T))
-    resp = _WallResponse(sla.cho_factor(Mob + T)[0], T, ydofs, c)
+    resp = _WallResponse(cholesky_in_place(Mob + T), T, ydofs, c)
     W = np.linalg.inv(np.linalg.inv(T) + np.linalg.inv(Mob))[np.ix_(ydofs, ydofs)] + c * np.eye(ydofs.size)
     a = np.array([0, 3, 4, 9])
     mu = rng.random(a.size)

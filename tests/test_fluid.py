@@ -129,6 +129,28 @@ def test_mobility_is_spd_and_matches_direct_solve(small_mobility):
     assert w @ F.ravel() == pytest.approx(point_force_flux(pts, F, ch.width, H, MU), rel=1e-10)
 
 
+def test_congruence_kernel_matches_sparse_products():
+    """The compiled ``C B C^T`` equals scipy's two sparse-dense products, rows of unequal
+    length (padded) included, and is exactly symmetric."""
+    import scipy.sparse as sp
+
+    from magcilia.fluid.mobility import congruence, padded_rows
+
+    rng = np.random.default_rng(7)
+    n, k = 60, 25
+    A = rng.normal(size=(n, n))
+    B = A + A.T
+    C = sp.random(k, n, density=0.12, random_state=8, format="csr")
+    C.data[C.indptr[3] : C.indptr[4]] = 0.0  # an empty row
+    C.eliminate_zeros()
+    assert len(set(np.diff(C.indptr))) > 2
+    M = congruence(*padded_rows(C, np.arange(n)), B)
+    reference = (C @ (C @ B).T).T
+    assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference))
+    assert np.array_equal(M, M.T)
+    assert np.all(M[3] == 0.0)
+
+
 def test_mobility_slot_cache_follows_moving_points(small_mobility):
     """Reusing gathered Green's function entries between calls gives the direct result."""
     ch, mob = small_mobility

@@ -287,6 +287,25 @@ def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
     assert np.allclose(lhs, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
 
 
+@pytest.mark.parametrize("period, near_factor", [(5.01 * L, 8.0), (5.01 * L, 1.5), (5.01 * L, np.inf), (None, 8.0)])
+def test_compiled_system_matrix_is_identity_minus_chi_times_the_interaction_matrix(period, near_factor):
+    """The one-pass ``I - chi T`` (far dipoles in compiled code, near pairs exact) against
+    the same assembled from :meth:`interaction_matrix` by numpy, periodic and alone in
+    space, with few, some and only exact pairs."""
+    from magcilia.magnetics.magnetization import susceptibility_tensors
+
+    s = np.linspace(0.0, L, 21)
+    nodes = np.stack([np.stack([a + 0.6 * s * np.cos(0.8 * s / L), 0.6 * s * np.sin(0.8 * s / L) + 1e-6], -1)
+                      for a in (0.0, 1.67 * L, 3.34 * L)])
+    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 20))
+    model = IntegralEquationMagnetization(MagneticMaterial(4.6, 0.8), period=period, near_factor=near_factor)
+    chi = susceptibility_tensors(strips, 4.6, 0.8).reshape(-1, 2, 2)
+    T = model.interaction_matrix(strips)
+    reference = np.eye(T.shape[0]) - np.matmul(chi, T.reshape(-1, 2, T.shape[1])).reshape(T.shape)
+    A = model.system_matrix(strips, chi)
+    assert np.max(np.abs(A - reference)) <= 1e-14 * np.max(np.abs(reference))
+
+
 def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_evaluation():
     """The near-pair blocks through the addition formula (sines per strip and per corner
     offset) against the defining formula ``log(sin(pi (z - c_k)/W) / sin(pi (z - c_k+1)/W))``

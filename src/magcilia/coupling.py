@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from .beam import (
     BeamState,
@@ -79,6 +80,24 @@ def _block_diagonal(blocks: NDArray) -> NDArray:
     return out.reshape(nb * k, nb * k)
 
 
+def cholesky_in_place(A: NDArray) -> NDArray:
+    """Lower Cholesky factor ``L`` (``A = L L^T``) of the symmetric positive definite ``A``
+    (C order, its upper triangle read), overwriting ``A``: ``L`` is returned as ``A.T``, in
+    Fortran order, with only its lower triangle meaningful (as LAPACK and
+    ``scipy.linalg.cho_solve((L, True), ...)`` use it).
+
+    The transposed view needs no copy, and OpenBLAS's lower factorisation is 1.6x faster
+    than its upper one at the 480 rows of six cilia (docs/performance.md). Raises
+    ``numpy.linalg.LinAlgError`` where ``A`` is not positive definite.
+    """
+    L, info = lapack.dpotrf(A.T, lower=1, overwrite_a=1, clean=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"leading minor {info} of the coupled matrix is not positive definite")
+    if info < 0:
+        raise ValueError(f"dpotrf: illegal argument {-info}")
+    return L
+
+
 def check_threads(threads: int) -> int:
     """``threads`` if it is 1 or 2 (the step has two parts that can overlap), else ValueError."""
     if threads not in (1, 2):
@@ -104,7 +123,8 @@ class _WallResponse:
     contact forces ``mu`` in the coupled step (:meth:`FictitiousDomainModel._coupled_solve`),
     in the form :func:`~magcilia.beam.active_set_multipliers` asks for.
 
-    With ``M + T = U^T U`` (``U`` the Cholesky factor of the step) and ``Y = U^-T T E^T``:
+    With ``M + T = L L^T`` (``L`` the lower Cholesky factor of the step, as from
+    :func:`cholesky_in_place`) and ``Y = L^-1 T E^T``:
     ``W = E T E^T - Y^T Y`` (+ the contact compliance on the diagonal), formed from the
     well-scaled ``T``, not the near-singular ``M``, so it is symmetric positive definite
     to round-off. A contact force ``mu`` changes the net fluid forces by
@@ -114,8 +134,8 @@ class _WallResponse:
     more triangular solve and a product with ``T``, not from all of ``W``.
     """
 
-    def __init__(self, U: NDArray, T: NDArray, ydofs: NDArray, compliance: float) -> None:
-        self.U, self.T, self.ydofs, self.compliance = U, T, ydofs, compliance
+    def __init__(self, L: NDArray, T: NDArray, ydofs: NDArray, compliance: float) -> None:
+        self.L, self.T, self.ydofs, self.compliance = L, T, ydofs, compliance
         self.m = ydofs.size
         self._Y = np.zeros((T.shape[0], self.m))
         self._gram = np.zeros((self.m, self.m))  # Y^T Y, for the columns formed so far
@@ -127,7 +147,7 @@ class _WallResponse:
         if missing.size == 0:
             return
         rhs = self.T[:, self.ydofs[missing]]
-        Ynew = sla.solve_triangular(self.U, rhs, trans="T", check_finite=False)
+        Ynew = sla.solve_triangular(self.L, rhs, lower=True, check_finite=False)
         self._Y[:, missing] = Ynew
         self._have[missing] = True
         have = np.flatnonzero(self._have)
@@ -149,7 +169,7 @@ class _WallResponse:
         self._form(a)
         mu = np.zeros(self.m)
         mu[a] = mu_a
-        d = sla.solve_triangular(self.U, self._Y @ mu, check_finite=False)
+        d = sla.solve_triangular(self.L, self._Y @ mu, lower=True, trans="T", check_finite=False)
         d[self.ydofs] -= mu
         return d
 
@@ -278,8 +298,8 @@ class FictitiousDomainModel:
         Sinv_Pt, Sinv_r = self._beam_solves(rel) if beam is None else beam
         T = _block_diagonal(Sinv_Pt[:, per, :])
         v_prime = rel.v_star + Sinv_r
-        A = sla.cho_factor(M + T)
-        lam_net = sla.cho_solve(A, v_prime[:, per].reshape(-1) - u_d)
+        L = cholesky_in_place(M + T)
+        lam_net = sla.cho_solve((L, True), v_prime[:, per].reshape(-1) - u_d, check_finite=False)
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         y_star = advance(b, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
         bounds = rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
@@ -292,7 +312,7 @@ class FictitiousDomainModel:
         # compliance of 1e-10 of the largest diagonal entry of T makes every active set
         # solvable and moves the node velocities by that fraction of the contact response.
         compliance = CONTACT_COMPLIANCE * float(np.max(np.diag(T)))
-        response = _WallResponse(A[0], T, self._y_in_lambda, compliance)
+        response = _WallResponse(L, T, self._y_in_lambda, compliance)
         try:
             mu = active_set_multipliers(z0, response, bounds, start=self._contact_hint)
         except ContactError as err:

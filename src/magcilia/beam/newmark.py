@@ -24,8 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .._validate import non_negative, positive
@@ -118,18 +118,57 @@ class StepRelation:
         fails (a step so large that the geometric stiffness makes ``S`` indefinite) the dense
         LU is used.
         """
-        nc, n, _ = self.S.shape
-        u = min(BANDWIDTH, n - 1)
-        ab = np.zeros((nc, u + 1, n))  # upper band storage: ab[u + i - j, j] = S[i, j]
-        for d in range(u + 1):
-            ab[:, u - d, d:] = np.diagonal(self.S, d, axis1=1, axis2=2)
-        out = np.empty(np.shape(rhs))
-        try:
-            for c in range(nc):
-                out[c] = sla.solveh_banded(ab[c], rhs[c], check_finite=False)
-        except np.linalg.LinAlgError:
-            return np.linalg.solve(self.S, rhs)
-        return out
+        out, definite = banded_cholesky_solve(self.S, np.asarray(rhs, dtype=float), min(BANDWIDTH, self.S.shape[1] - 1))
+        return out if definite else np.linalg.solve(self.S, rhs)
+
+
+@numba.njit(cache=True, nogil=True)
+def banded_cholesky_solve(S: NDArray, rhs: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
+    """``S_c^-1 rhs_c`` for each c of symmetric positive definite band matrices ``S`` (nc, n, n)
+    (upper triangle read, half-bandwidth ``bandwidth``) and right-hand sides (nc, n, k), by
+    the banded Cholesky factorisation ``S_c = L L^T``: O(n b^2 + n b k) a matrix.
+
+    Returns ``(x, True)``, or ``(partial, False)`` at the first matrix that is not positive
+    definite. Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's
+    banded ``pbtrs`` takes one pass per right-hand side, 3 ms for the 81 of each of six
+    cilia; this takes a tenth of it, docs/performance.md).
+    """
+    nc, n, _ = S.shape
+    k = rhs.shape[2]
+    b = bandwidth
+    out = rhs.copy()
+    L = np.zeros((n, b + 1))  # L[i, d] = L_{i, i - d}
+    for c in range(nc):
+        for i in range(n):
+            for d in range(min(i, b), -1, -1):
+                j = i - d
+                acc = S[c, j, i]
+                for m in range(max(0, i - b), j):
+                    acc -= L[i, i - m] * L[j, j - m]
+                if d > 0:
+                    L[i, d] = acc / L[j, 0]
+                elif acc > 0.0:
+                    L[i, 0] = np.sqrt(acc)
+                else:
+                    return out, False
+        x = out[c]
+        for i in range(n):  # L y = rhs
+            for d in range(1, min(i, b) + 1):
+                l = L[i, d]
+                for r in range(k):
+                    x[i, r] -= l * x[i - d, r]
+            inv = 1.0 / L[i, 0]
+            for r in range(k):
+                x[i, r] *= inv
+        for i in range(n - 1, -1, -1):  # L^T x = y
+            for d in range(1, min(n - 1 - i, b) + 1):
+                l = L[i + d, d]
+                for r in range(k):
+                    x[i, r] -= l * x[i + d, r]
+            inv = 1.0 / L[i, 0]
+            for r in range(k):
+                x[i, r] *= inv
+    return out, True
 
 
 def configuration_update(beams: CiliaBeams, q: NDArray, dq_free: NDArray) -> NDArray:

@@ -19,6 +19,7 @@ touched by ``C`` are gathered cell shift by cell shift and contracted with the s
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
@@ -167,13 +168,9 @@ class PointMobility:
         for point forces ``F`` (flattened (k, 2), [N/m]) on the fluid.
         """
         C, dofs = self._region_operator(points)
-        slots = self._slots_for(dofs)
-        CS = sp.csr_matrix(
-            (C.data, slots[np.searchsorted(dofs, C.indices)], C.indptr), shape=(C.shape[0], self._buffer.shape[0])
-        )
-        CG = CS @ self._buffer  # (2k x slots)
-        M = (CS @ CG.T).T
-        return 0.5 * (M + M.T), C @ self.g
+        self._slots_for(dofs)  # the buffer now holds G at the DOFs C touches
+        cols, vals = padded_rows(C, self._slot_of)
+        return congruence(cols, vals, self._buffer), C @ self.g
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
@@ -184,3 +181,56 @@ class PointMobility:
         rhs[: ch.n_free_velocity] = C.T.toarray()
         X = ch.solve_rhs(rhs)[: ch.n_free_velocity]
         return C @ X, C @ self.g
+
+
+
+def padded_rows(C: sp.csr_matrix, columns: NDArray) -> tuple[NDArray, NDArray]:
+    """The rows of the sparse ``C`` as fixed-width arrays (k, w), ``w`` the most entries in a
+    row: the column of each entry mapped through ``columns`` (int64) and its value, rows
+    with fewer entries padded with value 0 at column 0."""
+    k = C.shape[0]
+    per_row = np.diff(C.indptr)
+    width = int(per_row.max(initial=0))
+    row = np.repeat(np.arange(k), per_row)
+    pos = np.arange(C.indptr[-1]) - C.indptr[row]
+    cols = np.zeros((k, width), dtype=np.int64)
+    vals = np.zeros((k, width))
+    cols[row, pos] = columns[C.indices]
+    vals[row, pos] = C.data
+    return cols, vals
+
+
+@numba.njit(cache=True, nogil=True)
+def congruence(cols: NDArray, vals: NDArray, B: NDArray) -> NDArray:
+    """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
+    given by its rows (:func:`padded_rows`: ``C[i, cols[i, p]] = vals[i, p]``).
+
+    Row by row: ``h = B c_i``, the combination of the few rows of ``B`` that row ``i`` of
+    ``C`` touches, then ``M_ij = c_j . h`` for ``j >= i``; the lower triangle mirrored in
+    tiles. Compiled (numba), releasing the interpreter lock (for the fluid thread): through
+    scipy's sparse-dense products the same needs the (k x slots) intermediate, a
+    transposed copy of it and a symmetrising pass, 2.6x the time (docs/performance.md).
+    """
+    k, width = cols.shape
+    n = B.shape[1]
+    out = np.empty((k, k))
+    h = np.empty(n)
+    for i in range(k):
+        h[:] = 0.0
+        for p in range(width):
+            c = vals[i, p]
+            row = B[cols[i, p]]
+            for s in range(n):
+                h[s] += c * row[s]
+        for j in range(i, k):
+            acc = 0.0
+            for p in range(width):
+                acc += vals[j, p] * h[cols[j, p]]
+            out[i, j] = acc
+    tile = 32
+    for i0 in range(0, k, tile):
+        for j0 in range(0, i0 + 1, tile):
+            for i in range(i0, min(i0 + tile, k)):
+                for j in range(j0, min(j0 + tile, i)):
+                    out[i, j] = out[j, i]
+    return out

@@ -41,6 +41,8 @@ the thin-plate factors, ``chi = chi' / (1 - N chi')``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -282,6 +284,31 @@ class IntegralEquationMagnetization:
         T[ie, :, ij, :] = self._exact_pairs(zc[ie] - zc[ij], tau, l, h, ij)
         return T.reshape(2 * n, 2 * n)
 
+    def system_matrix(self, strips: Strips, chi: NDArray) -> NDArray:
+        """``A = I - chi T`` (2n, 2n) of the integral equation, for the susceptibility tensors
+        ``chi`` (n, 2, 2) of the n strips (rows and columns as in :meth:`interaction_matrix`).
+
+        Compiled (numba): one pass over all pairs forms the far pairs' dipole blocks times
+        ``chi`` and finds the near pairs (:func:`_far_field_system`), a second writes the
+        near pairs' exact blocks times ``chi`` (:func:`_near_field_into`). The same
+        formulas as :meth:`interaction_matrix`, which stays as the numpy reference: the
+        two agree to round-off (tested), and this one needs none of its n x n temporaries
+        (docs/performance.md).
+        """
+        c = strips.centers.reshape(-1, 2)
+        l = strips.lengths.reshape(-1)
+        h = strips.thickness.reshape(-1)
+        zc = c[:, 0] + 1j * c[:, 1]
+        tau = (strips.tangents[..., 0] + 1j * strips.tangents[..., 1]).reshape(-1)
+        sin_c, cos_c = (zc, zc) if self.period is None else self._sines(zc)
+        reach = self.near_factor * np.maximum(l, h)
+        period = 0.0 if self.period is None else self.period
+        A, ie, ij = _far_field_system(zc, sin_c, cos_c, l * h, chi, reach * reach, period)
+        offsets, normals = _side_geometry(tau, l, h)
+        sin_b, cos_b = (offsets, offsets) if self.period is None else self._sines(offsets)
+        _near_field_into(A, ie, ij, zc, offsets, sin_b, cos_b, normals, chi, period)
+        return A
+
     def _exact_pairs(self, dz: NDArray, tau: NDArray, l: NDArray, h: NDArray, source: NDArray) -> NDArray:
         """Exact 2x2 blocks (pairs, 2, 2) of the source strips ``source`` (indices into the
         strips' directions ``tau``, lengths ``l`` and thicknesses ``h``) at targets ``dz``
@@ -298,10 +325,8 @@ class IntegralEquationMagnetization:
         offsets are formed exactly, not as differences of positions). Each ``s(z - c_k)``
         is shared by the two sides meeting at corner k; all sides and pairs in one array.
         """
-        half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
-        offsets = np.stack([half_l - half_h, half_l + half_h, -half_l + half_h, -half_l - half_h])  # (4, n)
-        rot = np.array([1.0, 1j, -1.0, -1j])[:, None]
-        normals = (rot * tau)[:, source]  # outward normals of sides 0-1, 1-2, 2-3, 3-0
+        offsets, normals = _side_geometry(tau, l, h)
+        normals = normals[:, source]
         if self.period is None:
             s = dz - offsets[:, source]  # (4, pairs)
         else:
@@ -319,9 +344,7 @@ class IntegralEquationMagnetization:
         nc, ne = strips.lengths.shape
         n = nc * ne
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
-        T = self.interaction_matrix(strips)
-        chi_T = np.matmul(chi, T.reshape(n, 2, 2 * n))  # rows e: chi_e T_ej
-        A = np.eye(2 * n) - chi_T.reshape(2 * n, 2 * n)
+        A = self.system_matrix(strips, chi)
         H0 = np.broadcast_to(field[:, None, :] / MU0, (nc, ne, 2)).reshape(n, 2)
         rhs = np.matmul(chi, H0[..., None]).reshape(-1)
         inverse, start = self._jacobi_start(rhs.size)
@@ -337,6 +360,107 @@ class IntegralEquationMagnetization:
         if start is None or start.size != size:
             return None, None
         return inverse, start
+
+
+def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
+    """Corner offsets ``o_k = (+-l tau +- i h tau) / 2`` from the strip centres and outward
+    unit normals of sides k -> k+1 (0-1, 1-2, 2-3, 3-0), both (4, n) complex, of strips with
+    directions ``tau``, lengths ``l`` and thicknesses ``h``."""
+    half_l, half_h = 0.5 * l * tau, 0.5 * h * 1j * tau
+    offsets = np.stack([half_l - half_h, half_l + half_h, -half_l + half_h, -half_l - half_h])
+    normals = np.array([1.0, 1j, -1.0, -1j])[:, None] * tau
+    return offsets, normals
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi, period):
+    """Write the blocks ``delta_ej I - chi_e T_ej`` of the near pairs ``(near_e, near_j)`` into
+    ``A`` (2n, 2n), ``T_ej`` from the exact side charges of source strip j (the compiled
+    form of :meth:`IntegralEquationMagnetization._exact_pairs`, same formulas: ``s_k = sin a
+    cos b_k - cos a sin b_k`` with ``a = pi (z_e - z_j) / W``, ``b_k = pi o_k / W``; ``s_k =
+    z_e - z_j - o_k`` alone in space, ``period = 0``; the side field
+    ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)``, ``ln |q|`` through ``log1p`` near 1).
+    ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``, ``cos_b`` their sines.
+    """
+    s = np.empty(4, dtype=np.complex128)
+    for p in range(near_e.size):
+        e, j = near_e[p], near_j[p]
+        dz = zc[e] - zc[j]
+        if period > 0.0:
+            ar, ai = np.pi * dz.real / period, np.pi * dz.imag / period
+            cosh, sinh = np.cosh(ai), np.sinh(ai)
+            sin_a = complex(np.sin(ar) * cosh, np.cos(ar) * sinh)
+            cos_a = complex(np.cos(ar) * cosh, -np.sin(ar) * sinh)
+            for k in range(4):
+                s[k] = sin_a * cos_b[k, j] - cos_a * sin_b[k, j]
+        else:
+            for k in range(4):
+                s[k] = dz - offsets[k, j]
+        t00 = t01 = t10 = t11 = 0.0
+        for k in range(4):
+            q = s[k] / s[(k + 1) % 4]
+            x, y = q.real, q.imag
+            r2 = x * x + y * y
+            if abs(r2 - 1.0) < 0.5:
+                log_abs = 0.5 * np.log1p((x - 1.0) * (x + 1.0) + y * y)
+            else:
+                log_abs = 0.5 * np.log(r2)
+            nu = normals[k, j]
+            g = (-1j * nu.conjugate()) * complex(log_abs, np.arctan2(y, x)) / (2.0 * np.pi)
+            hx, hy = g.real, -g.imag
+            t00 += hx * nu.real
+            t01 += hx * nu.imag
+            t10 += hy * nu.real
+            t11 += hy * nu.imag
+        c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
+        diagonal = 1.0 if e == j else 0.0
+        A[2 * e, 2 * j] = diagonal - (c00 * t00 + c01 * t10)
+        A[2 * e, 2 * j + 1] = -(c00 * t01 + c01 * t11)
+        A[2 * e + 1, 2 * j] = -(c10 * t00 + c11 * t10)
+        A[2 * e + 1, 2 * j + 1] = diagonal - (c10 * t01 + c11 * t11)
+
+
+@numba.njit(cache=True, nogil=True)
+def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
+    """``I - chi T`` (2n, 2n) with ``T`` the line-dipole kernel of every pair (the far field of
+    :meth:`IntegralEquationMagnetization.interaction_matrix`), and the near pairs ``(e, j)``
+    (nearest-image centre distance below ``sqrt(reach2[j])``, self pairs included, row
+    major) whose blocks are left for the exact side charges.
+
+    ``zc`` the centres (complex), ``sin_c``, ``cos_c`` their ``sin``, ``cos (pi z / W)``,
+    ``moment`` ``l h`` of each strip, ``period`` W (0: alone in space). Dipole kernel
+    ``K = (pi/W)^2 / (2 pi sin^2(u_e - u_j))`` (``1 / (2 pi dz^2)`` alone in space), the
+    pair sine by the addition formula; block ``[[Re K, -Im K], [-Im K, -Re K]] l_j h_j``.
+    """
+    n = zc.size
+    A = np.empty((2 * n, 2 * n))
+    near_e = np.empty(n * n, dtype=np.int64)
+    near_j = np.empty(n * n, dtype=np.int64)
+    found = 0
+    scale = (np.pi / period) ** 2 / (2.0 * np.pi) if period > 0.0 else 1.0 / (2.0 * np.pi)
+    for e in range(n):
+        c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
+        for j in range(n):
+            dx = zc[e].real - zc[j].real
+            if period > 0.0:
+                dx -= period * np.rint(dx / period)
+            dy = zc[e].imag - zc[j].imag
+            if dx * dx + dy * dy < reach2[j]:
+                near_e[found] = e
+                near_j[found] = j
+                found += 1
+                continue
+            if period > 0.0:
+                s = sin_c[e] * cos_c[j] - cos_c[e] * sin_c[j]
+            else:
+                s = zc[e] - zc[j]
+            K = scale * moment[j] / (s * s)
+            kr, ki = K.real, K.imag
+            A[2 * e, 2 * j] = -(c00 * kr - c01 * ki)
+            A[2 * e, 2 * j + 1] = c00 * ki + c01 * kr
+            A[2 * e + 1, 2 * j] = -(c10 * kr - c11 * ki)
+            A[2 * e + 1, 2 * j + 1] = c10 * ki + c11 * kr
+    return A, near_e[:found], near_j[:found]
 
 
 def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
