@@ -129,23 +129,23 @@ def test_mobility_is_spd_and_matches_direct_solve(small_mobility):
     assert w @ F.ravel() == pytest.approx(point_force_flux(pts, F, ch.width, H, MU), rel=1e-10)
 
 
-def test_congruence_kernel_matches_sparse_products():
-    """The compiled ``C B C^T`` equals scipy's two sparse-dense products, rows of unequal
-    length (padded) included, and is exactly symmetric."""
-    import scipy.sparse as sp
-
-    from magcilia.fluid.mobility import congruence, padded_rows
+def test_congruence_kernel_matches_dense_products():
+    """The compiled ``C B C^T`` from the rows of ``C`` (fixed width, repeated columns and
+    zero weights included, as the padded wall nodes of the interpolation) equals the dense
+    product, and is exactly symmetric."""
+    from magcilia.fluid.mobility import congruence
 
     rng = np.random.default_rng(7)
-    n, k = 60, 25
+    n, k, width = 60, 25, 9
     A = rng.normal(size=(n, n))
     B = A + A.T
-    C = sp.random(k, n, density=0.12, random_state=8, format="csr")
-    C.data[C.indptr[3] : C.indptr[4]] = 0.0  # an empty row
-    C.eliminate_zeros()
-    assert len(set(np.diff(C.indptr))) > 2
-    M = congruence(*padded_rows(C, np.arange(n)), B)
-    reference = (C @ (C @ B).T).T
+    cols = rng.integers(0, n, size=(k, width))
+    vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
+    vals[3] = 0.0  # a row of wall nodes only
+    C = np.zeros((k, n))
+    np.add.at(C, (np.repeat(np.arange(k), width), cols.ravel()), vals.ravel())
+    M = congruence(cols, vals, B)
+    reference = C @ B @ C.T
     assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference))
     assert np.array_equal(M, M.T)
     assert np.all(M[3] == 0.0)
@@ -185,6 +185,27 @@ def test_interpolation_matches_scikit_fem_probes():
     C = ch.interpolation_matrix(pts)
     probes = ch.velocity_basis.probes(pts.T) @ (ch.Pu @ u)
     assert np.allclose(C @ u[ch.free_velocity], probes.reshape(2, -1).T.ravel(), atol=1e-13)
+
+
+def test_compiled_interpolation_rows_equal_the_vectorised_q2_weights():
+    """The compiled rows against :meth:`ChannelMesh.q2_weights` (numpy) with the wall nodes
+    dropped, on a graded mesh, for points on the wall, on vertex lines, and outside
+    ``[0, W)`` in x (wrapped)."""
+    ch = PeriodicChannel(2 * L, H, 2, MU, (5, 6), grading=MeshGrading(x_strength=2.0, y_strength=3.0))
+    rng = np.random.default_rng(9)
+    m = ch.mesh
+    pts = np.vstack([
+        sample_points(ch.width, H, 40, rng),
+        [[0.3 * L, 0.0], [m.x_vertices[3], m.y_vertices[2]], [ch.width, 0.5 * H], [-0.25 * L, 0.1 * H],
+         [ch.width + 0.7 * L, H]],
+    ])
+    cols, vals = ch.interpolation_rows(pts)
+    nodes, weights = m.q2_weights(ch.wrap_points(pts))
+    expected = ch.velocity_to_free[2 * nodes[:, None, :] + np.arange(2)[None, :, None]].reshape(-1, 9)
+    assert np.array_equal(cols, expected)
+    expected_vals = np.where(expected >= 0, np.repeat(weights, 2, axis=0), 0.0)
+    assert np.allclose(vals, expected_vals, rtol=0, atol=1e-14)
+    assert np.any(cols < 0)  # the wall points touch wall nodes
 
 
 def test_write_roundtrip(tmp_path):

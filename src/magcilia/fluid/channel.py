@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import meshio
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -197,22 +198,28 @@ class PeriodicChannel:
         pts[pts[:, 0] >= self.width, 0] = 0.0  # mod can round up to W
         return pts
 
+    def interpolation_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
+        """The rows of :meth:`interpolation_matrix` as fixed-width arrays (2k, 9): the free
+        velocity DOF of each of the 9 Q2 nodes (-1 for a wall node, which carries no DOF)
+        and its weight (0 for a wall node). Row ``2p + c`` is component c at point p.
+        Compiled (:func:`_q2_rows`): the same location and weights as the vectorised
+        :meth:`ChannelMesh.q2_weights` (tested), without its two dozen array operations,
+        which cost more than the arithmetic for the few hundred points of a step."""
+        pts = self.wrap_points(points)
+        m = self.mesh
+        return _q2_rows(pts, m.x_vertices, m.y_vertices, m.nxp, self.velocity_to_free)
+
     def interpolation_matrix(self, points: ArrayLike) -> sp.csr_matrix:
         """Sparse ``C`` (2k x free velocity DOFs): ``(C u)[2k + c]`` is ``u_c`` at point k.
 
         Its transpose spreads point forces onto the velocity DOFs (the Dirac load).
         Wall nodes carry zero velocity and are left out.
         """
-        pts = self.wrap_points(points)
-        nodes, weights = self.mesh.q2_weights(pts)
-        k = pts.shape[0]
-        # row 2p + c holds the 9 node weights of point p for component c; wall nodes dropped
-        cols = self.velocity_to_free[2 * nodes[:, None, :] + np.arange(2)[None, :, None]]  # (k, 2, 9)
+        cols, vals = self.interpolation_rows(points)
         keep = cols >= 0
-        vals = np.broadcast_to(weights[:, None, :], cols.shape)
-        indptr = np.zeros(2 * k + 1, dtype=np.int64)
-        np.cumsum(keep.sum(axis=2).ravel(), out=indptr[1:])
-        return sp.csr_matrix((vals[keep], cols[keep], indptr), shape=(2 * k, self.n_free_velocity))
+        indptr = np.zeros(cols.shape[0] + 1, dtype=np.int64)
+        np.cumsum(keep.sum(axis=1), out=indptr[1:])
+        return sp.csr_matrix((vals[keep], cols[keep], indptr), shape=(cols.shape[0], self.n_free_velocity))
 
     def _drive_vector(self, drive: float) -> NDArray:
         """The right-hand side of the driving: body force ``G e_x`` or flux row."""
@@ -358,3 +365,31 @@ def write_grid_fields(path: str | Path, points: NDArray, nx: int, ny: int, field
         else:
             meshio.write(tmp, grid, file_format="vtu")
     return target
+
+
+@numba.njit(cache=True, nogil=True)
+def _q2_rows(points: NDArray, xv: NDArray, yv: NDArray, nxp: int, velocity_to_free: NDArray) -> tuple[NDArray, NDArray]:
+    """Free DOFs (-1: wall) and weights (2k, 9) of the Q2 interpolation at ``points`` (k, 2),
+    wrapped into the cell: the element by binary search on the vertex coordinates ``xv``,
+    ``yv``, the weights ``N_a(eta) N_b(xi)`` with ``N_{-1} = t (t - 1) / 2``, ``N_0 = 1 - t^2``,
+    ``N_{+1} = t (t + 1) / 2`` (:meth:`ChannelMesh.q2_weights`, node ``j * nxp + i``)."""
+    k = points.shape[0]
+    cols = np.empty((2 * k, 9), dtype=np.int64)
+    vals = np.empty((2 * k, 9))
+    nx, ny = np.empty(3), np.empty(3)
+    for p in range(k):
+        x, y = points[p, 0], points[p, 1]
+        ex = min(max(np.searchsorted(xv, x, side="right") - 1, 0), xv.size - 2)
+        ey = min(max(np.searchsorted(yv, y, side="right") - 1, 0), yv.size - 2)
+        xi = 2.0 * (x - xv[ex]) / (xv[ex + 1] - xv[ex]) - 1.0
+        eta = 2.0 * (y - yv[ey]) / (yv[ey + 1] - yv[ey]) - 1.0
+        nx[0], nx[1], nx[2] = 0.5 * xi * (xi - 1.0), 1.0 - xi * xi, 0.5 * xi * (xi + 1.0)
+        ny[0], ny[1], ny[2] = 0.5 * eta * (eta - 1.0), 1.0 - eta * eta, 0.5 * eta * (eta + 1.0)
+        for a in range(3):
+            for b in range(3):
+                node = (2 * ey + a) * nxp + (2 * ex + b) % nxp
+                for c in range(2):
+                    col = velocity_to_free[2 * node + c]
+                    cols[2 * p + c, 3 * a + b] = col
+                    vals[2 * p + c, 3 * a + b] = ny[a] * nx[b] if col >= 0 else 0.0
+    return cols, vals

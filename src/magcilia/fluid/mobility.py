@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import positive
@@ -94,17 +93,16 @@ class PointMobility:
             gt[start : start + block.size] = ch.solve_rhs(rhs)[: self.n_region].T
         return gt
 
-    def _region_operator(self, points: ArrayLike) -> tuple[sp.csr_matrix, NDArray]:
-        """``C`` at the points and the free DOFs it touches, checked to lie in the region."""
-        pts = self.channel.wrap_points(points)
-        C = self.channel.interpolation_matrix(pts)
-        above = pts[:, 1] > self.reach_height
+    def _region_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """The rows of ``C`` at the points (:meth:`PeriodicChannel.interpolation_rows`) and
+        the free DOFs they touch, the points checked to lie in the region."""
+        cols, vals = self.channel.interpolation_rows(points)
+        y = np.asarray(points, dtype=float)[:, 1]
+        above = y > self.reach_height
         if np.any(above):
             k = int(np.flatnonzero(above)[0])
-            raise ValueError(
-                f"points[{k}] has y = {pts[k, 1]} above the mobility's reach_height = {self.reach_height}"
-            )
-        return C, np.unique(C.indices)
+            raise ValueError(f"points[{k}] has y = {y[k]} above the mobility's reach_height = {self.reach_height}")
+        return cols, vals, np.unique(cols[cols >= 0])
 
     def green_block(self, rows: NDArray, cols: NDArray) -> NDArray:
         """Dense ``G[rows, cols]`` for free velocity DOF indices in the region.
@@ -167,10 +165,12 @@ class PointMobility:
         ``v = M F`` are the point velocities [m/s] and ``q = w . F`` the bulk flux [m^2/s]
         for point forces ``F`` (flattened (k, 2), [N/m]) on the fluid.
         """
-        C, dofs = self._region_operator(points)
+        cols, vals, dofs = self._region_rows(points)
         self._slots_for(dofs)  # the buffer now holds G at the DOFs C touches
-        cols, vals = padded_rows(C, self._slot_of)
-        return congruence(cols, vals, self._buffer), C @ self.g
+        wall = cols < 0  # weight 0: any slot, any DOF will do
+        slots = np.where(wall, 0, self._slot_of[cols])
+        w = np.einsum("ij,ij->i", vals, np.where(wall, 0.0, self.g[cols]))
+        return congruence(slots, vals, self._buffer), w
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
@@ -184,26 +184,10 @@ class PointMobility:
 
 
 
-def padded_rows(C: sp.csr_matrix, columns: NDArray) -> tuple[NDArray, NDArray]:
-    """The rows of the sparse ``C`` as fixed-width arrays (k, w), ``w`` the most entries in a
-    row: the column of each entry mapped through ``columns`` (int64) and its value, rows
-    with fewer entries padded with value 0 at column 0."""
-    k = C.shape[0]
-    per_row = np.diff(C.indptr)
-    width = int(per_row.max(initial=0))
-    row = np.repeat(np.arange(k), per_row)
-    pos = np.arange(C.indptr[-1]) - C.indptr[row]
-    cols = np.zeros((k, width), dtype=np.int64)
-    vals = np.zeros((k, width))
-    cols[row, pos] = columns[C.indices]
-    vals[row, pos] = C.data
-    return cols, vals
-
-
 @numba.njit(cache=True, nogil=True)
 def congruence(cols: NDArray, vals: NDArray, B: NDArray) -> NDArray:
     """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
-    given by its rows (:func:`padded_rows`: ``C[i, cols[i, p]] = vals[i, p]``).
+    given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``.
 
     Row by row: ``h = B c_i``, the combination of the few rows of ``B`` that row ``i`` of
     ``C`` touches, then ``M_ij = c_j . h`` for ``j >= i``; the lower triangle mirrored in
