@@ -256,9 +256,9 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
 
 def test_cholesky_in_place_is_the_lower_factor_of_the_upper_triangle():
     """The factor equals numpy's Cholesky of the symmetric matrix whose upper triangle was
-    given (the lower triangle of the input is never read), and a matrix that is not
+    given (the lower triangle of the input is never read), solves with it, and a matrix that is not
     positive definite raises ``LinAlgError``, which the step turns into a DivergenceError."""
-    from magcilia.coupling import cholesky_in_place
+    from magcilia.coupling import cholesky_in_place, cholesky_solve
 
     rng = np.random.default_rng(11)
     X = rng.normal(size=(30, 30))
@@ -268,6 +268,8 @@ def test_cholesky_in_place_is_the_lower_factor_of_the_upper_triangle():
     assert factor.flags.f_contiguous
     L = np.tril(factor)
     assert np.allclose(L, np.linalg.cholesky(S), rtol=0, atol=1e-12 * np.abs(L).max())
+    b = rng.normal(size=30)
+    assert np.allclose(S @ cholesky_solve(factor, b), b, rtol=0, atol=1e-10 * np.abs(b).max())
     with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
         cholesky_in_place(S - 2.0 * np.max(np.linalg.eigvalsh(S)) * np.eye(30))
 
