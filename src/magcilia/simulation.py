@@ -301,11 +301,12 @@ def case_info(case: Case) -> dict:
 
 
 def _step_seconds(nodes: int) -> float:
-    """Wall time of one coupled step [s] for ``nodes`` beam nodes in the cell, fitted to the
-    measurements of docs/performance.md on the 2-core machine, one BLAS thread (1 cilium x
-    41 nodes: 1.87 ms; 6 x 41: 17.3 ms): fixed overhead and the dense solves and products,
-    whose size grows with the nodes."""
-    return 1.43e-3 + 2.62e-7 * nodes**2
+    """Wall time of one coupled step [s] for ``nodes`` beam nodes in the cell, on the 2-core
+    machine with one BLAS thread at its speed of 2026-12-15 (1 cilium x 41 nodes: 1.2 ms;
+    6 x 41: 11.5 ms; measured then for the code before the compiled kernels, 1.87 and
+    15.7 ms, and scaled by the ratios measured for them, docs/performance.md): fixed
+    overhead and the dense solves and products, whose size grows with the nodes."""
+    return 0.906e-3 + 1.75e-7 * nodes**2
 
 
 def format_info(info: dict) -> str:
