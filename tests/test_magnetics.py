@@ -309,7 +309,8 @@ def test_compiled_system_matrix_is_identity_minus_chi_times_the_interaction_matr
 def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_evaluation():
     """The near-pair blocks through the addition formula (sines per strip and per corner
     offset) against the defining formula ``log(sin(pi (z - c_k)/W) / sin(pi (z - c_k+1)/W))``
-    evaluated in numpy's extended precision (long double): equal to double round-off,
+    evaluated in numpy's extended precision (long double), for the numpy route
+    (:meth:`interaction_matrix`) and the compiled one (:meth:`system_matrix`): equal to double round-off,
     including neighbouring strips, whose corner distances are a small difference of
     positions 100 strip lengths from the origin."""
     if np.finfo(np.longdouble).eps > 1e-18:
@@ -321,12 +322,15 @@ def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_eval
     W = 5.01 * L
     model = IntegralEquationMagnetization(MagneticMaterial(), period=W, near_factor=8.0)
     T = model.interaction_matrix(strips).reshape(120, 2, 120, 2)
+    # the compiled route's blocks: with chi = I the system matrix is I - T
+    compiled = (np.eye(240) - model.system_matrix(strips, np.broadcast_to(np.eye(2), (120, 2, 2)).copy()))
+    compiled = compiled.reshape(120, 2, 120, 2)
     c = strips.centers.reshape(-1, 2).astype(np.longdouble)
     t = strips.tangents.reshape(-1, 2).astype(np.longdouble)
     l = strips.lengths.reshape(-1).astype(np.longdouble)
     h = strips.thickness.reshape(-1).astype(np.longdouble)
     pi = np.longdouble(np.pi)  # the double pi: the same function of the same inputs
-    worst = 0.0
+    worst = worst_compiled = 0.0
     for e, j in [(e, j) for e in (0, 5, 39, 45, 80, 119) for j in range(120) if abs(j - e) <= 3 and j // 40 == e // 40]:
         z = c[e, 0] + 1j * c[e, 1]
         zc, tau = c[j, 0] + 1j * c[j, 1], t[j, 0] + 1j * t[j, 1]
@@ -337,4 +341,6 @@ def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_eval
         g = np.conj(1j * normals) * np.log(sines / np.roll(sines, -1)) / (2 * pi)
         ref = np.einsum("ik,jk->ij", np.stack([g.real, -g.imag]), np.stack([normals.real, normals.imag]))
         worst = max(worst, float(np.max(np.abs(T[e, :, j, :] - ref)) / np.max(np.abs(ref))))
+        worst_compiled = max(worst_compiled, float(np.max(np.abs(compiled[e, :, j, :] - ref)) / np.max(np.abs(ref))))
     assert worst < 2e-14  # the direct evaluation in double precision: 4.5e-14
+    assert worst_compiled < 2e-14

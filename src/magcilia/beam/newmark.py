@@ -130,8 +130,8 @@ def banded_cholesky_solve(S: NDArray, rhs: NDArray, bandwidth: int) -> tuple[NDA
 
     Returns ``(x, True)``, or ``(partial, False)`` at the first matrix that is not positive
     definite. Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's
-    banded ``pbtrs`` takes one pass per right-hand side, 3 ms for the 81 of each of six
-    cilia; this takes a tenth of it, docs/performance.md).
+    banded ``pbtrs`` takes one pass per right-hand side: 3.6 ms for the 81 of each of six
+    cilia, against 0.6 ms for this, docs/performance.md).
     """
     nc, n, _ = S.shape
     k = rhs.shape[2]

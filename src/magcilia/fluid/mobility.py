@@ -183,7 +183,6 @@ class PointMobility:
         return C @ X, C @ self.g
 
 
-
 @numba.njit(cache=True, nogil=True)
 def congruence(cols: NDArray, vals: NDArray, B: NDArray) -> NDArray:
     """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
