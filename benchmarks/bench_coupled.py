@@ -88,6 +88,7 @@ def parts(cilia=(1, 6), warm=300, repeat=200):
     import timeit
 
     from magcilia.magnetics import Strips
+    from magcilia.magnetics.magnetization import susceptibility_tensors
 
     for n in cilia:
         model = CoupledModel(Case(field=dict(phase=phase_of(n))))
@@ -101,9 +102,11 @@ def parts(cilia=(1, 6), warm=300, repeat=200):
         M, _ = model.mobility.matrix_and_flux_weights(points)
         u = np.zeros(points.size)
         strips = Strips.from_nodes(s.q[..., :2], model.beams.element_thickness)
+        mag = model.magnetics
+        chi = susceptibility_tensors(strips, mag.chi_par, mag.chi_perp).reshape(-1, 2, 2)
         timed = {
             "magnetics (all)": lambda: model.loads(s.q, t),
-            "  interaction matrix": lambda: model.magnetics.interaction_matrix(strips),
+            "  system matrix I - chi T": lambda: model.magnetics.system_matrix(strips, chi),
             "beam step relation": lambda: step_relation(model.beams, sc, s, external),
             "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
             "coupled solve (beam solves, Cholesky, contact)": lambda: model._coupled_solve(rel, s, M, u, sc),

@@ -116,10 +116,10 @@ def check_threads(threads: int) -> int:
 def _fluid_thread(threads: int) -> ThreadPoolExecutor | None:
     """A one-thread pool for the fluid's part of the step (``threads = 2``), or ``None``.
 
-    The mobility (the sparse products with the stored Green's function) depends on the
+    The mobility (the compiled product with the stored Green's function) depends on the
     node positions only, so it can be formed while the main thread computes the
-    magnetization, the step relation and the beam solves; numpy and scipy release the
-    interpreter lock in both, so the two overlap on two cores (with one BLAS thread each).
+    magnetization, the step relation and the beam solves; the compiled kernels
+    (``nogil``), numpy and scipy release the interpreter lock in both, so the two overlap on two cores (with one BLAS thread each).
     Meant for several cilia (the overlap is measured, the whole-step gain not yet clearly:
     docs/performance.md); a sweep that runs one case per core leaves it at 1.
     """
