@@ -221,6 +221,35 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     assert np.all(err[:, 0, :] == 0.0)
 
 
+def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
+    """One node's path crosses an x-edge of the fluid mesh (the vertex coordinates are the
+    reference): that node and its two beam neighbours are left out of the estimate, the
+    others keep the third divided difference of their (smooth) paths."""
+    model = CoupledModel(coarse_case())
+    q0 = model.initial_state().q
+    edge = model.channel.mesh.x_vertices[3]
+    dt, V, B, k = 1e-6, 1e-3, 5e3, 4
+
+    def state(n):
+        t = n * dt
+        q = q0.copy()
+        q[:, 1:, 0] = edge - 2.5 * V * dt + 10e-6 + V * t  # 10 um to the right of the edge: no crossing
+        q[:, 1:, 1] = 30e-6 + B * t**3 + 2e-6 * np.arange(q.shape[1] - 1)
+        q[:, 1 + k, 0] = edge - 2.5 * V * dt + V * t  # crosses the edge between states 1 and 2
+        return BeamState(q, None, None, t)
+
+    states = [state(n) for n in range(4)]
+    kinked = model.kinked_nodes(states)
+    expected = np.zeros_like(kinked)
+    expected[:, k - 1:k + 2] = True
+    assert np.array_equal(kinked, expected)
+    err = model.local_errors(states[:3], states[3])
+    scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
+    assert np.all(err[:, k - 1:k + 2, :] == 0.0)
+    others = ~expected
+    assert np.allclose(err[others][:, 1], scale * 6 * B, rtol=1e-6)
+
+
 def test_adaptive_step_needs_a_dissipative_newmark_scheme():
     with pytest.raises(ValidationError, match=r"numerics.gamma = 0.5 must be > 0.5"):
         Case(numerics=dict(adaptive=True, gamma=0.5, beta=0.25))

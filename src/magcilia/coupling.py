@@ -345,7 +345,9 @@ class FictitiousDomainModel:
         derivative of the node positions from the third divided difference of ``history``
         (the last three accepted states, oldest first, at equal steps) and ``new``. Zero for
         the nodes on the wall in any of the four states (a node landing on or leaving the
-        wall has a velocity jump that the constraint makes exact, not a truncation error).
+        wall has a velocity jump that the constraint makes exact, not a truncation error),
+        and for a node that changes fluid element between them, with its neighbours on the
+        beam (:meth:`kinked_nodes`).
 
         Positions, not accelerations: wall contact constrains positions, and under the
         trapezoidal position update (``beta = gamma / 2``) the velocities of the nodes on the
@@ -357,14 +359,35 @@ class FictitiousDomainModel:
             raise ValueError(f"the error estimate needs four states, got {len(states)}")
         t = np.array([s.t for s in states])
         x = np.stack([s.q[:, 1:, :2] for s in states])
-        on_wall = np.any([self.contact_nodes(s.q) for s in states], axis=0)
+        skipped = np.any([self.contact_nodes(s.q) for s in states], axis=0) | self.kinked_nodes(states)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
         jerk = 6.0 * (d2[1] - d2[0]) / (t[3] - t[0])
         dt = t[3] - t[2]
         err = abs(self.scheme.gamma - 0.5) * dt**2 * np.abs(jerk) / self.velocity_scale
-        err[on_wall] = 0.0
+        err[skipped] = 0.0
         return err
+
+    def kinked_nodes(self, states: Sequence[BeamState]) -> NDArray:
+        """Mask (n_cilia, n_free nodes) of the nodes whose paths have a kink within ``states``:
+        a node that changes fluid element, and its two neighbours on the beam.
+
+        The Q2 velocity is only continuous across an element edge, so the mobility, and with
+        it the acceleration of a node, jumps where the node crosses one (its neighbours
+        follow through the beam's stiffness). A third divided difference across such a jump
+        ``[a]`` reads ``[a] / dt``: an estimate ``|gamma - 1/2| dt [a]`` of one step's
+        velocity error, where the error of the smooth path is ``O(dt^2)``. It does not
+        accumulate (one step per crossing, and the position error it leaves is
+        ``O(dt^2 [a])``), but a controller that heeds it cuts the step to a fraction of a
+        microsecond while the tip sweeps across the mesh in the fast flip of every beat
+        (docs/coupling.md, "Adaptive step")."""
+        points = np.stack([s.q[:, 1:, :2] for s in states])  # (states, n_cilia, n_free nodes, 2)
+        cells = self.channel.element_of(points.reshape(-1, 2)).reshape(points.shape[:-1])
+        crossed = np.any(cells[1:] != cells[0], axis=0)
+        kinked = crossed.copy()
+        kinked[:, 1:] |= crossed[:, :-1]
+        kinked[:, :-1] |= crossed[:, 1:]
+        return kinked
 
     def _element_spin(self, v: NDArray) -> NDArray:
         """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""
