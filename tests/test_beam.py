@@ -344,6 +344,29 @@ def test_thicker_tip_is_allowed():
     assert g.thickness(g.length) == pytest.approx(2e-6)
 
 
+@settings(max_examples=15, deadline=None)
+@given(n_elements=st.integers(1, 14), n_cilia=st.integers(1, 3), seed=st.integers(0, 2**16))
+def test_compiled_step_relation_equals_the_numpy_assembly(n_elements, n_cilia, seed):
+    """The compiled pass over the elements (CiliaBeams.step_system) gives the S and r that
+    the numpy route assembles from the dense mass and tangent: bent, stretched, moving
+    states of tapered beams, with drag and a Newmark step of either kind."""
+    from magcilia.beam.newmark import step_relation
+
+    rng = np.random.default_rng(seed)
+    b = CiliaBeams(TAPERED, n_elements, [[2e-4 * c, 0.0] for c in range(n_cilia)], clamp_angle=0.3)
+    q = b.q_rest.copy()
+    q[:, :, 2] += rng.normal(size=(n_cilia, b.n_nodes)) * 0.5
+    q[:, 1:, :2] += rng.normal(size=(n_cilia, b.n_nodes - 1, 2)) * 0.05 * b.l0
+    state = BeamState(q, rng.normal(size=(n_cilia, b.n_free)) * 1e-3, rng.normal(size=(n_cilia, b.n_free)), 0.0)
+    external = rng.normal(size=(n_cilia, b.n_free)) * 1e-6
+    for scheme in (Newmark(1e-6), Newmark(3e-6, 0.6, 0.3)):
+        fast = step_relation(b, scheme, state, external, drag=2e-3)
+        ref = step_relation(b, scheme, state, external, drag=2e-3, compiled=False)
+        assert np.allclose(fast.S, ref.S, rtol=1e-12, atol=1e-12 * np.abs(ref.S).max())
+        assert np.allclose(fast.r, ref.r, rtol=1e-12, atol=1e-12 * np.abs(ref.r).max())
+        assert np.array_equal(fast.v_star, ref.v_star)
+
+
 def test_step_relation_is_banded_and_its_banded_solve_is_the_dense_solve():
     """S couples the DOFs of neighbouring nodes only (|i - j| <= 5): the banded Cholesky
     solve equals the dense LU for a bent, moving state, and an indefinite S (a step far too

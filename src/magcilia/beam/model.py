@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -315,6 +316,27 @@ class CiliaBeams:
         out[..., :2] = forces
         return out.reshape(forces.shape[0], -1)
 
+    def step_system(self, q: NDArray, q_star: NDArray, mass_factor: float, stiffness_factor: float,
+                    acceleration: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """The free-DOF parts of one Newmark step's matrices, in one compiled pass over the
+        elements (:func:`_step_system`):
+
+            S = mass_factor M(q) + stiffness_factor K_t(q*)    (n_cilia, n_free, n_free),
+            f_int(q*)   (n_cilia, n_free),       M(q) acceleration   (n_cilia, n_free),
+
+        the same element arithmetic as :meth:`mass_matrix`, :meth:`internal_force_and_tangent`
+        and their assembly (tested against them), without the dense intermediate arrays
+        and the few dozen numpy calls that cost more than the arithmetic for a few cilia."""
+        nc, nf = q.shape[0], self.n_free
+        S = np.zeros((nc, nf, nf))
+        f = np.zeros((nc, nf))
+        Ma = np.zeros((nc, nf))
+        _step_system(np.ascontiguousarray(q), np.ascontiguousarray(q_star), np.ascontiguousarray(acceleration),
+                     self.l0, self.axial_stiffness, self.bending_matrix, self.local_mass,
+                     np.ascontiguousarray(self._rest_rotation[0]), np.ascontiguousarray(self._rest_rotation[1]),
+                     float(mass_factor), float(stiffness_factor), S, f, Ma)
+        return S, f, Ma
+
     # --- handy views ----------------------------------------------------------------
     def free(self, vector: NDArray) -> NDArray:
         """Free part (drop the clamped node's three DOFs) of (..., n_dofs) vectors."""
@@ -336,3 +358,79 @@ class CiliaBeams:
 def _wrap(angle: NDArray) -> NDArray:
     """Angle wrapped into (-pi, pi]."""
     return np.arctan2(np.sin(angle), np.cos(angle))
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_system(q, q_star, acc, l0, axial, bending, local_mass, rest1, rest2, alpha, g, S, f, Ma):
+    """Compiled core of :meth:`CiliaBeams.step_system`: per element, the consistent mass
+    ``T^T m T`` in the chord frame of ``q`` and the co-rotational force and tangent of
+    ``q_star`` (module docstring), ``alpha M_e + g K_e`` added into the free-DOF matrix
+    ``S``, ``f_e`` into ``f`` and ``M_e acc`` into ``Ma`` (the clamped node's DOFs dropped)."""
+    nc, nn = q.shape[0], q.shape[1]
+    T = np.zeros((6, 6))
+    Me = np.zeros((6, 6))
+    Ke = np.zeros((6, 6))
+    B = np.zeros((3, 6))
+    r = np.zeros(6)
+    z = np.zeros(6)
+    fe = np.zeros(6)
+    for c in range(nc):
+        for e in range(nn - 1):
+            # mass: rotate the local matrix into the chord frame at the start of the step
+            dx = q[c, e + 1, 0] - q[c, e, 0]
+            dy = q[c, e + 1, 1] - q[c, e, 1]
+            l = np.hypot(dx, dy)
+            co, si = dx / l, dy / l
+            for k in (0, 3):
+                T[k, k], T[k, k + 1], T[k + 1, k], T[k + 1, k + 1], T[k + 2, k + 2] = co, si, -si, co, 1.0
+            for i in range(6):
+                for j in range(6):
+                    acc_ij = 0.0
+                    for m in range(6):
+                        if T[m, i] != 0.0:
+                            for n in range(6):
+                                acc_ij += T[m, i] * local_mass[e, m, n] * T[n, j]
+                    Me[i, j] = acc_ij
+            # force and tangent at the trial configuration
+            dx = q_star[c, e + 1, 0] - q_star[c, e, 0]
+            dy = q_star[c, e + 1, 1] - q_star[c, e, 1]
+            l = np.hypot(dx, dy)
+            co, si = dx / l, dy / l
+            beta = np.arctan2(si, co)
+            a1 = q_star[c, e, 2] - beta
+            a2 = q_star[c, e + 1, 2] - beta
+            t1 = np.arctan2(np.sin(a1), np.cos(a1)) - rest1[c, e]
+            t2 = np.arctan2(np.sin(a2), np.cos(a2)) - rest2[c, e]
+            N = axial[e] * (l - l0)
+            M1 = bending[e, 0, 0] * t1 + bending[e, 0, 1] * t2
+            M2 = bending[e, 1, 0] * t1 + bending[e, 1, 1] * t2
+            r[0], r[1], r[2], r[3], r[4], r[5] = -co, -si, 0.0, co, si, 0.0
+            z[0], z[1], z[2], z[3], z[4], z[5] = si, -co, 0.0, -si, co, 0.0
+            for j in range(6):
+                B[0, j] = r[j]
+                B[1, j] = -z[j] / l
+                B[2, j] = -z[j] / l
+            B[1, 2] += 1.0
+            B[2, 5] += 1.0
+            for i in range(6):
+                fe[i] = r[i] * N + B[1, i] * M1 + B[2, i] * M2
+            kz = N / l
+            krz = (M1 + M2) / (l * l)
+            for i in range(6):
+                for j in range(6):
+                    Ke[i, j] = (axial[e] * B[0, i] * B[0, j]
+                                + B[1, i] * (bending[e, 0, 0] * B[1, j] + bending[e, 0, 1] * B[2, j])
+                                + B[2, i] * (bending[e, 1, 0] * B[1, j] + bending[e, 1, 1] * B[2, j])
+                                + kz * z[i] * z[j] + krz * (r[i] * z[j] + z[i] * r[j]))
+            # scatter into the free DOFs (node 0 is clamped: global DOF 3 e + i is free DOF 3 e + i - 3)
+            for i in range(6):
+                gi = 3 * e + i - 3
+                if gi < 0:
+                    continue
+                f[c, gi] += fe[i]
+                for j in range(6):
+                    gj = 3 * e + j - 3
+                    if gj < 0:
+                        continue
+                    S[c, gi, gj] += alpha * Me[i, j] + g * Ke[i, j]
+                    Ma[c, gi] += Me[i, j] * acc[c, gj]

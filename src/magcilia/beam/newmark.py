@@ -185,26 +185,31 @@ def step_relation(
     external: NDArray,
     drag: NDArray | float = 0.0,
     v_star: NDArray | None = None,
-    mass: NDArray | None = None,
+    compiled: bool = True,
 ) -> StepRelation:
     """The affine step relation of one Newmark step (module docstring).
 
     ``external`` (n_cilia, n_free) are the known loads at the end of the step (magnetic
-    couple, ...); ``drag`` the diagonal of ``D`` (n_free,) or a scalar; ``mass`` the free
-    mass matrix if already computed for this step.
+    couple, ...); ``drag`` the diagonal of ``D`` (n_free,) or a scalar. ``compiled``: form
+    ``S`` and ``r`` in one compiled pass over the elements
+    (:meth:`~magcilia.beam.model.CiliaBeams.step_system`); ``False`` assembles the dense
+    mass and tangent with numpy, the reference it is tested against.
     """
     v, a = state.v, state.a
     if v_star is None:
         v_star = scheme.zero_increment_velocity(v, a)
     q_star = configuration_update(beams, state.q, scheme.increment(v_star, v, a))
-    M = beams.free_matrix(beams.mass_matrix(state.q)) if mass is None else mass
-    f_int, K_full = beams.internal_force_and_tangent(q_star)
-    K = beams.free_matrix(K_full)
     D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
-    S = M / (scheme.gamma * scheme.dt) + scheme.gain * K
+    acceleration = scheme.acceleration(v_star, v, a)
+    if compiled:
+        S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
+    else:
+        M = beams.free_matrix(beams.mass_matrix(state.q))
+        f_full, K_full = beams.internal_force_and_tangent(q_star)
+        S = M / (scheme.gamma * scheme.dt) + scheme.gain * beams.free_matrix(K_full)
+        f_int, Ma = beams.free(f_full), np.einsum("cij,cj->ci", M, acceleration)
     S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D
-    Ma = np.einsum("cij,cj->ci", M, scheme.acceleration(v_star, v, a))
-    r = external - Ma - beams.free(f_int) - D * v_star
+    r = external - Ma - f_int - D * v_star
     return StepRelation(v_star, S, r)
 
 

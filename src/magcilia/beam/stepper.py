@@ -55,12 +55,11 @@ class BeamStepper:
     def step(self, state: BeamState) -> BeamState:
         b, sc = self.beams, self.scheme
         t_new = state.t + sc.dt
-        mass = b.free_matrix(b.mass_matrix(state.q))
         v_star = sc.zero_increment_velocity(state.v, state.a)
         for _ in range(self.newton_iterations):
             q_guess = advance(b, sc, state, v_star).q
             external = b.free(self.load(t_new, q_guess))
-            rel = step_relation(b, sc, state, external, self._drag, v_star, mass)
+            rel = step_relation(b, sc, state, external, self._drag, v_star)
             v_new = self._solve(rel, state, v_star)
             change = np.max(np.abs(v_new - v_star))
             v_star = v_new
