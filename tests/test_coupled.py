@@ -171,11 +171,13 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
     """20 elements, 15 x 15, two beats (about 90 s). The second cycle's net flow against
     0.21802 at dt = 1 us (dt = 1 us is itself 0.37 % off dt -> 0 at the reference
-    resolution), in 2 860-2 930 steps against 20 000. The accepted steps depend on
-    round-off (accept/reject and contact-switch decisions), so arithmetic that is equal to
-    round-off moves the result: measured 0.21871 (+0.32 %, the 2026-12-14 code), 0.21918,
-    0.21941, 0.21928, 0.21703 (+0.53, +0.64, +0.58, -0.45 %: today's code, without the
-    contact hint, without either it or the banded solve, with the dense beam solve)."""
+    resolution), in 2 860-2 930 steps against 20 000 (2 702 since the estimate leaves out
+    nodes crossing a fluid element edge: 0.21862, +0.27 %, 2026-12-16). The accepted steps
+    depend on round-off (accept/reject and contact-switch decisions), so arithmetic that is
+    equal to round-off moves the result: measured 0.21871 (+0.32 %, the 2026-12-14 code),
+    0.21918, 0.21941, 0.21928, 0.21703 (+0.53, +0.64, +0.58, -0.45 %: the 2026-12-15 code,
+    without the contact hint, without either it or the banded solve, with the dense beam
+    solve)."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15))
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
     assert n_adapt < 0.25 * n_fixed
@@ -222,32 +224,39 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
 
 
 def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
-    """One node's path crosses an x-edge of the fluid mesh (the vertex coordinates are the
-    reference): that node and its two beam neighbours are left out of the estimate, the
-    others keep the third divided difference of their (smooth) paths."""
+    """One node's path crosses an x-edge of the fluid mesh slowly (the vertex coordinates
+    are the reference): that node and its two beam neighbours are left out of the estimate.
+    Another crosses an edge while moving a whole element over the four states: not an
+    isolated kink, it keeps its estimate. The others keep the third divided difference of
+    their (smooth) paths."""
+    from magcilia.coupling import KINK_ISOLATION
+
     model = CoupledModel(coarse_case())
     q0 = model.initial_state().q
-    edge = model.channel.mesh.x_vertices[3]
-    dt, V, B, k = 1e-6, 1e-3, 5e3, 4
+    xv = model.channel.mesh.x_vertices
+    edge, width = xv[3], xv[3] - xv[2]
+    dt, V, B, slow, fast = 1e-6, 1e-3, 5e3, 4, 8
+    V_fast = width / (3 * dt)  # one element width over the three steps
+    assert 3 * V * dt < KINK_ISOLATION * width
 
     def state(n):
         t = n * dt
         q = q0.copy()
         q[:, 1:, 0] = edge - 2.5 * V * dt + 10e-6 + V * t  # 10 um to the right of the edge: no crossing
         q[:, 1:, 1] = 30e-6 + B * t**3 + 2e-6 * np.arange(q.shape[1] - 1)
-        q[:, 1 + k, 0] = edge - 2.5 * V * dt + V * t  # crosses the edge between states 1 and 2
+        q[:, 1 + slow, 0] = edge - 2.5 * V * dt + V * t  # crosses the edge between states 2 and 3
+        q[:, 1 + fast, 0] = edge - 1.5 * V_fast * dt + V_fast * t  # crosses it in mid-window
         return BeamState(q, None, None, t)
 
     states = [state(n) for n in range(4)]
     kinked = model.kinked_nodes(states)
     expected = np.zeros_like(kinked)
-    expected[:, k - 1:k + 2] = True
+    expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)
     err = model.local_errors(states[:3], states[3])
     scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
-    assert np.all(err[:, k - 1:k + 2, :] == 0.0)
-    others = ~expected
-    assert np.allclose(err[others][:, 1], scale * 6 * B, rtol=1e-6)
+    assert np.all(err[:, slow - 1:slow + 2, :] == 0.0)
+    assert np.allclose(err[~expected][:, 1], scale * 6 * B, rtol=1e-6)
 
 
 def test_adaptive_step_needs_a_dissipative_newmark_scheme():

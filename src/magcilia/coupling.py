@@ -53,6 +53,11 @@ from .statics import magnetization_model
 
 
 CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
+# A node crossing a fluid element edge is an isolated kink of its path (left out of the
+# adaptive step's estimate, kinked_nodes) when it moves less than this fraction of the
+# element's smaller side over the estimate's four states: then it takes a dozen steps or
+# more to cross an element.
+KINK_ISOLATION = 0.25
 
 
 class DivergenceError(RuntimeError):
@@ -369,8 +374,10 @@ class FictitiousDomainModel:
         return err
 
     def kinked_nodes(self, states: Sequence[BeamState]) -> NDArray:
-        """Mask (n_cilia, n_free nodes) of the nodes whose paths have a kink within ``states``:
-        a node that changes fluid element, and its two neighbours on the beam.
+        """Mask (n_cilia, n_free nodes) of the nodes whose paths have an isolated kink within
+        ``states``: a node that changes fluid element while it moves less than
+        ``KINK_ISOLATION`` of that element's smaller side over the states, and its two
+        neighbours on the beam.
 
         The Q2 velocity is only continuous across an element edge, so the mobility, and with
         it the acceleration of a node, jumps where the node crosses one (its neighbours
@@ -379,11 +386,17 @@ class FictitiousDomainModel:
         velocity error, where the error of the smooth path is ``O(dt^2)``. It does not
         accumulate (one step per crossing, and the position error it leaves is
         ``O(dt^2 [a])``), but a controller that heeds it cuts the step to a fraction of a
-        microsecond while the tip sweeps across the mesh in the fast flip of every beat
-        (docs/coupling.md, "Adaptive step")."""
+        microsecond while the tip sweeps across the mesh in the fast flip of every beat.
+        A node that crosses an element in a few steps is not kinked at isolated steps: its
+        path is resolved too coarsely for the mesh, and it keeps its estimate (without that
+        rule, at tolerance 2e-2 the large steps over the slow recovery stroke left up to 90 %
+        of the nodes out of the estimate; docs/coupling.md, "Adaptive step")."""
         points = np.stack([s.q[:, 1:, :2] for s in states])  # (states, n_cilia, n_free nodes, 2)
-        cells = self.channel.element_of(points.reshape(-1, 2)).reshape(points.shape[:-1])
-        crossed = np.any(cells[1:] != cells[0], axis=0)
+        cells, size = self.channel.element_of(points.reshape(-1, 2))
+        cells, size = cells.reshape(points.shape[:-1]), size.reshape(points.shape[:-1])
+        travel = np.hypot(*np.moveaxis(points[-1] - points[0], -1, 0))
+        isolated = travel < KINK_ISOLATION * np.minimum(size[0], size[-1])
+        crossed = np.any(cells[1:] != cells[0], axis=0) & isolated
         kinked = crossed.copy()
         kinked[:, 1:] |= crossed[:, :-1]
         kinked[:, :-1] |= crossed[:, 1:]

@@ -5,7 +5,8 @@
 * :func:`solve_with_lower_bounds`, :func:`check_separation` -- wall contact, proximity;
 * :class:`BeamStepper`, :func:`static_equilibrium` -- standalone dynamics and statics.
 
-Uses numpy and scipy only; knows nothing of the fluid or the magnetics.
+Uses numpy, scipy and numba (two compiled kernels: the step relation's element pass and
+the banded solves); knows nothing of the fluid or the magnetics.
 """
 
 from .contact import ContactError, ResponseColumns, active_set_multipliers, check_separation, closest_approach, solve_with_lower_bounds

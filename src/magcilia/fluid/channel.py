@@ -209,12 +209,14 @@ class PeriodicChannel:
         m = self.mesh
         return _q2_rows(pts, m.x_vertices, m.y_vertices, m.nxp, self.velocity_to_free)
 
-    def element_of(self, points: ArrayLike) -> NDArray:
+    def element_of(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """Index ``ex + n_x ey`` of the fluid element that holds each point (k, 2) [m], x
-        wrapped. The interpolated velocity is only C0 across element edges: a point that
-        changes element crosses a kink of the mobility."""
-        ex, ey, _, _ = self.mesh.locate(self.wrap_points(points))
-        return ex + self.mesh.n_elements_x * ey
+        wrapped, and that element's smaller side [m]. The interpolated velocity is only C0
+        across element edges: a point that changes element crosses a kink of the mobility."""
+        m = self.mesh
+        ex, ey, _, _ = m.locate(self.wrap_points(points))
+        size = np.minimum(np.diff(m.x_vertices)[ex], np.diff(m.y_vertices)[ey])
+        return ex + m.n_elements_x * ey, size
 
     def interpolation_matrix(self, points: ArrayLike) -> sp.csr_matrix:
         """Sparse ``C`` (2k x free velocity DOFs): ``(C u)[2k + c]`` is ``u_c`` at point k.
