@@ -171,8 +171,8 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
     """20 elements, 15 x 15, two beats (about 90 s). The second cycle's net flow against
     0.21802 at dt = 1 us (dt = 1 us is itself 0.37 % off dt -> 0 at the reference
-    resolution), in 2 860-2 930 steps against 20 000 (2 702 since the estimate leaves out
-    nodes crossing a fluid element edge: 0.21862, +0.27 %, 2026-12-16). The accepted steps
+    resolution), in 2 860-2 930 steps against 20 000 (2 687 since the estimate leaves out
+    nodes at an isolated crossing of a fluid element edge: 0.21857, +0.25 %, 2026-12-16). The accepted steps
     depend on round-off (accept/reject and contact-switch decisions), so arithmetic that is
     equal to round-off moves the result: measured 0.21871 (+0.32 %, the 2026-12-14 code),
     0.21918, 0.21941, 0.21928, 0.21703 (+0.53, +0.64, +0.58, -0.45 %: the 2026-12-15 code,
