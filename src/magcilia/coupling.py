@@ -351,8 +351,8 @@ class FictitiousDomainModel:
         (the last three accepted states, oldest first, at equal steps) and ``new``. Zero for
         the nodes on the wall in any of the four states (a node landing on or leaving the
         wall has a velocity jump that the constraint makes exact, not a truncation error),
-        and for a node that changes fluid element between them, with its neighbours on the
-        beam (:meth:`kinked_nodes`).
+        and for a node at an isolated crossing of a fluid element edge between them, with
+        its neighbours on the beam (:meth:`kinked_nodes`).
 
         Positions, not accelerations: wall contact constrains positions, and under the
         trapezoidal position update (``beta = gamma / 2``) the velocities of the nodes on the
