@@ -319,5 +319,6 @@ def format_info(info: dict) -> str:
         f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
         + (" at the first dt (the adaptive step takes fewer: docs/validation.md)" if info["adaptive"] else ""),
         f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"
-        + (" at the first dt" if info["adaptive"] else ""),
+        + (" at the first dt" if info["adaptive"] else "")
+        + " (a 2-core machine at its 2026-12-15 speed; the same machine has run up to 3.5x slower)",
     ])
