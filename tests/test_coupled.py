@@ -249,7 +249,7 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
         return BeamState(q, None, None, t)
 
     states = [state(n) for n in range(4)]
-    kinked = model.kinked_nodes(states)
+    kinked = model.kinked_nodes(np.stack([s.q[:, 1:, :2] for s in states]))
     expected = np.zeros_like(kinked)
     expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)

@@ -364,7 +364,7 @@ class FictitiousDomainModel:
             raise ValueError(f"the error estimate needs four states, got {len(states)}")
         t = np.array([s.t for s in states])
         x = np.stack([s.q[:, 1:, :2] for s in states])
-        skipped = np.any([self.contact_nodes(s.q) for s in states], axis=0) | self.kinked_nodes(states)
+        skipped = np.any([self.contact_nodes(s.q) for s in states], axis=0) | self.kinked_nodes(x)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
         jerk = 6.0 * (d2[1] - d2[0]) / (t[3] - t[0])
@@ -373,9 +373,10 @@ class FictitiousDomainModel:
         err[skipped] = 0.0
         return err
 
-    def kinked_nodes(self, states: Sequence[BeamState]) -> NDArray:
+    def kinked_nodes(self, paths: NDArray) -> NDArray:
         """Mask (n_cilia, n_free nodes) of the nodes whose paths have an isolated kink within
-        ``states``: a node that changes fluid element while it moves less than
+        ``paths``, the free nodes' positions in successive states (n_states, n_cilia, n_free
+        nodes, 2) [m]: a node that changes fluid element while it moves less than
         ``KINK_ISOLATION`` of that element's smaller side over the states, and its two
         neighbours on the beam.
 
@@ -391,10 +392,9 @@ class FictitiousDomainModel:
         path is resolved too coarsely for the mesh, and it keeps its estimate (without that
         rule, at tolerance 2e-2 the large steps over the slow recovery stroke left up to 90 %
         of the nodes out of the estimate; docs/coupling.md, "Adaptive step")."""
-        points = np.stack([s.q[:, 1:, :2] for s in states])  # (states, n_cilia, n_free nodes, 2)
-        cells, size = self.channel.element_of(points.reshape(-1, 2))
-        cells, size = cells.reshape(points.shape[:-1]), size.reshape(points.shape[:-1])
-        travel = np.hypot(*np.moveaxis(points[-1] - points[0], -1, 0))
+        cells, size = self.channel.element_of(paths.reshape(-1, 2))
+        cells, size = cells.reshape(paths.shape[:-1]), size.reshape(paths.shape[:-1])
+        travel = np.hypot(*np.moveaxis(paths[-1] - paths[0], -1, 0))
         isolated = travel < KINK_ISOLATION * np.minimum(size[0], size[-1])
         crossed = np.any(cells[1:] != cells[0], axis=0) & isolated
         kinked = crossed.copy()
