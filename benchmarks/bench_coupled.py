@@ -7,9 +7,17 @@ The baseline assembles [[A, -C^T, 0], [-C, 0, P], [0, P^T, S]] (fluid, multiplie
 beam velocities) and factorises it with SuperLU every step; it must give the same
 beam velocities as the fast step with the wall contact switched off for that comparison.
 
+By default each case is timed 50 steps after the start from rest, where the cilia still
+lie on the wall (about 110 of the 240 nodes of six cilia in contact). ``--state`` times
+the steps from a run's checkpoint instead, e.g. the end of a finished study case: there
+the beat is periodic, no node touches the wall (the contact of the start-up ends in the
+second beat in every case of the reference study), and the cilia spread over the channel
+height, so that the mobility touches about twice the fluid DOFs (docs/performance.md).
+
 Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--threads 2]   (BLAS on one thread, as in a run;
       --threads 2 forms the mobility in a second thread, as magcilia run --threads 2)
-      python benchmarks/bench_coupled.py --parts                 (where a step's time goes)
+      python benchmarks/bench_coupled.py --state RUN/checkpoint.npz   (from a run's saved state, its own case)
+      python benchmarks/bench_coupled.py --parts [--state ...]          (where a step's time goes)
 """
 
 import argparse
@@ -20,9 +28,10 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from magcilia.beam import step_relation
+from magcilia.beam import BeamState, step_relation
 from magcilia.config import Case
 from magcilia.coupling import CoupledModel
+from magcilia.recording import load_checkpoint
 
 
 def phase_of(n_cilia: int) -> str:
@@ -52,49 +61,68 @@ def monolithic_step(model, state):
     return lu.solve(rhs)[-nv:].reshape(b.n_cilia, b.n_free)
 
 
-def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1):
-    for n in cilia:
-        phase = phase_of(n)
-        case = Case(field=dict(phase=phase))
+def starts(cilia, state_path=None):
+    """``(label, case, state or None)`` to time: the benchmark's case per entry of ``cilia``
+    (the state: 50 steps from rest, made by :func:`first_state`), or the case and state
+    saved in the checkpoint ``state_path``."""
+    if state_path is None:
+        return [(phase_of(n), Case(field=dict(phase=phase_of(n))), None) for n in cilia]
+    data = load_checkpoint(state_path)
+    case = Case.model_validate_json(str(data["config"]))
+    state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
+    return [(f"{case.field.phase}, t = {state.t / case.beat_period:.2f} t_beat", case, state)]
+
+
+def first_state(model, state, warm=50):
+    """The state ``warm`` steps after ``state`` (from rest when it is ``None``): past the rest
+    state, and with the mobility's buffer filled for the points of the saved state."""
+    state = model.initial_state() if state is None else state
+    for _ in range(warm):
+        state, _ = model.step(state, model.case.numerics.dt)
+    return state
+
+
+def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None):
+    for phase, case, saved in starts(cilia, state_path):
+        n = case.unit_cell.n_cilia
         t0 = time.perf_counter()
         model = CoupledModel(case, threads=threads)
         t_build = time.perf_counter() - t0
-        state = model.initial_state()
-        for _ in range(50):  # leave the rest state
-            state, _ = model.step(state)
+        state = first_state(model, saved)
         t0 = time.perf_counter()
         s = state
         for _ in range(steps):
-            s, _ = model.step(s)
+            s, _ = model.step(s, case.numerics.dt)
         t_fast = (time.perf_counter() - t0) / steps
         t0 = time.perf_counter()
         for _ in range(baseline_steps):
             v_ref = monolithic_step(model, state)
         t_base = (time.perf_counter() - t0) / baseline_steps
         gap, model.gap = model.gap, -np.inf  # the baseline has no wall contact: compare without it
-        fast_next, _ = model.step(state)
+        fast_next, _ = model.step(state, case.numerics.dt)
         model.gap = gap
         diff = np.max(np.abs(fast_next.v - v_ref)) / np.max(np.abs(v_ref))
         per_beat = t_fast * case.beat_period / case.numerics.dt
         model.close()
-        print(f"{n} cilia ({phase}, {threads} thread(s)): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
+        on_wall = int(model.contact_nodes(s.q).sum())
+        print(f"{n} cilia ({phase}, {on_wall} nodes on the wall, {threads} thread(s)): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
               f"({per_beat:6.1f} s per beat); monolithic re-factorised {t_base * 1e3:8.1f} ms; "
               f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
 
 
-def parts(cilia=(1, 6), warm=300, repeat=200):
+def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None):
     """Where a step's time goes: each part of :meth:`FictitiousDomainModel.step` timed alone
-    (best of 5 x ``repeat`` calls) on the state ``warm`` steps from rest."""
+    (best of 5 x ``repeat`` calls) on the state ``warm`` steps from rest, or on the saved
+    state of ``state_path``."""
     import timeit
 
     from magcilia.magnetics import Strips
     from magcilia.magnetics.magnetization import susceptibility_tensors
 
-    for n in cilia:
-        model = CoupledModel(Case(field=dict(phase=phase_of(n))))
-        s = model.initial_state()
-        for _ in range(warm):
-            s, _ = model.step(s)
+    for _, case, saved in starts(cilia, state_path):
+        n = case.unit_cell.n_cilia
+        model = CoupledModel(case)
+        s = first_state(model, saved, warm)
         sc, t = model.scheme, s.t + model.scheme.dt
         external, _ = model.loads(s.q, t)
         rel = step_relation(model.beams, sc, s, external)
@@ -112,7 +140,9 @@ def parts(cilia=(1, 6), warm=300, repeat=200):
             "coupled solve (beam solves, Cholesky, contact)": lambda: model._coupled_solve(rel, s, M, u, sc),
             "whole step": lambda: model.step(s),
         }
-        print(f"{n} cilia, {int(model.contact_nodes(s.q).sum())} nodes on the wall after {warm} steps:")
+        where = f"{warm} steps from rest" if saved is None else f"t = {s.t / case.beat_period:.2f} t_beat"
+        print(f"{n} cilia, {int(model.contact_nodes(s.q).sum())} nodes on the wall at {where}, "
+              f"{model.mobility.held_dofs} fluid DOFs held for the mobility:")
         for name, f in timed.items():
             ms = min(timeit.repeat(f, number=repeat, repeat=5)) / repeat * 1e3
             print(f"  {name:48s} {ms:7.3f} ms")
@@ -126,9 +156,10 @@ if __name__ == "__main__":
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1, choices=(1, 2), help="threads of the coupled step")
     ap.add_argument("--parts", action="store_true", help="time each part of the step instead")
+    ap.add_argument("--state", default=None, help="a run's checkpoint.npz: time its case from its saved state")
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
         if a.parts:
-            parts(tuple(a.cilia))
+            parts(tuple(a.cilia), state_path=a.state)
         else:
-            main(tuple(a.cilia), a.steps, threads=a.threads)
+            main(tuple(a.cilia), a.steps, threads=a.threads, state_path=a.state)

@@ -137,14 +137,14 @@ def test_congruence_kernel_matches_dense_products():
 
     rng = np.random.default_rng(7)
     n, k, width = 60, 25, 9
-    A = rng.normal(size=(n, n))
-    B = A + A.T
+    A = rng.normal(size=(n + 15, n + 15))
+    B = A + A.T  # with 15 columns no row of C touches: slots beyond the ones in use
     cols = rng.integers(0, n, size=(k, width))
     vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
     vals[3] = 0.0  # a row of wall nodes only
-    C = np.zeros((k, n))
+    C = np.zeros((k, n + 15))
     np.add.at(C, (np.repeat(np.arange(k), width), cols.ravel()), vals.ravel())
-    M = congruence(cols, vals, B)
+    M = congruence(cols, vals, B, int(cols.max()) + 1)
     reference = C @ B @ C.T
     assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference))
     assert np.array_equal(M, M.T)

@@ -71,6 +71,12 @@ class PointMobility:
         """Memory held by the stored Green's function columns [bytes]."""
         return int(self.gt.nbytes)
 
+    @property
+    def held_dofs(self) -> int:
+        """Fluid velocity DOFs whose Green's function entries the step's buffer holds: those
+        the points of the last call touched, and a few of earlier calls (0 before the first)."""
+        return int(np.count_nonzero(self._slot_dof >= 0)) if hasattr(self, "_slot_dof") else 0
+
     @staticmethod
     def estimate_nbytes(channel: PeriodicChannel, reach_height: float) -> int:
         """Memory the Green's function columns would take [bytes], without computing them."""
@@ -170,7 +176,7 @@ class PointMobility:
         wall = cols < 0  # weight 0: any slot, any DOF will do
         slots = np.where(wall, 0, self._slot_of[cols])
         w = np.einsum("ij,ij->i", vals, np.where(wall, 0.0, self.g[cols]))
-        return congruence(slots, vals, self._buffer), w
+        return congruence(slots, vals, self._buffer, int(slots.max()) + 1), w
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
@@ -184,18 +190,22 @@ class PointMobility:
 
 
 @numba.njit(cache=True, nogil=True)
-def congruence(cols: NDArray, vals: NDArray, B: NDArray) -> NDArray:
+def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
-    given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``.
+    given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``, with
+    every ``cols < n`` (only the leading ``n`` columns of ``B`` are read).
 
     Row by row: ``h = B c_i``, the combination of the few rows of ``B`` that row ``i`` of
     ``C`` touches, then ``M_ij = c_j . h`` for ``j >= i``; the lower triangle mirrored in
     tiles. Compiled (numba), releasing the interpreter lock (for the fluid thread): through
     scipy's sparse-dense products the same needs the (k x slots) intermediate, a
     transposed copy of it and a symmetrising pass, 2.6x the time (docs/performance.md).
+    The step's buffer fills its lowest free slots first, so ``n`` (one past the highest slot
+    in use) stays near the number of DOFs in use, below the buffer's capacity (0.79-0.84 of
+    it over 300 steps of a periodic beat of six cilia: the share of ``B`` the first loop
+    reads, with the same result to the last bit).
     """
     k, width = cols.shape
-    n = B.shape[1]
     out = np.empty((k, k))
     h = np.empty(n)
     for i in range(k):
