@@ -63,8 +63,8 @@ def monolithic_step(model, state):
 
 def starts(cilia, state_path=None):
     """``(label, case, state or None)`` to time: the benchmark's case per entry of ``cilia``
-    (the state: 50 steps from rest, made by :func:`first_state`), or the case and state
-    saved in the checkpoint ``state_path``."""
+    (``None``: :func:`first_state` starts it from rest), or the case and state saved in the
+    checkpoint ``state_path``."""
     if state_path is None:
         return [(phase_of(n), Case(field=dict(phase=phase_of(n))), None) for n in cilia]
     data = load_checkpoint(state_path)

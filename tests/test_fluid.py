@@ -149,6 +149,8 @@ def test_congruence_kernel_matches_dense_products():
     assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference))
     assert np.array_equal(M, M.T)
     assert np.all(M[3] == 0.0)
+    with pytest.raises(ValueError, match="exceeds the columns"):
+        congruence(cols, vals, B, B.shape[1] + 1)
 
 
 def test_mobility_slot_cache_follows_moving_points(small_mobility):

@@ -205,6 +205,8 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     it over 300 steps of a periodic beat of six cilia: the share of ``B`` the first loop
     reads, with the same result to the last bit).
     """
+    if n > B.shape[1]:
+        raise ValueError("congruence: n exceeds the columns of B")
     k, width = cols.shape
     out = np.empty((k, k))
     h = np.empty(n)
