@@ -246,8 +246,8 @@ def test_shipped_sweep_files_are_valid():
     files = sorted(root.glob("study/*.toml")) + sorted(root.glob("validation/sensitivity_*.toml"))
     assert len(files) >= 6
     sizes = {f.stem: len(Sweep.load(f).cases) for f in files}
-    assert sizes["reference_study"] == sizes["reference_study_adaptive"] == sizes["quick_study"] == 30  # 10 x 3
-    assert sizes["reference_study_tol2e-2"] == 30
+    assert (sizes["reference_study"] == sizes["reference_study_adaptive"] == sizes["reference_study_tol2e-2"]
+            == sizes["quick_study"] == 30)  # 10 x 3
     phases = Sweep.load(root / "study" / "reference_study.toml").axes["field.phase"]
     kinds = {Case(field={"phase": p}).wave()[1] for p in phases}
     assert kinds == {"in-phase", "AM", "standing", "SM"}
