@@ -143,9 +143,9 @@ def test_example_case_files_are_valid():
         assert load_case(path).name
 
 
-def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance):
+def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance, **setup):
     def run(name, **nm):
-        case = Case(name=name, numerics=dict(numerics, **nm),
+        case = Case(name=name, numerics=dict(numerics, **nm), **setup,
                     run=dict(beats=beats, output_every=10**6, checkpoint_every=10**6, figures=False))
         summary = run_case(case, tmp_path / name, progress=False)
         return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
@@ -154,13 +154,14 @@ def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance):
 
 
 def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
-    """Coarse case from rest, 0.3 beats. Measured here: tolerance 1e-3 takes 752 steps
-    against 3000 at dt = 1 us, with the nodes within 0.28 % of L at the end and the flux
-    curve within 4.7 % of its maximum (a fixed 4 us step does as well in 750 steps on this
-    start from rest: the adaptive step pays off over the beats that follow, see the slow
-    test below and docs/validation.md)."""
+    """Coarse case from rest, 0.3 beats. Measured here: tolerance 1e-3 takes 942 steps
+    against 3000 at dt = 1 us, with the nodes within 0.24 % of L at the end and the flux
+    curve within 4.1 % of its maximum (801 steps, 0.28 % and 4.8 % before a contact switch
+    halved the step; a fixed 4 us step does about as well in 750 steps on this start from
+    rest: the adaptive step pays off over the beats that follow, see the slow tests below
+    and docs/validation.md)."""
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, COARSE["numerics"], 0.3, 1e-3)
-    assert n_adapt < 0.3 * n_fixed
+    assert n_adapt < 0.35 * n_fixed
     assert fixed.shape_time.values[-1] == pytest.approx(adapt.shape_time.values[-1])  # both end at 0.3 beats
     assert np.max(np.abs(adapt.nodes.values[-1] - fixed.nodes.values[-1])) < 0.005 * 100e-6
     q_on_fixed_times = np.interp(fixed.time.values, adapt.time.values, adapt.flux.values)
@@ -183,6 +184,21 @@ def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_
     assert n_adapt < 0.25 * n_fixed
     assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=1e-2)
     assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=1e-2)
+
+
+@pytest.mark.slow
+def test_adaptive_first_beat_from_rest_follows_the_fixed_step_through_the_wall_contact(tmp_path):
+    """Four cilia (n = 8) start from rest on the wall and land on it and leave it over the
+    first beat, a contact switch every few steps, where the estimate sees nothing (20
+    elements, 15 x 15, about 90 s). Measured: dt = 1 us 0.67096 in 10 000 steps; tolerance
+    2e-2 0.65819 (-1.9 %) in 2 020 steps, and -4.2 % (0.64287, 1 140 steps) when the step
+    kept its size through the switches instead of halving (at the reference resolution
+    that was -21 %: docs/validation.md)."""
+    numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local")
+    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 2e-2, field=dict(phase="8/1"))
+    assert n_adapt < 0.25 * n_fixed
+    assert float(adapt.net_flow[0]) == pytest.approx(float(fixed.net_flow[0]), rel=3e-2)
+    assert float(adapt.effectiveness[0]) == pytest.approx(float(fixed.effectiveness[0]), rel=1e-2)
 
 
 def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
@@ -221,6 +237,8 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     t_mid = t0 + 1.5 * dt
     assert np.allclose(err[:, 1:, 0], scale * A * w**3 * abs(np.cos(w * t_mid)), rtol=1e-3)
     assert np.all(err[:, 0, :] == 0.0)
+    seen = model.estimated_nodes(states[:3], states[3])
+    assert not np.any(seen[:, 0]) and np.all(seen[:, 1:])
 
 
 def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
@@ -256,6 +274,7 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     err = model.local_errors(states[:3], states[3])
     scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
     assert np.all(err[:, slow - 1:slow + 2, :] == 0.0)
+    assert np.array_equal(model.estimated_nodes(states[:3], states[3]), ~expected)
     assert np.allclose(err[~expected][:, 1], scale * 6 * B, rtol=1e-6)
 
 

@@ -341,7 +341,10 @@ class FictitiousDomainModel:
     def contact_nodes(self, q: NDArray) -> NDArray:
         """Mask (n_cilia, n_free nodes) of the nodes on the wall: at most 0.1 % of the gap above
         the lowest allowed height."""
-        return q[:, 1:, 1] <= self.gap + 1e-3 * abs(self.gap)
+        return self._on_wall(q[:, 1:, 1])
+
+    def _on_wall(self, y: NDArray) -> NDArray:
+        return y <= self.gap + 1e-3 * abs(self.gap)
 
     def local_errors(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
         """Leading local error of the Newmark velocity update of the step to ``new``, per
@@ -359,19 +362,31 @@ class FictitiousDomainModel:
         wall and near it ring with period two, an oscillation that does not shrink with dt;
         the positions, ``x_{n+1} - x_n = dt (v_n + v_{n+1}) / 2``, do not carry it.
         """
-        states = [*history, new]
-        if len(states) != 4:
-            raise ValueError(f"the error estimate needs four states, got {len(states)}")
-        t = np.array([s.t for s in states])
-        x = np.stack([s.q[:, 1:, :2] for s in states])
-        skipped = np.any([self.contact_nodes(s.q) for s in states], axis=0) | self.kinked_nodes(x)
+        t, x = self._window(history, new)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
         jerk = 6.0 * (d2[1] - d2[0]) / (t[3] - t[0])
         dt = t[3] - t[2]
         err = abs(self.scheme.gamma - 0.5) * dt**2 * np.abs(jerk) / self.velocity_scale
-        err[skipped] = 0.0
+        err[~self._estimated(x)] = 0.0
         return err
+
+    def estimated_nodes(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
+        """Mask (n_cilia, n_free nodes) of the nodes that :meth:`local_errors` estimates over
+        the window ``history`` + ``new``: off the wall in all four states and not at an
+        isolated kink. A cilium with none of them is not seen by the estimate at all."""
+        return self._estimated(self._window(history, new)[1])
+
+    @staticmethod
+    def _window(history: Sequence[BeamState], new: BeamState) -> tuple[NDArray, NDArray]:
+        """Times (4,) [s] and free-node positions (4, n_cilia, n_free nodes, 2) [m] of the window."""
+        states = [*history, new]
+        if len(states) != 4:
+            raise ValueError(f"the error estimate needs four states, got {len(states)}")
+        return np.array([s.t for s in states]), np.stack([s.q[:, 1:, :2] for s in states])
+
+    def _estimated(self, x: NDArray) -> NDArray:
+        return ~(np.any(self._on_wall(x[..., 1]), axis=0) | self.kinked_nodes(x))
 
     def kinked_nodes(self, paths: NDArray) -> NDArray:
         """Mask (n_cilia, n_free nodes) of the nodes whose paths have an isolated kink within

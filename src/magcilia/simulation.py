@@ -29,6 +29,11 @@ CHECKPOINT = "checkpoint.npz"
 # window of four equal states is full). Waiting for six, past most of the transient that a change of dt
 # excites, halved the steps on the default case but let the net flow drift by 1-2 %.
 SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
+# CONTACT_CUT: the factor on dt after a step with a contact switch (at least the first step,
+# numerics.dt). The estimate cannot see across a switch; while nodes land and leave the wall
+# every few steps it sees nothing, and a dt kept through that ran a whole first beat from
+# rest at 41 us with its net flow 15 % low (docs/coupling.md, "Contact switches").
+CONTACT_CUT = 0.5
 
 
 class RunStopped(RuntimeError):
@@ -139,9 +144,14 @@ class StepController:
       without an estimate (the third step's estimate covers them);
     * a step above ``numerics.tolerance`` is redone with ``dt <- dt max(0.2, SAFETY
       (tol / err)^(1/2))``, at least ``dt_min``; a step with a contact switch is accepted at
-      any estimate and keeps dt (the jump is the constraint, not an error);
+      any estimate (the jump is the constraint, not an error), and the next dt is
+      ``CONTACT_CUT dt``, at least the first step ``numerics.dt``: no estimate sees across
+      the switch, and while nodes land on and leave the wall every few steps a kept dt
+      would run unchecked;
     * after an accepted step dt grows to ``dt min(GROWTH, SAFETY (tol / err)^(1/2))`` (at
-      most ``dt_max``) only where that is at least ``MIN_GROWTH``, so that dt changes seldom.
+      most ``dt_max``) only where that is at least ``MIN_GROWTH``, and only where the
+      estimate covered at least one node of every cilium (an estimate that sees none of a
+      cilium, all on the wall, is no ground for growth), so that dt changes seldom.
 
     Steps land on every beat boundary (the cycle integrals need no interpolation), on the
     snapshot times and on the end time.
@@ -150,7 +160,7 @@ class StepController:
     def __init__(self, case: Case):
         nm = case.numerics
         self.tol, self.dt_min, self.dt_max = nm.tolerance, nm.dt_min, nm.dt_max
-        self.dt = min(nm.dt, nm.dt_max)
+        self.dt = self.dt_floor = min(nm.dt, nm.dt_max)
         self.beat = case.beat_period
         self.snapshots = np.sort(np.asarray(case.run.snapshots, dtype=float))
         self.history: list[BeamState] = []  # the last three accepted states, for the error estimate
@@ -197,13 +207,19 @@ class StepController:
                 self.history, self.steady = [state], 0
                 continue
             if switched or dt != self.dt:  # a kink in the paths, or a step cut short by a landing
+                if switched:  # unseen by the estimate: fall back towards the first step
+                    self.dt = max(CONTACT_CUT * self.dt, self.dt_floor)
                 self.history, self.steady = [new], 0
-            elif settled and factor >= MIN_GROWTH and self.dt < self.dt_max:
+            elif settled and factor >= MIN_GROWTH and self.dt < self.dt_max and self._sees_all(model, new):
                 self.dt = min(dt * min(GROWTH, factor), self.dt_max)
                 self.history, self.steady = [new], 0
             else:
                 self.history, self.steady = [*self.history[-2:], new], self.steady + 1
             return new, output
+
+    def _sees_all(self, model: CoupledModel, new: BeamState) -> bool:
+        """Whether the estimate of the step to ``new`` covers at least one node of every cilium."""
+        return bool(np.all(np.any(model.estimated_nodes(self.history, new), axis=1)))
 
 
 def _start(case: Case, model: CoupledModel, out: Path, resume: bool):
