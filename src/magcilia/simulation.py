@@ -29,8 +29,8 @@ CHECKPOINT = "checkpoint.npz"
 # window of four equal states is full). Waiting for six, past most of the transient that a change of dt
 # excites, halved the steps on the default case but let the net flow drift by 1-2 %.
 SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
-# CONTACT_CUT: the factor on dt after a step with a contact switch (at least the first step,
-# numerics.dt). The estimate cannot see across a switch; while nodes land and leave the wall
+# CONTACT_CUT: the factor on dt after a step with a contact switch (not below the first
+# step, numerics.dt, and never raising dt). The estimate cannot see across a switch; while nodes land and leave the wall
 # every few steps it sees nothing, and a dt kept through that ran a whole first beat from
 # rest at 41 us with its net flow 15 % low (docs/coupling.md, "Contact switches").
 CONTACT_CUT = 0.5
@@ -145,9 +145,9 @@ class StepController:
     * a step above ``numerics.tolerance`` is redone with ``dt <- dt max(0.2, SAFETY
       (tol / err)^(1/2))``, at least ``dt_min``; a step with a contact switch is accepted at
       any estimate (the jump is the constraint, not an error), and the next dt is
-      ``CONTACT_CUT dt``, at least the first step ``numerics.dt``: no estimate sees across
-      the switch, and while nodes land on and leave the wall every few steps a kept dt
-      would run unchecked;
+      ``CONTACT_CUT dt``, but not below the first step ``numerics.dt`` (a dt already below
+      it is kept): no estimate sees across the switch, and while nodes land on and leave
+      the wall every few steps a kept dt would run unchecked;
     * after an accepted step dt grows to ``dt min(GROWTH, SAFETY (tol / err)^(1/2))`` (at
       most ``dt_max``) only where that is at least ``MIN_GROWTH``, and only where the
       estimate covered at least one node of every cilium (an estimate that sees none of a
@@ -207,8 +207,8 @@ class StepController:
                 self.history, self.steady = [state], 0
                 continue
             if switched or dt != self.dt:  # a kink in the paths, or a step cut short by a landing
-                if switched:  # unseen by the estimate: fall back towards the first step
-                    self.dt = max(CONTACT_CUT * self.dt, self.dt_floor)
+                if switched:  # unseen by the estimate: fall back towards the first step, never up
+                    self.dt = min(self.dt, max(CONTACT_CUT * self.dt, self.dt_floor))
                 self.history, self.steady = [new], 0
             elif settled and factor >= MIN_GROWTH and self.dt < self.dt_max and self._sees_all(model, new):
                 self.dt = min(dt * min(GROWTH, factor), self.dt_max)
