@@ -191,9 +191,10 @@ def test_adaptive_first_beat_from_rest_follows_the_fixed_step_through_the_wall_c
     """Four cilia (n = 8) start from rest on the wall and land on it and leave it over the
     first beat, a contact switch every few steps, where the estimate sees nothing (20
     elements, 15 x 15, about 90 s). Measured: dt = 1 us 0.67096 in 10 000 steps; tolerance
-    2e-2 0.65828 (-1.9 %) in 2 025 steps, and -4.2 % (0.64287, 1 140 steps) when the step
-    kept its size through the switches instead of halving (at the reference resolution
-    that was -21 %: docs/validation.md)."""
+    2e-2 0.65828 (-1.9 %) in 2 025 steps, and -4.2 % (0.64287, 1 140 steps) with the
+    controller before (the step kept its size through the switches, and grew over an
+    estimate that missed a cilium; at the reference resolution that was -21 %:
+    docs/validation.md)."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local")
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 2e-2, field=dict(phase="8/1"))
     assert n_adapt < 0.25 * n_fixed
