@@ -30,9 +30,10 @@ CHECKPOINT = "checkpoint.npz"
 # excites, halved the steps on the default case but let the net flow drift by 1-2 %.
 SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
 # CONTACT_CUT: the factor on dt after a step with a contact switch (not below the first
-# step, numerics.dt, and never raising dt). The estimate cannot see across a switch; while nodes land and leave the wall
-# every few steps it sees nothing, and a dt kept through that ran a whole first beat from
-# rest at 41 us with its net flow 15 % low (docs/coupling.md, "Contact switches").
+# step, numerics.dt, and never raising dt). The estimate cannot see across a switch; while
+# nodes land on and leave the wall every few steps it sees nothing, and a dt kept through
+# that ran a whole first beat from rest at 41 us with its net flow 15 % low
+# (docs/coupling.md, "Contact switches").
 CONTACT_CUT = 0.5
 
 
