@@ -136,19 +136,22 @@ def test_congruence_kernel_matches_dense_products():
     from magcilia.fluid.mobility import congruence
 
     rng = np.random.default_rng(7)
-    n, k, width = 60, 25, 9
+    n = 60
     A = rng.normal(size=(n + 15, n + 15))
     B = A + A.T  # with 15 columns no row of C touches: slots beyond the ones in use
-    cols = rng.integers(0, n, size=(k, width))
-    vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
-    vals[3] = 0.0  # a row of wall nodes only
-    C = np.zeros((k, n + 15))
-    np.add.at(C, (np.repeat(np.arange(k), width), cols.ravel()), vals.ravel())
-    M = congruence(cols, vals, B, int(cols.max()) + 1)
-    reference = C @ B @ C.T
-    assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference))
-    assert np.array_equal(M, M.T)
-    assert np.all(M[3] == 0.0)
+    # Q2 rows (width 9: the unrolled path) and any other width; row counts that leave a
+    # partial block of four, and one that does not
+    for k, width in ((25, 9), (24, 9), (23, 4), (3, 9)):
+        cols = rng.integers(0, n, size=(k, width))
+        vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
+        vals[1] = 0.0  # a row of wall nodes only
+        C = np.zeros((k, n + 15))
+        np.add.at(C, (np.repeat(np.arange(k), width), cols.ravel()), vals.ravel())
+        M = congruence(cols, vals, B, int(cols.max()) + 1)
+        reference = C @ B @ C.T
+        assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference)), (k, width)
+        assert np.array_equal(M, M.T)
+        assert np.all(M[1] == 0.0)
     with pytest.raises(ValueError, match="exceeds the columns"):
         congruence(cols, vals, B, B.shape[1] + 1)
 

@@ -190,16 +190,44 @@ class PointMobility:
 
 
 @numba.njit(cache=True, nogil=True)
+def _combine_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, i: int, h: NDArray) -> None:
+    """``h[:n] = sum_p vals[i, p] B[cols[i, p], :n]``: the leading ``n`` entries of ``B c_i``.
+
+    For the nine nodes of a Q2 row, one pass over ``h`` with the nine rows of ``B`` read
+    side by side (one store per entry instead of nine read-modify-writes); any other width
+    row by row.
+    """
+    if cols.shape[1] == 9:
+        r0, r1, r2 = B[cols[i, 0]], B[cols[i, 1]], B[cols[i, 2]]
+        r3, r4, r5 = B[cols[i, 3]], B[cols[i, 4]], B[cols[i, 5]]
+        r6, r7, r8 = B[cols[i, 6]], B[cols[i, 7]], B[cols[i, 8]]
+        c0, c1, c2, c3, c4 = vals[i, 0], vals[i, 1], vals[i, 2], vals[i, 3], vals[i, 4]
+        c5, c6, c7, c8 = vals[i, 5], vals[i, 6], vals[i, 7], vals[i, 8]
+        for s in range(n):
+            h[s] = ((c0 * r0[s] + c1 * r1[s] + c2 * r2[s]) + (c3 * r3[s] + c4 * r4[s] + c5 * r5[s])
+                    + (c6 * r6[s] + c7 * r7[s] + c8 * r8[s]))
+        return
+    h[:n] = 0.0
+    for p in range(cols.shape[1]):
+        c = vals[i, p]
+        row = B[cols[i, p]]
+        for s in range(n):
+            h[s] += c * row[s]
+
+
+@numba.njit(cache=True, nogil=True)
 def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
     given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``, with
     every ``cols < n`` (only the leading ``n`` columns of ``B`` are read).
 
-    Row by row: ``h = B c_i``, the combination of the few rows of ``B`` that row ``i`` of
-    ``C`` touches, then ``M_ij = c_j . h`` for ``j >= i``; the lower triangle mirrored in
-    tiles. Compiled (numba), releasing the interpreter lock (for the fluid thread): through
-    scipy's sparse-dense products the same needs the (k x slots) intermediate, a
-    transposed copy of it and a symmetrising pass, 2.6x the time (docs/performance.md).
+    Four rows at a time: ``h_m = B c_m`` for rows ``i .. i+3``, the combination of the few
+    rows of ``B`` each touches (:func:`_combine_rows`), then ``M_mj = c_j . h_m`` for
+    ``j >= m``, the four sums of a column ``j`` sharing its loads of ``c_j``; the lower
+    triangle mirrored in tiles. Compiled (numba), releasing the interpreter lock (for the
+    fluid thread): through scipy's sparse-dense products the same needs the (k x slots)
+    intermediate, a transposed copy of it and a symmetrising pass, 2.6x the time of the
+    first compiled form (docs/performance.md), which this one takes 0.60-0.65 of.
     The step's buffer fills its lowest free slots first, so ``n`` (one past the highest slot
     in use) stays near the number of DOFs in use, below the buffer's capacity (0.79-0.84 of
     it over 300 steps of a periodic beat of six cilia: the share of ``B`` the first loop
@@ -209,19 +237,29 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
         raise ValueError("congruence: n exceeds the columns of B")
     k, width = cols.shape
     out = np.empty((k, k))
-    h = np.empty(n)
-    for i in range(k):
-        h[:] = 0.0
-        for p in range(width):
-            c = vals[i, p]
-            row = B[cols[i, p]]
-            for s in range(n):
-                h[s] += c * row[s]
-        for j in range(i, k):
-            acc = 0.0
+    H = np.empty((4, n))
+    h0, h1, h2, h3 = H[0], H[1], H[2], H[3]
+    for i in range(0, k, 4):
+        b = min(4, k - i)
+        for m in range(b):
+            _combine_rows(cols, vals, B, n, i + m, H[m])
+        for m in range(b):  # the block's own upper triangle
+            for j in range(i + m, i + b):
+                acc = 0.0
+                for p in range(width):
+                    acc += vals[j, p] * H[m, cols[j, p]]
+                out[i + m, j] = acc
+        if b < 4:
+            continue  # the last rows: nothing right of their block
+        for j in range(i + 4, k):
+            a0 = a1 = a2 = a3 = 0.0
             for p in range(width):
-                acc += vals[j, p] * h[cols[j, p]]
-            out[i, j] = acc
+                v, c = vals[j, p], cols[j, p]
+                a0 += v * h0[c]
+                a1 += v * h1[c]
+                a2 += v * h2[c]
+                a3 += v * h3[c]
+            out[i, j], out[i + 1, j], out[i + 2, j], out[i + 3, j] = a0, a1, a2, a3
     tile = 32
     for i0 in range(0, k, tile):
         for j0 in range(0, i0 + 1, tile):
