@@ -379,10 +379,12 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
     form of :meth:`IntegralEquationMagnetization._exact_pairs`, same formulas: ``s_k = sin a
     cos b_k - cos a sin b_k`` with ``a = pi (z_e - z_j) / W``, ``b_k = pi o_k / W``; ``s_k =
     z_e - z_j - o_k`` alone in space, ``period = 0``; the side field
-    ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)``, ``ln |q|`` through ``log1p`` near 1).
+    ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)``, ``ln |q|`` through ``log1p`` near 1, ``q``
+    never divided out: its argument from ``s_k conj(s_{k+1})``, its modulus from ``|s_k|^2``).
     ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``, ``cos_b`` their sines.
     """
     s = np.empty(4, dtype=np.complex128)
+    m = np.empty(4)  # |s_k|^2
     for p in range(near_e.size):
         e, j = near_e[p], near_j[p]
         dz = zc[e] - zc[j]
@@ -396,22 +398,26 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
         else:
             for k in range(4):
                 s[k] = dz - offsets[k, j]
+        for k in range(4):
+            m[k] = s[k].real * s[k].real + s[k].imag * s[k].imag
         t00 = t01 = t10 = t11 = 0.0
         for k in range(4):
-            q = s[k] / s[(k + 1) % 4]
-            x, y = q.real, q.imag
-            r2 = x * x + y * y
-            if abs(r2 - 1.0) < 0.5:
-                log_abs = 0.5 * np.log1p((x - 1.0) * (x + 1.0) + y * y)
-            else:
-                log_abs = 0.5 * np.log(r2)
-            nu = normals[k, j]
-            g = (-1j * nu.conjugate()) * complex(log_abs, np.arctan2(y, x)) / (2.0 * np.pi)
-            hx, hy = g.real, -g.imag
-            t00 += hx * nu.real
-            t01 += hx * nu.imag
-            t10 += hy * nu.real
-            t11 += hy * nu.imag
+            k1 = (k + 1) % 4
+            # log q for q = s_k / s_k1 = s_k conj(s_k1) / |s_k1|^2: the argument from the
+            # product, |q|^2 - 1 from the squared moduli; no complex division
+            wr = s[k].real * s[k1].real + s[k].imag * s[k1].imag
+            wi = s[k].imag * s[k1].real - s[k].real * s[k1].imag
+            d = (m[k] - m[k1]) / m[k1]
+            log_abs = 0.5 * np.log1p(d) if abs(d) < 0.5 else 0.5 * np.log(m[k] / m[k1])
+            arg = np.arctan2(wi, wr)
+            nr, ni = normals[k, j].real, normals[k, j].imag
+            # g = conj(i nu) log q / (2 pi), conj(i nu) = -ni - i nr; field (Re g, -Im g)
+            hx = (nr * arg - ni * log_abs) / (2.0 * np.pi)
+            hy = (nr * log_abs + ni * arg) / (2.0 * np.pi)
+            t00 += hx * nr
+            t01 += hx * ni
+            t10 += hy * nr
+            t11 += hy * ni
         c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
         diagonal = 1.0 if e == j else 0.0
         A[2 * e, 2 * j] = diagonal - (c00 * t00 + c01 * t10)
@@ -424,13 +430,16 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
 def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     """``I - chi T`` (2n, 2n) with ``T`` the line-dipole kernel of every pair (the far field of
     :meth:`IntegralEquationMagnetization.interaction_matrix`), and the near pairs ``(e, j)``
-    (nearest-image centre distance below ``sqrt(reach2[j])``, self pairs included, row
-    major) whose blocks are left for the exact side charges.
+    (nearest-image centre distance below ``sqrt(reach2[j])``, self pairs included) whose
+    blocks are left for the exact side charges.
 
     ``zc`` the centres (complex), ``sin_c``, ``cos_c`` their ``sin``, ``cos (pi z / W)``,
     ``moment`` ``l h`` of each strip, ``period`` W (0: alone in space). Dipole kernel
     ``K = (pi/W)^2 / (2 pi sin^2(u_e - u_j))`` (``1 / (2 pi dz^2)`` alone in space), the
     pair sine by the addition formula; block ``[[Re K, -Im K], [-Im K, -Re K]] l_j h_j``.
+    The kernel is even (``s^2`` is the same for ``(e, j)`` and ``(j, e)``), so each pair is
+    visited once, for both blocks, and ``1 / s^2 = conj(s^2) / |s^2|^2`` takes no complex
+    division; whether a block is near is decided for each of the two by its source's reach.
     """
     n = zc.size
     A = np.empty((2 * n, 2 * n))
@@ -439,28 +448,48 @@ def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     found = 0
     scale = (np.pi / period) ** 2 / (2.0 * np.pi) if period > 0.0 else 1.0 / (2.0 * np.pi)
     for e in range(n):
-        c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
-        for j in range(n):
+        near_e[found] = e  # the self pair
+        near_j[found] = e
+        found += 1
+        for j in range(e + 1, n):
             dx = zc[e].real - zc[j].real
             if period > 0.0:
                 dx -= period * np.rint(dx / period)
             dy = zc[e].imag - zc[j].imag
-            if dx * dx + dy * dy < reach2[j]:
+            d2 = dx * dx + dy * dy
+            near_ej, near_je = d2 < reach2[j], d2 < reach2[e]
+            if near_ej:
                 near_e[found] = e
                 near_j[found] = j
                 found += 1
+            if near_je:
+                near_e[found] = j
+                near_j[found] = e
+                found += 1
+            if near_ej and near_je:
                 continue
             if period > 0.0:
                 s = sin_c[e] * cos_c[j] - cos_c[e] * sin_c[j]
             else:
                 s = zc[e] - zc[j]
-            K = scale * moment[j] / (s * s)
-            kr, ki = K.real, K.imag
-            A[2 * e, 2 * j] = -(c00 * kr - c01 * ki)
-            A[2 * e, 2 * j + 1] = c00 * ki + c01 * kr
-            A[2 * e + 1, 2 * j] = -(c10 * kr - c11 * ki)
-            A[2 * e + 1, 2 * j + 1] = c10 * ki + c11 * kr
+            s2r, s2i = s.real * s.real - s.imag * s.imag, 2.0 * s.real * s.imag
+            w = scale / (s2r * s2r + s2i * s2i)
+            if not near_ej:
+                _write_dipole_block(A, e, j, chi, w * moment[j] * s2r, -w * moment[j] * s2i)
+            if not near_je:
+                _write_dipole_block(A, j, e, chi, w * moment[e] * s2r, -w * moment[e] * s2i)
     return A, near_e[:found], near_j[:found]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _write_dipole_block(A, e, j, chi, kr, ki):
+    """Block ``(e, j)`` of ``I - chi T`` for a far pair: ``-chi_e [[kr, -ki], [-ki, -kr]]``
+    with ``K = kr + i ki`` the dipole kernel times the source's ``l h``."""
+    c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
+    A[2 * e, 2 * j] = -(c00 * kr - c01 * ki)
+    A[2 * e, 2 * j + 1] = c00 * ki + c01 * kr
+    A[2 * e + 1, 2 * j] = -(c10 * kr - c11 * ki)
+    A[2 * e + 1, 2 * j + 1] = c10 * ki + c11 * kr
 
 
 def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
