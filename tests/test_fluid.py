@@ -166,6 +166,35 @@ def test_mobility_slot_cache_follows_moving_points(small_mobility):
         assert np.max(np.abs(M - Md)) <= 1e-10 * np.max(np.abs(Md))
 
 
+def test_green_cache_is_reused_only_for_the_same_channel(tmp_path, small_mobility):
+    """A mobility built with a ``green_cache`` stores its Green's function; one for the same
+    channel loads it (the same matrix to the last bit, and the direct solve's); one for a
+    different channel (here twice the viscosity) does not: it computes its own, whose
+    mobility is exactly half (Stokes flow is linear in 1/mu); a corrupt file is recomputed."""
+    ch, reference = small_mobility
+    pts = cilium_like_points(ch, 9)
+    first = ch.mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    assert first.source == "computed" and first.cache_path(tmp_path).exists()
+    again = PeriodicChannel(2 * 1.67 * L, H, 2, MU, (8, 9)).mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    assert again.source == "loaded" and again.cache_path(tmp_path) == first.cache_path(tmp_path)
+    assert np.array_equal(again.gt, first.gt) and np.array_equal(again.g, first.g)
+    M, w = again.matrix_and_flux_weights(pts)
+    M_ref, w_ref = first.matrix_and_flux_weights(pts)  # the same history of points: the same buffer
+    assert np.array_equal(M, M_ref) and np.array_equal(w, w_ref)
+    M_direct, _ = reference.direct_matrix_and_flux_weights(pts)
+    assert np.max(np.abs(M - M_direct)) <= 1e-10 * np.max(np.abs(M_direct))
+
+    thick = PeriodicChannel(2 * 1.67 * L, H, 2, 2 * MU, (8, 9)).mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    assert thick.source == "computed" and thick.cache_path(tmp_path) != first.cache_path(tmp_path)
+    assert np.allclose(thick.matrix_and_flux_weights(pts)[0], 0.5 * M, rtol=1e-12, atol=0)
+    assert len(list(tmp_path.glob("green-*.npz"))) == 2
+
+    first.cache_path(tmp_path).write_bytes(b"not a zip file")
+    healed = ch.mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    assert healed.source == "computed" and np.array_equal(healed.matrix_and_flux_weights(pts)[0], M)
+    assert ch.mobility(reach_height=1.05 * L, green_cache=tmp_path).source == "loaded"
+
+
 def test_shifting_forces_by_one_cell_shifts_the_solution(small_mobility):
     ch, mob = small_mobility
     pts = cilium_like_points(ch, 7)

@@ -90,7 +90,7 @@ def test_bad_sweeps_are_refused_before_any_work(tmp_path):
 def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     """Two worker processes; the cases at B0 = 0.5 T fail (the step is too large for so strong
     a field) and are recorded as failed while the others finish; the table holds what the
-    cases' own files say."""
+    cases' own files say; the cases of one channel share its Green's function."""
     path = sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"field.amplitude" = [22.6e-3, 0.5]', beats=1.0)
     sweep = Sweep.load(path)
     out = tmp_path / "out"
@@ -108,6 +108,9 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
         assert ds.effectiveness.values[i, 0] == pytest.approx(summary["effectiveness"], rel=1e-12)
     assert list(ds.wave_type.values[:, 0]) == ["in-phase", "standing"]
     assert list(ds.n_cilia.values[:, 0]) == [1, 2]
+    # one precomputed Green's function per channel (1 and 2 cilia per cell), shared by the
+    # two field amplitudes of each
+    assert len(list((out / "green-cache").glob("green-*.npz"))) == 2
     table = (out / "study.csv").read_text().splitlines()
     assert len(table) == 1 + 4 and "net_flow" in table[0] and "status" in table[0]
     # study figures, read from the saved files

@@ -123,6 +123,8 @@ def run(
     progress: bool = typer.Option(True, help="Show a progress bar."),
     threads: int = typer.Option(1, min=1, max=2, help="2: form the fluid mobility in a second thread "
                                 "(same results; for several cilia on two free cores)."),
+    green_cache: Path | None = typer.Option(None, help="Directory to keep the fluid's precomputed Green's "
+                                            "function in, and load it from for a case with the same channel."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from .config import Case
@@ -143,7 +145,8 @@ def run(
         case = _load(config)
     console.print(format_info(case_info(case)))
     try:
-        summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads)
+        summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads,
+                           green_cache=green_cache)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err
@@ -161,6 +164,8 @@ def sweep(
                                          "default: a local cluster."),
     workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
     progress: bool = typer.Option(True, help="Show progress over cases."),
+    green_cache: bool = typer.Option(True, help="Keep each channel's precomputed fluid Green's function in "
+                                     "OUT/green-cache for the cases that share it (up to ~0.65 GB for 6 cilia)."),
 ) -> None:
     """Run a parameter study; a re-run skips finished cases and resumes interrupted ones."""
     from .study import Sweep, estimate_cost, run_sweep
@@ -175,7 +180,7 @@ def sweep(
     console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}; "
                   f"estimated {cost / 3600:.2f} core-hours in total"
                   + (" at the first dt (the adaptive step takes fewer steps)" if adaptive else ""))
-    path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress)
+    path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress, green_cache=green_cache)
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
@@ -208,17 +209,19 @@ class FictitiousDomainModel:
     ``min_separation``: the closest allowed approach of two beams [m]; ``velocity_scale``:
     the velocity [m/s] the adaptive step's error is measured against; ``threads``: 2 forms
     the fluid mobility in a second thread while the main thread does the magnetics and
-    the beam (:func:`_fluid_thread`; the same arithmetic, so the same results).
+    the beam (:func:`_fluid_thread`; the same arithmetic, so the same results);
+    ``green_cache``: a directory where the mobility's precomputed Green's function is
+    kept for other cases with the same channel (:class:`~magcilia.fluid.PointMobility`).
     """
 
     def __init__(self, beams: CiliaBeams, scheme: Newmark, channel: PeriodicChannel, reach: float,
                  gap: float = -np.inf, min_separation: float = 0.0, velocity_scale: float = 1.0,
-                 threads: int = 1) -> None:
+                 threads: int = 1, green_cache: str | Path | None = None) -> None:
         self.beams, self.scheme, self.channel = beams, scheme, channel
         self._pool = _fluid_thread(check_threads(threads))
         self.velocity_scale = velocity_scale
         self.reach, self.gap, self.min_separation = reach, gap, min_separation
-        self.mobility = channel.mobility(reach)
+        self.mobility = channel.mobility(reach, green_cache)
         nodes = np.arange(beams.n_nodes - 1)
         per = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)  # (x, y) of free nodes
         self._per = per
@@ -435,9 +438,10 @@ class FictitiousDomainModel:
 class CoupledModel(FictitiousDomainModel):
     """All parts of one magnetic-cilia case, built once: channel (factorised), mobility,
     beams, field, magnetization model. ``threads``: 1, or 2 to form the fluid mobility in a
-    second thread (:class:`FictitiousDomainModel`)."""
+    second thread; ``green_cache``: a directory for the precomputed Green's function, shared
+    by cases with the same channel (:class:`FictitiousDomainModel`)."""
 
-    def __init__(self, case: Case, threads: int = 1) -> None:
+    def __init__(self, case: Case, threads: int = 1, green_cache: str | Path | None = None) -> None:
         self.case = case
         check_threads(threads)  # before the build
         g, m, nm = case.geometry, case.material, case.numerics
@@ -455,7 +459,7 @@ class CoupledModel(FictitiousDomainModel):
         reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
         super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, reach, gap=nm.contact_gap,
                          min_separation=nm.min_separation, velocity_scale=g.length / case.beat_period,
-                         threads=threads)
+                         threads=threads, green_cache=green_cache)
         self.pressure_driven = None
         if driving != "none":
             none = np.zeros((0, 2))
@@ -482,8 +486,6 @@ class CoupledModel(FictitiousDomainModel):
         """Velocity and pressure (``field_<t>.vtu``) and beam shapes (``beams_<t>.vtu``) for
         ParaView; ``<t>`` is the time in ms to 10 ns (:func:`magcilia.flow.snapshot_time`)."""
         import meshio
-        from pathlib import Path
-
         from ._atomic import atomic_path
 
         directory = Path(directory)

@@ -42,7 +42,7 @@ class RunStopped(RuntimeError):
 
 
 def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-             threads: int = 1):
+             threads: int = 1, green_cache: str | Path | None = None):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
@@ -50,9 +50,11 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     (the case must be the same). ``max_steps`` stops after that many steps of this call
     (for tests of interruption). ``threads = 2`` forms the fluid mobility in a second
     thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; the two
-    parts overlap, the gain of the whole step is not yet shown, docs/performance.md). A
-    diverging run raises :class:`RunStopped` after writing everything up to the last good
-    step.
+    parts overlap, the gain of the whole step is not yet shown, docs/performance.md).
+    ``green_cache``: a directory where the fluid's precomputed Green's function is kept
+    and, for a case with the same channel, loaded instead of recomputed (the same
+    numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
+    :class:`RunStopped` after writing everything up to the last good step.
     """
     from threadpoolctl import threadpool_limits
 
@@ -61,7 +63,7 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two (docs/performance.md), and a sweep runs one case per core.
     with threadpool_limits(limits=1):
-        model = CoupledModel(case, threads=threads)
+        model = CoupledModel(case, threads=threads, green_cache=green_cache)
         try:
             return _run_case(case, model, Path(out), resume, progress, max_steps, wall0)
         finally:

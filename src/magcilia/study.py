@@ -40,6 +40,7 @@ from ._atomic import atomic_path
 from .config import Case, describe_validation_error
 
 STUDY_FILE, TABLE_FILE, CASES_DIR = "study.nc", "study.csv", "cases"
+GREEN_CACHE_DIR = "green-cache"  # precomputed fluid Green's functions, shared by the cases
 
 
 class SweepSpec(BaseModel):
@@ -146,8 +147,9 @@ def _merge_nested(a: dict, b: dict) -> dict:
 
 
 # --- running one case (in a worker process) --------------------------------------------------
-def run_sweep_case(case_json: str, directory: str) -> dict:
+def run_sweep_case(case_json: str, directory: str, green_cache: str | None = None) -> dict:
     """Run (or resume, or skip when finished) one case in ``directory``; never raises.
+    ``green_cache``: the sweep's directory of precomputed fluid Green's functions.
 
     Returns the case's summary dict with ``status`` ``"ok"`` or ``"failed: <error>"``.
     Runs in a dask worker: imports here, arguments and result plain JSON-able data.
@@ -164,7 +166,7 @@ def run_sweep_case(case_json: str, directory: str) -> dict:
     resume = (out / "checkpoint.npz").exists() and _checkpoint_matches(out, case_json)
     t0 = time.perf_counter()
     try:
-        summary = run_case(case, out, resume=resume, progress=False)
+        summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache)
     except RunStopped as err:
         summary = {"status": f"failed: {err}"}
     except Exception as err:  # noqa: BLE001 - a failing case is recorded, the others go on
@@ -206,12 +208,14 @@ def _checkpoint_matches(out: Path, case_json: str) -> bool:
 
 # --- the sweep on a dask cluster ---------------------------------------------------------------
 def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers: int | None = None,
-              progress: bool = True) -> Path:
+              progress: bool = True, green_cache: bool = True) -> Path:
     """Run every case of ``sweep`` into ``out/cases/<id>`` and write ``study.nc`` and ``study.csv``.
 
     ``address``: a running dask scheduler (``tcp://host:8786``); otherwise a local cluster
-    of ``workers`` single-threaded processes (default: one per core). Returns the path
-    of ``study.nc``.
+    of ``workers`` single-threaded processes (default: one per core). ``green_cache``: keep
+    each channel's precomputed fluid Green's function in ``out/green-cache`` for the other
+    cases with the same channel (same cilia per cell and spacing, mesh, viscosity). Returns
+    the path of ``study.nc``.
     """
     from distributed import Client, as_completed
 
@@ -226,9 +230,10 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     else:
         client = Client(address)
     results: dict[str, dict] = {}
+    cache = str(out / GREEN_CACHE_DIR) if green_cache else None
     try:
         futures = {
-            client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id),
+            client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id), cache,
                           key=f"magcilia-{c.id}", pure=False, priority=cost): c.id
             for c, cost in longest_first(sweep.cases)
         }

@@ -282,11 +282,13 @@ class PeriodicChannel:
         p -= (self.pressure_weights @ p) / (m.width * m.height)
         return ChannelSolution(self, u, p)
 
-    def mobility(self, reach_height: float) -> "PointMobility":
-        """Precompute the point-force mobility for points with ``y <= reach_height`` [m]."""
+    def mobility(self, reach_height: float, green_cache: str | Path | None = None) -> "PointMobility":
+        """Precompute the point-force mobility for points with ``y <= reach_height`` [m];
+        with ``green_cache`` (a directory) the precomputed Green's function is loaded from
+        there when a case with the same channel stored it (:class:`PointMobility`)."""
         from .mobility import PointMobility
 
-        return PointMobility(self, reach_height)
+        return PointMobility(self, reach_height, green_cache=green_cache)
 
 
 class ChannelSolution:

@@ -15,16 +15,29 @@ the discrete Green's function. Every cell is meshed identically, so
 one cell are stored (``gt[col, row]``, each column contiguous). Per step the entries
 touched by ``C`` are gathered cell shift by cell shift and contracted with the sparse
 ``C``: no factorisation and no sparse solve in the time loop.
+
+The precompute (one solve per stored column: about 100 s for a six-cilium cell at the
+reference resolution) can be kept on disk (``green_cache``): cases that share the channel
+(the same Stokes matrix, flux functional and reach), e.g. the phase differences of a
+sweep with the same number of cilia per cell, or any sweep over the field, the material
+or a back pressure, load it instead of recomputing it.
 """
 
 from __future__ import annotations
+
+import hashlib
+import zipfile
+from pathlib import Path
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._atomic import atomic_path
 from .._validate import positive
 from .channel import PeriodicChannel
+
+GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
 
 
 class PointMobility:
@@ -35,7 +48,8 @@ class PointMobility:
     (region DOFs of one cell).
     """
 
-    def __init__(self, channel: PeriodicChannel, reach_height: float, chunk: int = 256) -> None:
+    def __init__(self, channel: PeriodicChannel, reach_height: float, chunk: int = 256,
+                 green_cache: str | Path | None = None) -> None:
         self.channel = channel
         m = channel.mesh
         reach = positive("reach_height", reach_height)
@@ -61,10 +75,52 @@ class PointMobility:
         c0 = self._cell0
         self._col_table[self._row[c0], self._col[c0], self._comp[c0]] = np.arange(c0.size)
 
+        #: where the Green's function came from: "computed", or "loaded" from ``green_cache``
+        self.source = "computed"
+        loaded = None if green_cache is None else self._load(self.cache_path(green_cache))
+        if loaded is not None:
+            self.gt, self.g = loaded
+            self.source = "loaded"
+            return
         self.gt = self._green_columns(chunk)
         rhs = np.zeros(channel.n_unknowns)
         rhs[: channel.n_free_velocity] = channel.flux_functional
         self.g = channel.solve_rhs(rhs)[: channel.n_free_velocity]  # A^{-1} l, velocity part
+        if green_cache is not None:
+            with atomic_path(self.cache_path(green_cache)) as tmp:  # concurrent writers: last wins, both whole
+                np.savez(tmp, key=np.array(self.cache_key()), gt=self.gt, g=self.g)
+
+    def cache_key(self) -> str:
+        """SHA-256 of everything the stored Green's function depends on: the saddle-point
+        matrix (mesh, viscosity, wall conditions, driving), the flux functional, the free
+        DOFs, the mesh vertices and the reach (which DOFs are stored)."""
+        if getattr(self, "_key", None) is not None:
+            return self._key
+        ch, m = self.channel, self.channel.mesh
+        A = ch.matrix.tocsc()
+        h = hashlib.sha256(f"magcilia-green-{GREEN_FORMAT}:{A.shape}:{m.n_cells}:{self.reach_height!r}".encode())
+        for a in (A.data, A.indices, A.indptr, ch.flux_functional, ch.free_velocity, m.x_vertices, m.y_vertices):
+            h.update(np.ascontiguousarray(a).tobytes())
+        self._key = h.hexdigest()
+        return self._key
+
+    def cache_path(self, green_cache: str | Path) -> Path:
+        """The file in the directory ``green_cache`` that holds this channel's Green's function."""
+        return Path(green_cache) / f"green-{self.cache_key()[:24]}.npz"
+
+    def _load(self, path: Path) -> tuple[NDArray, NDArray] | None:
+        """``(gt, g)`` from ``path`` if it holds this channel's (same key, same shapes), else
+        ``None`` (missing, foreign or unreadable: computed afresh and written over)."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if str(data["key"]) != self.cache_key():
+                    return None
+                gt, g = data["gt"], data["g"]
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            return None
+        if gt.shape != (self._cell0.size, self.n_region) or g.shape != (self.channel.n_free_velocity,):
+            return None
+        return gt, g
 
     @property
     def nbytes(self) -> int:
