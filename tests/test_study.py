@@ -109,7 +109,7 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     assert list(ds.wave_type.values[:, 0]) == ["in-phase", "standing"]
     assert list(ds.n_cilia.values[:, 0]) == [1, 2]
     # one precomputed Green's function per channel (1 and 2 cilia per cell), shared by the
-    # two field amplitudes of each
+    # two field amplitudes of each, and kept: two cases failed, a re-run will retry them
     assert len(list((out / "green-cache").glob("green-*.npz"))) == 2
     table = (out / "study.csv").read_text().splitlines()
     assert len(table) == 1 + 4 and "net_flow" in table[0] and "status" in table[0]
@@ -171,6 +171,7 @@ def test_a_killed_sweep_resumes_skips_finished_cases_and_matches_an_uninterrupte
     assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
     ds = xr.open_dataset(out / "study.nc")
     assert np.all(ds.status.values == "ok")
+    assert not (out / "green-cache").exists()  # every case ok: the precompute files are gone
 
 
 def linear_series(gamma=50.0, c=2e-3, T=4e-3, n=9) -> FieldSeries:

@@ -165,7 +165,8 @@ def sweep(
     workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
     progress: bool = typer.Option(True, help="Show progress over cases."),
     green_cache: bool = typer.Option(True, help="Keep each channel's precomputed fluid Green's function in "
-                                     "OUT/green-cache for the cases that share it (up to ~0.65 GB for 6 cilia)."),
+                                     "OUT/green-cache for the cases that share it (~0.18 GB a cilium of a cell; "
+                                     "removed when every case finished ok)."),
 ) -> None:
     """Run a parameter study; a re-run skips finished cases and resumes interrupted ones."""
     from .study import Sweep, estimate_cost, run_sweep

@@ -27,6 +27,7 @@ import itertools
 import json
 import logging
 import math
+import shutil
 import time
 import tomllib
 from dataclasses import dataclass
@@ -214,8 +215,9 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     ``address``: a running dask scheduler (``tcp://host:8786``); otherwise a local cluster
     of ``workers`` single-threaded processes (default: one per core). ``green_cache``: keep
     each channel's precomputed fluid Green's function in ``out/green-cache`` for the other
-    cases with the same channel (same cilia per cell and spacing, mesh, viscosity). Returns
-    the path of ``study.nc``.
+    cases with the same channel (same cilia per cell and spacing, mesh, viscosity); the
+    directory is removed once every case has finished ok, and kept for the re-run
+    otherwise. Returns the path of ``study.nc``.
     """
     from distributed import Client, as_completed
 
@@ -249,7 +251,10 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
         client.close()
         if cluster is not None:
             cluster.close()
-    return write_study(sweep, out, results)
+    path = write_study(sweep, out, results)
+    if cache is not None and all(r.get("status") == "ok" for r in results.values()):
+        shutil.rmtree(cache, ignore_errors=True)  # ~0.18 GB a cilium of a cell: kept only for a retry
+    return path
 
 
 class _CaseProgress:
