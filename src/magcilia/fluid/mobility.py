@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import zipfile
+from functools import cached_property
 from pathlib import Path
 
 import numba
@@ -78,42 +79,36 @@ class PointMobility:
         #: where the Green's function came from: "computed", or "loaded" from ``green_cache``
         self.source = "computed"
         loaded = None if green_cache is None else self._load(self.cache_path(green_cache))
-        if loaded is not None:
-            self.gt, self.g = loaded
-            self.source = "loaded"
-            return
-        self.gt = self._green_columns(chunk)
-        rhs = np.zeros(channel.n_unknowns)
-        rhs[: channel.n_free_velocity] = channel.flux_functional
-        self.g = channel.solve_rhs(rhs)[: channel.n_free_velocity]  # A^{-1} l, velocity part
-        if green_cache is not None:
-            with atomic_path(self.cache_path(green_cache)) as tmp:  # concurrent writers: last wins, both whole
-                np.savez(tmp, key=np.array(self.cache_key()), gt=self.gt, g=self.g)
+        if loaded is None:
+            self.gt, self.g = self._green_columns(chunk), self._flux_green()
+            if green_cache is not None:
+                with atomic_path(self.cache_path(green_cache)) as tmp:  # concurrent writers: last wins, both whole
+                    np.savez(tmp, key=np.array(self.cache_key), gt=self.gt, g=self.g)
+        else:
+            (self.gt, self.g), self.source = loaded, "loaded"
 
+    @cached_property
     def cache_key(self) -> str:
         """SHA-256 of everything the stored Green's function depends on: the saddle-point
         matrix (mesh, viscosity, wall conditions, driving), the flux functional, the free
         DOFs, the mesh vertices and the reach (which DOFs are stored)."""
-        if getattr(self, "_key", None) is not None:
-            return self._key
         ch, m = self.channel, self.channel.mesh
         A = ch.matrix.tocsc()
         h = hashlib.sha256(f"magcilia-green-{GREEN_FORMAT}:{A.shape}:{m.n_cells}:{self.reach_height!r}".encode())
         for a in (A.data, A.indices, A.indptr, ch.flux_functional, ch.free_velocity, m.x_vertices, m.y_vertices):
             h.update(np.ascontiguousarray(a).tobytes())
-        self._key = h.hexdigest()
-        return self._key
+        return h.hexdigest()
 
     def cache_path(self, green_cache: str | Path) -> Path:
         """The file in the directory ``green_cache`` that holds this channel's Green's function."""
-        return Path(green_cache) / f"green-{self.cache_key()[:24]}.npz"
+        return Path(green_cache) / f"green-{self.cache_key[:24]}.npz"
 
     def _load(self, path: Path) -> tuple[NDArray, NDArray] | None:
         """``(gt, g)`` from ``path`` if it holds this channel's (same key, same shapes), else
         ``None`` (missing, foreign or unreadable: computed afresh and written over)."""
         try:
             with np.load(path, allow_pickle=False) as data:
-                if str(data["key"]) != self.cache_key():
+                if str(data["key"]) != self.cache_key:
                     return None
                 gt, g = data["gt"], data["g"]
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
@@ -154,6 +149,13 @@ class PointMobility:
             rhs[block, np.arange(block.size)] = 1.0
             gt[start : start + block.size] = ch.solve_rhs(rhs)[: self.n_region].T
         return gt
+
+    def _flux_green(self) -> NDArray:
+        """``g = A^{-1} l`` (velocity part): the flux of point forces is ``w . F`` with ``w = C g``."""
+        ch = self.channel
+        rhs = np.zeros(ch.n_unknowns)
+        rhs[: ch.n_free_velocity] = ch.flux_functional
+        return ch.solve_rhs(rhs)[: ch.n_free_velocity]
 
     def _region_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         """The rows of ``C`` at the points (:meth:`PeriodicChannel.interpolation_rows`) and
