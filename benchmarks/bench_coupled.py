@@ -18,6 +18,7 @@ Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--threads 
       --threads 2 forms the mobility in a second thread, as magcilia run --threads 2)
       python benchmarks/bench_coupled.py --state RUN/checkpoint.npz   (from a run's saved state, its own case)
       python benchmarks/bench_coupled.py --parts [--state ...]          (where a step's time goes)
+      ... --green-cache DIR   (the fluid precompute kept on disk between runs of the same channel)
 """
 
 import argparse
@@ -30,7 +31,7 @@ import scipy.sparse.linalg as spla
 
 from magcilia.beam import BeamState, step_relation
 from magcilia.config import Case
-from magcilia.coupling import CoupledModel
+from magcilia.coupling import CoupledModel, add_block_diagonal, cholesky_in_place
 from magcilia.recording import load_checkpoint
 
 
@@ -82,11 +83,11 @@ def first_state(model, state, warm=50):
     return state
 
 
-def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None):
+def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None, green_cache=None):
     for phase, case, saved in starts(cilia, state_path):
         n = case.unit_cell.n_cilia
         t0 = time.perf_counter()
-        model = CoupledModel(case, threads=threads)
+        model = CoupledModel(case, threads=threads, green_cache=green_cache)
         t_build = time.perf_counter() - t0
         state = first_state(model, saved)
         t0 = time.perf_counter()
@@ -110,7 +111,7 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None):
               f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
 
 
-def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None):
+def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None):
     """Where a step's time goes: each part of :meth:`FictitiousDomainModel.step` timed alone
     (best of 5 x ``repeat`` calls) on the state ``warm`` steps from rest, or on the saved
     state of ``state_path``."""
@@ -121,13 +122,17 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None):
 
     for _, case, saved in starts(cilia, state_path):
         n = case.unit_cell.n_cilia
-        model = CoupledModel(case)
+        model = CoupledModel(case, green_cache=green_cache)
         s = first_state(model, saved, warm)
         sc, t = model.scheme, s.t + model.scheme.dt
         external, _ = model.loads(s.q, t)
         rel = step_relation(model.beams, sc, s, external)
         points = model.constrained_points(s.q)
         M, _ = model.mobility.matrix_and_flux_weights(points)
+        Sinv_Pt = model._beam_response(rel)
+        Sinv_r = rel.solve(rel.r[..., None])[..., 0]
+        T_blocks = Sinv_Pt[:, model._per, :]
+        L = cholesky_in_place(add_block_diagonal(M.copy(), T_blocks))
         u = np.zeros(points.size)
         strips = Strips.from_nodes(s.q[..., :2], model.beams.element_thickness)
         mag = model.magnetics
@@ -136,8 +141,10 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None):
             "magnetics (all)": lambda: model.loads(s.q, t),
             "  system matrix I - chi T": lambda: model.magnetics.system_matrix(strips, chi),
             "beam step relation": lambda: step_relation(model.beams, sc, s, external),
+            "beam response S^-1 P^T": lambda: model._beam_response(rel),
             "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
-            "coupled solve (beam solves, Cholesky, contact)": lambda: model._coupled_solve(rel, s, M, u, sc),
+            "Cholesky of M + T (with a copy of M)": lambda: cholesky_in_place(add_block_diagonal(M.copy(), T_blocks)),
+            "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(rel, s, L, Sinv_Pt, Sinv_r, u, sc),
             "whole step": lambda: model.step(s),
         }
         where = f"{warm} steps from rest" if saved is None else f"t = {s.t / case.beat_period:.2f} t_beat"
@@ -157,9 +164,11 @@ if __name__ == "__main__":
     ap.add_argument("--threads", type=int, default=1, choices=(1, 2), help="threads of the coupled step")
     ap.add_argument("--parts", action="store_true", help="time each part of the step instead")
     ap.add_argument("--state", default=None, help="a run's checkpoint.npz: time its case from its saved state")
+    ap.add_argument("--green-cache", default=None, help="keep the fluid precompute in this folder (the build time then "
+                    "counts its loading, after the first run)")
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
         if a.parts:
-            parts(tuple(a.cilia), state_path=a.state)
+            parts(tuple(a.cilia), state_path=a.state, green_cache=a.green_cache)
         else:
-            main(tuple(a.cilia), a.steps, threads=a.threads, state_path=a.state)
+            main(tuple(a.cilia), a.steps, threads=a.threads, state_path=a.state, green_cache=a.green_cache)

@@ -26,12 +26,11 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
@@ -46,6 +45,7 @@ from .beam import (
     check_separation,
     step_relation,
 )
+from ._lapack import dpotrf_lower
 from .analytical import point_force_flux
 from .config import Case
 from .fluid import PeriodicChannel
@@ -81,9 +81,18 @@ class StepOutput:
 def _block_diagonal(blocks: NDArray) -> NDArray:
     """Dense block-diagonal matrix of ``blocks`` (nb, k, k)."""
     nb, k, _ = blocks.shape
-    out = np.zeros((nb, k, nb, k))
-    out[np.arange(nb), :, np.arange(nb), :] = blocks
-    return out.reshape(nb * k, nb * k)
+    out = np.zeros((nb * k, nb * k))
+    return add_block_diagonal(out, blocks)
+
+
+def add_block_diagonal(A: NDArray, blocks: NDArray) -> NDArray:
+    """``A += blockdiag(blocks)`` in place for a C-ordered ``A`` (nb k, nb k) and ``blocks``
+    (nb, k, k); returns ``A``. The coupled step adds the beams' ``T`` to the mobility this
+    way: without the dense ``T`` and the new ``M + T``, two (2k)^2 arrays a step."""
+    nb, k, _ = blocks.shape
+    idx = np.arange(nb)
+    A.reshape(nb, k, nb, k)[idx, :, idx, :] += blocks
+    return A
 
 
 def cholesky_in_place(A: NDArray) -> NDArray:
@@ -93,23 +102,37 @@ def cholesky_in_place(A: NDArray) -> NDArray:
     and ``scipy.linalg.cho_solve((L, True), ...)`` use it).
 
     The transposed view needs no copy, and OpenBLAS's lower factorisation is 1.6x faster
-    than its upper one at the 480 rows of six cilia (docs/performance.md). Raises
+    than its upper one at the 480 rows of six cilia (docs/performance.md). LAPACK's
+    ``dpotrf`` is called with the interpreter lock released (:mod:`magcilia._lapack`), so
+    that it runs in the fluid thread beside the magnetics. Raises
     ``numpy.linalg.LinAlgError`` where ``A`` is not positive definite.
     """
-    L, info = lapack.dpotrf(A.T, lower=1, overwrite_a=1, clean=0)
+    L = A.T
+    info = dpotrf_lower(L)
     if info > 0:
         raise np.linalg.LinAlgError(f"leading minor {info} of the coupled matrix is not positive definite")
-    if info < 0:
-        raise ValueError(f"dpotrf: illegal argument {-info}")
     return L
+
+
+def triangular_solve(L: NDArray, b: NDArray, transpose: bool = False) -> NDArray:
+    """``L^-1 b`` (or ``L^-T b``) for the lower-triangular ``L`` of :func:`cholesky_in_place`
+    (Fortran order), ``b`` (m,) or (m, k): LAPACK's ``dtrtrs`` called directly, the same
+    numbers as ``scipy.linalg.solve_triangular`` without its argument checks (0.54 of its
+    time at 480 rows, docs/performance.md)."""
+    x, info = lapack.dtrtrs(L, b, lower=1, trans=int(transpose))
+    if info != 0:
+        raise ValueError(f"dtrtrs: {'singular factor' if info > 0 else 'illegal argument'} ({info})")
+    return x
 
 
 def cholesky_solve(L: NDArray, b: NDArray) -> NDArray:
     """``x`` with ``L L^T x = b`` for the factor of :func:`cholesky_in_place`, by two triangular
-    solves (half the time of ``scipy.linalg.cho_solve`` at 480 rows, which checks and
-    copies its arguments)."""
-    y = sla.solve_triangular(L, b, lower=True, check_finite=False)
-    return sla.solve_triangular(L, y, lower=True, trans="T", check_finite=False)
+    solves (:func:`triangular_solve`; ``scipy.linalg.cho_solve`` checks and copies its
+    arguments), the same as those of the contact response (:class:`_WallResponse`).
+    LAPACK's ``dpotrs`` took 2.7x the time, and its different round-off, amplified by the
+    contact compliance, made steps from different contact starts drift apart by 1.7e-10 L
+    in 40 steps, against 3e-12 L (docs/performance.md)."""
+    return triangular_solve(L, triangular_solve(L, b), transpose=True)
 
 
 def check_threads(threads: int) -> int:
@@ -122,12 +145,13 @@ def check_threads(threads: int) -> int:
 def _fluid_thread(threads: int) -> ThreadPoolExecutor | None:
     """A one-thread pool for the fluid's part of the step (``threads = 2``), or ``None``.
 
-    The mobility (the compiled product with the stored Green's function) depends on the
-    node positions only, so it can be formed while the main thread computes the
-    magnetization, the step relation and the beam solves; the compiled kernels
-    (``nogil``), numpy and scipy release the interpreter lock in both, so the two overlap on two cores (with one BLAS thread each).
-    Meant for several cilia (the overlap is measured, the whole-step gain not yet clearly:
-    docs/performance.md); a sweep that runs one case per core leaves it at 1.
+    The mobility (the compiled product with the stored Green's function) and the Cholesky
+    factor of ``M + T`` depend on the node positions only, so they can be formed while the
+    main thread computes the magnetization and the beams' load response. The compiled
+    kernels (``nogil``), numpy's products and the Cholesky (:mod:`magcilia._lapack`)
+    release the interpreter lock, so the two overlap on two cores (one BLAS thread each).
+    Meant for one run of several cilia (docs/performance.md); a sweep that runs one case
+    per core leaves it at 1.
     """
     return ThreadPoolExecutor(max_workers=1, thread_name_prefix="magcilia-fluid") if threads == 2 else None
 
@@ -161,7 +185,7 @@ class _WallResponse:
         if missing.size == 0:
             return
         rhs = self.T[:, self.ydofs[missing]]
-        Ynew = sla.solve_triangular(self.L, rhs, lower=True, check_finite=False)
+        Ynew = triangular_solve(self.L, rhs)
         self._Y[:, missing] = Ynew
         self._have[missing] = True
         have = np.flatnonzero(self._have)
@@ -183,7 +207,7 @@ class _WallResponse:
         self._form(a)
         mu = np.zeros(self.m)
         mu[a] = mu_a
-        d = sla.solve_triangular(self.L, self._Y @ mu, lower=True, trans="T", check_finite=False)
+        d = triangular_solve(self.L, self._Y @ mu, transpose=True)
         d[self.ydofs] -= mu
         return d
 
@@ -257,27 +281,37 @@ class FictitiousDomainModel:
         return q[:, 1:, :2].reshape(-1, 2)
 
     def step(self, state: BeamState, dt: float | None = None) -> tuple[BeamState, StepOutput]:
-        """One coupled step (module docstring) of ``dt`` [s] (default: the scheme's)."""
+        """One coupled step (module docstring) of ``dt`` [s] (default: the scheme's).
+
+        The order follows what each part needs: the mobility ``M`` and the beams' ``T``
+        depend on the shape at the start of the step only, the loads (the magnetics) on
+        the right-hand side only. So ``M`` and the Cholesky factor of ``M + T`` are formed
+        by :meth:`_factor` (in the fluid thread where there is one) while the magnetics
+        and the beams' load response are computed; the same arithmetic in either case.
+        """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
         t_new = state.t + sc.dt
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
-        fluid = None if self._pool is None else self._pool.submit(self.mobility.matrix_and_flux_weights, points)
+        fluid = self._submit(self.mobility.matrix_and_flux_weights, points)
+        unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
+        Sinv_Pt = self._beam_response(unloaded)
+        factor = self._submit(self._factor, fluid, Sinv_Pt[:, self._per, :])  # after the mobility
         external, couple = self.loads(state.q, t_new)
-        rel = step_relation(b, sc, state, external)
-        beam = self._beam_solves(rel)
-        M, w = self.mobility.matrix_and_flux_weights(points) if fluid is None else fluid.result()
+        rel = unloaded.with_load(external)
+        Sinv_r = rel.solve(rel.r[..., None])[..., 0]
         u_d, q_d = self.background(points, t_new)
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
-            v, lam = self._coupled_solve(rel, state, M, u_d, sc, beam)
+            L, w = factor.result()
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
+        v, lam = self._coupled_solve(rel, state, L, Sinv_Pt, Sinv_r, u_d, sc)
         flux = float(w @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
         field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
@@ -287,34 +321,51 @@ class FictitiousDomainModel:
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
 
-    def _beam_solves(self, rel) -> tuple[NDArray, NDArray]:
-        """``S^-1 P^T`` (n_cilia, n_free, 2 n) and ``S^-1 r`` (n_cilia, n_free) of the step
-        relation, in one banded solve per cilium."""
-        b, per = self.beams, self._per
-        rhs = np.zeros((b.n_cilia, b.n_free, per.size + 1))
-        rhs[:, per, np.arange(per.size)] = 1.0
-        rhs[:, :, -1] = rel.r
-        sol = rel.solve(rhs)
-        return sol[..., :-1], sol[..., -1]
+    def _submit(self, fn, *args) -> Future:
+        """``fn(*args)`` in the fluid thread (in the order submitted), or here and now
+        without one; either way a future of its result or of its exception."""
+        if self._pool is not None:
+            return self._pool.submit(fn, *args)
+        done: Future = Future()
+        try:
+            done.set_result(fn(*args))
+        except Exception as err:  # re-raised by result(), as from the thread
+            done.set_exception(err)
+        return done
 
-    def _coupled_solve(self, rel, state: BeamState, M: NDArray, u_d: NDArray, sc: Newmark,
-                       beam: tuple[NDArray, NDArray] | None = None) -> tuple[NDArray, NDArray]:
+    def _factor(self, fluid: Future, T_blocks: NDArray) -> tuple[NDArray, NDArray]:
+        """Cholesky factor ``L`` of ``M + T`` (:func:`cholesky_in_place`) and the flux weights
+        ``w``, from the future ``(M, w)`` of the mobility and the diagonal blocks of ``T``
+        (n_cilia, 2n, 2n)."""
+        M, w = fluid.result()
+        return cholesky_in_place(add_block_diagonal(M, T_blocks)), w
+
+    def _beam_response(self, rel) -> NDArray:
+        """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node
+        forces, one banded solve per cilium."""
+        b, per = self.beams, self._per
+        rhs = np.zeros((b.n_cilia, b.n_free, per.size))
+        rhs[:, per, np.arange(per.size)] = 1.0
+        return rel.solve(rhs)
+
+    def _coupled_solve(self, rel, state: BeamState, L: NDArray, Sinv_Pt: NDArray, Sinv_r: NDArray,
+                       u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
 
         The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
         (block diagonal) and ``v' = v* + S^-1 r``, the net forces ``lam~`` solve the SPD
         system ``(M + T) lam~ = P v' - u_d`` (well posed even where the fluid mobility
-        alone is nearly singular, e.g. several nodes in one element). Wall contact adds
+        alone is nearly singular, e.g. several nodes in one element), here by the factor
+        ``L`` of ``M + T`` (:meth:`_factor`). Wall contact adds
         multipliers ``mu`` on the node y-velocities, found by the active set on
         ``z(mu) = z0 + W mu`` with ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
+        ``Sinv_Pt``, ``Sinv_r``: ``S^-1 P^T`` and ``S^-1 r`` of the step relation ``rel``.
         """
         b = self.beams
         nc = b.n_cilia
         per = self._per
-        Sinv_Pt, Sinv_r = self._beam_solves(rel) if beam is None else beam
-        T = _block_diagonal(Sinv_Pt[:, per, :])
+        T_blocks = Sinv_Pt[:, per, :]  # T's diagonal blocks, one per cilium
         v_prime = rel.v_star + Sinv_r
-        L = cholesky_in_place(M + T)
         lam_net = cholesky_solve(L, v_prime[:, per].reshape(-1) - u_d)
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         y_star = advance(b, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
@@ -327,8 +378,8 @@ class FictitiousDomainModel:
         # velocity can distinguish (their contact forces are then not unique): a contact
         # compliance of 1e-10 of the largest diagonal entry of T makes every active set
         # solvable and moves the node velocities by that fraction of the contact response.
-        compliance = CONTACT_COMPLIANCE * float(np.max(np.diag(T)))
-        response = _WallResponse(L, T, self._y_in_lambda, compliance)
+        compliance = CONTACT_COMPLIANCE * float(np.max(np.diagonal(T_blocks, axis1=1, axis2=2)))
+        response = _WallResponse(L, _block_diagonal(T_blocks), self._y_in_lambda, compliance)
         try:
             mu = active_set_multipliers(z0, response, bounds, start=self._contact_hint)
         except ContactError as err:

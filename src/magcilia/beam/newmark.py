@@ -104,6 +104,11 @@ class StepRelation:
     S: NDArray
     r: NDArray
 
+    def with_load(self, external: NDArray) -> "StepRelation":
+        """The same relation with the known load ``external`` (n_cilia, n_free) added to ``r``:
+        ``S`` does not depend on the load, so it can be formed before the load is known."""
+        return StepRelation(self.v_star, self.S, self.r + external)
+
     def velocities(self, forces: NDArray | None = None) -> NDArray:
         rhs = self.r if forces is None else self.r + forces
         return self.v_star + self.solve(rhs[..., None])[..., 0]

@@ -166,7 +166,9 @@ class PointMobility:
         if np.any(above):
             k = int(np.flatnonzero(above)[0])
             raise ValueError(f"points[{k}] has y = {y[k]} above the mobility's reach_height = {self.reach_height}")
-        return cols, vals, np.unique(cols[cols >= 0])
+        touched = np.zeros(self.n_region, dtype=bool)  # the sorted unique DOFs, without a sort
+        touched[cols[cols >= 0]] = True
+        return cols, vals, np.flatnonzero(touched)
 
     def green_block(self, rows: NDArray, cols: NDArray) -> NDArray:
         """Dense ``G[rows, cols]`` for free velocity DOF indices in the region.
