@@ -19,6 +19,8 @@ Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--threads 
       python benchmarks/bench_coupled.py --state RUN/checkpoint.npz   (from a run's saved state, its own case)
       python benchmarks/bench_coupled.py --parts [--state ...]          (where a step's time goes)
       ... --green-cache DIR   (the fluid precompute kept on disk between runs of the same channel)
+      ... --repeat R           (R blocks of --steps steps, each after the machine-speed calibration
+                                of bench_study.py: a 480-row Cholesky, 2.1 ms on 2026-12-15)
 """
 
 import argparse
@@ -33,6 +35,8 @@ from magcilia.beam import BeamState, step_relation
 from magcilia.config import Case
 from magcilia.coupling import CoupledModel, add_block_diagonal, cholesky_in_place
 from magcilia.recording import load_checkpoint
+
+from bench_study import REFERENCE_CHOLESKY_MS, cholesky_ms  # the machine-speed calibration
 
 
 def phase_of(n_cilia: int) -> str:
@@ -83,18 +87,24 @@ def first_state(model, state, warm=50):
     return state
 
 
-def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None, green_cache=None):
+def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None, green_cache=None, repeat=1):
     for phase, case, saved in starts(cilia, state_path):
         n = case.unit_cell.n_cilia
         t0 = time.perf_counter()
         model = CoupledModel(case, threads=threads, green_cache=green_cache)
         t_build = time.perf_counter() - t0
         state = first_state(model, saved)
-        t0 = time.perf_counter()
-        s = state
-        for _ in range(steps):
-            s, _ = model.step(s, case.numerics.dt)
-        t_fast = (time.perf_counter() - t0) / steps
+        blocks = []
+        for _ in range(repeat):  # each block of steps after a calibration of the machine's speed
+            calibration = cholesky_ms()
+            t0 = time.perf_counter()
+            s = state
+            for _ in range(steps):
+                s, _ = model.step(s, case.numerics.dt)
+            blocks.append(((time.perf_counter() - t0) / steps, calibration))
+            if repeat > 1:
+                print(f"  {steps} steps: {blocks[-1][0] * 1e3:6.2f} ms a step; calibration before them {calibration:.2f} ms")
+        t_fast = float(np.median([b[0] for b in blocks]))
         t0 = time.perf_counter()
         for _ in range(baseline_steps):
             v_ref = monolithic_step(model, state)
@@ -106,7 +116,9 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None, 
         per_beat = t_fast * case.beat_period / case.numerics.dt
         model.close()
         on_wall = int(model.contact_nodes(s.q).sum())
-        print(f"{n} cilia ({phase}, {on_wall} nodes on the wall, {threads} thread(s)): build + precompute {t_build:6.1f} s; fast step {t_fast * 1e3:6.2f} ms "
+        print(f"{n} cilia ({phase}, {on_wall} nodes on the wall, {threads} thread(s)): build + precompute {t_build:6.1f} s; "
+              f"fast step {t_fast * 1e3:6.2f} ms (median of {repeat}; calibration {np.median([b[1] for b in blocks]):.2f} ms, "
+              f"{REFERENCE_CHOLESKY_MS} ms on 2026-12-15) "
               f"({per_beat:6.1f} s per beat); monolithic re-factorised {t_base * 1e3:8.1f} ms; "
               f"speed-up {t_base / t_fast:5.0f} x; velocity difference {diff:.1e}")
 
@@ -162,6 +174,7 @@ if __name__ == "__main__":
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1, choices=(1, 2), help="threads of the coupled step")
+    ap.add_argument("--repeat", type=int, default=1, help="blocks of --steps steps, each after a calibration")
     ap.add_argument("--parts", action="store_true", help="time each part of the step instead")
     ap.add_argument("--state", default=None, help="a run's checkpoint.npz: time its case from its saved state")
     ap.add_argument("--green-cache", default=None, help="keep the fluid precompute in this folder (the build time then "
@@ -171,4 +184,4 @@ if __name__ == "__main__":
         if a.parts:
             parts(tuple(a.cilia), state_path=a.state, green_cache=a.green_cache)
         else:
-            main(tuple(a.cilia), a.steps, threads=a.threads, state_path=a.state, green_cache=a.green_cache)
+            main(tuple(a.cilia), a.steps, threads=a.threads, state_path=a.state, green_cache=a.green_cache, repeat=a.repeat)

@@ -375,8 +375,9 @@ def test_contact_hint_changes_the_iterations_not_the_result():
 
 
 def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
-    """``threads = 2`` only moves the mobility to a second thread: the same arithmetic, so
-    three metachronal cilia with integral magnetics take identical steps."""
+    """``threads = 2`` only moves the mobility and the Cholesky factor of ``M + T`` to a
+    second thread: the same arithmetic, so three metachronal cilia with integral
+    magnetics take identical steps (through the wall contact of the start from rest)."""
     numerics = dict(COARSE["numerics"], magnetics="integral")
     case = Case(name="threads", numerics=numerics, field=dict(phase="6/1"),
                 run=dict(beats=0.01, output_every=5, checkpoint_every=100, figures=False))
@@ -390,3 +391,14 @@ def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
     with pytest.raises(ValueError, match="threads must be 1 or 2"):
         run_case(case, tmp_path / "three", progress=False, threads=3)
     assert not (tmp_path / "three").exists()  # refused before any work
+
+
+def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia():
+    """The CLI's default: one thread for one cilium, two for several where two CPUs are free."""
+    import os
+
+    from magcilia.simulation import default_threads
+
+    cpus = len(os.sched_getaffinity(0))
+    assert default_threads(Case()) == 1
+    assert default_threads(Case(field=dict(phase="12/1"))) == (2 if cpus >= 2 else 1)

@@ -121,15 +121,16 @@ def run(
     resume: Path | None = typer.Option(None, "--resume", help="Continue the interrupted run in this directory "
                                        "(its case is read from the checkpoint; CONFIG, if given, must match)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
-    threads: int = typer.Option(1, min=1, max=2, help="2: form the fluid mobility in a second thread "
-                                "(same results; for several cilia on two free cores)."),
+    threads: int | None = typer.Option(None, min=1, max=2, help="2: form the fluid mobility and the Cholesky "
+                                       "factor in a second thread (same results). Default: 2 for several "
+                                       "cilia where two CPUs are free to this process, else 1."),
     green_cache: Path | None = typer.Option(None, help="Directory to keep the fluid's precomputed Green's "
                                             "function in, and load it from for a case with the same channel."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from .config import Case
     from .recording import load_checkpoint
-    from .simulation import CHECKPOINT, RunStopped, case_info, format_info, run_case
+    from .simulation import CHECKPOINT, RunStopped, case_info, default_threads, format_info, run_case
 
     if resume is not None:
         out = resume
@@ -144,6 +145,10 @@ def run(
     else:
         case = _load(config)
     console.print(format_info(case_info(case)))
+    if threads is None:
+        threads = default_threads(case)
+    console.print(f"threads: {threads}" + (" (mobility and Cholesky in a second thread; --threads 1 for one)"
+                                           if threads == 2 else ""))
     try:
         summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads,
                            green_cache=green_cache)

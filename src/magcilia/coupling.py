@@ -232,8 +232,9 @@ class FictitiousDomainModel:
     lowest allowed height of a beam node above the wall [m] (``-inf``: no wall contact);
     ``min_separation``: the closest allowed approach of two beams [m]; ``velocity_scale``:
     the velocity [m/s] the adaptive step's error is measured against; ``threads``: 2 forms
-    the fluid mobility in a second thread while the main thread does the magnetics and
-    the beam (:func:`_fluid_thread`; the same arithmetic, so the same results);
+    the fluid mobility and the Cholesky factor of ``M + T`` in a second thread while the
+    main thread does the magnetics and the beams' load response (:func:`_fluid_thread`;
+    the same arithmetic, so the same results);
     ``green_cache``: a directory where the mobility's precomputed Green's function is
     kept for other cases with the same channel (:class:`~magcilia.fluid.PointMobility`).
     """
@@ -488,8 +489,8 @@ class FictitiousDomainModel:
 
 class CoupledModel(FictitiousDomainModel):
     """All parts of one magnetic-cilia case, built once: channel (factorised), mobility,
-    beams, field, magnetization model. ``threads``: 1, or 2 to form the fluid mobility in a
-    second thread; ``green_cache``: a directory for the precomputed Green's function, shared
+    beams, field, magnetization model. ``threads``: 1, or 2 to form the fluid mobility and
+    the Cholesky factor in a second thread; ``green_cache``: a directory for the precomputed Green's function, shared
     by cases with the same channel (:class:`FictitiousDomainModel`)."""
 
     def __init__(self, case: Case, threads: int = 1, green_cache: str | Path | None = None) -> None:

@@ -37,6 +37,18 @@ SAFETY, GROWTH, MIN_GROWTH, SETTLE = 0.8, 2.0, 1.25, 2
 CONTACT_CUT = 0.5
 
 
+def default_threads(case: Case) -> int:
+    """The threads ``magcilia run`` gives one case: 2 for a cell of several cilia where
+    this process may use two CPUs (the fluid thread takes the mobility and the Cholesky,
+    0.7-0.8x the step time of one thread for six cilia, docs/performance.md), else 1. The
+    results are the same either way (bit for bit, tested); a sweep runs one case per core
+    at one thread."""
+    import os
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 2 if case.unit_cell.n_cilia > 1 and cpus >= 2 else 1
+
+
 class RunStopped(RuntimeError):
     """The run stopped early (divergence, contact failure); finished work was written."""
 
@@ -48,9 +60,10 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
     ``checkpoint.npz``. With ``resume`` the run continues from the checkpoint in ``out``
     (the case must be the same). ``max_steps`` stops after that many steps of this call
-    (for tests of interruption). ``threads = 2`` forms the fluid mobility in a second
-    thread (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; the two
-    parts overlap, the gain of the whole step is not yet shown, docs/performance.md).
+    (for tests of interruption). ``threads = 2`` forms the fluid mobility and the
+    Cholesky factor of the coupled matrix in a second thread
+    (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; six cilia a step
+    in 0.7-0.8x the time, docs/performance.md; :func:`default_threads` is the CLI's choice).
     ``green_cache``: a directory where the fluid's precomputed Green's function is kept
     and, for a case with the same channel, loaded instead of recomputed (the same
     numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
