@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import lapack
 
+from magcilia import _lapack
 from magcilia._lapack import dpotrf_lower
 
 
@@ -12,10 +13,14 @@ def spd(n: int, seed: int) -> np.ndarray:
     return a @ a.T + n * np.eye(n)
 
 
+@pytest.mark.parametrize("binding", ["ctypes", "f2py fallback"])
 @pytest.mark.parametrize("n", [1, 7, 120, 481])
-def test_dpotrf_lower_is_scipys_factor(n):
+def test_dpotrf_lower_is_scipys_factor(n, binding, monkeypatch):
     """Lower factor equal to ``scipy.linalg.lapack.dpotrf`` to the last bit (the same
-    routine of the same library), ``L L^T`` the matrix, the upper triangle untouched."""
+    routine of the same library), ``L L^T`` the matrix, the upper triangle untouched; the
+    same through the fallback for a scipy without the ``cython_lapack`` capsule."""
+    if binding != "ctypes":
+        monkeypatch.setattr(_lapack, "_dpotrf", None)
     a = spd(n, n)
     ref, info_ref = lapack.dpotrf(a, lower=1, clean=0)
     f = a.copy(order="F")

@@ -15,7 +15,7 @@ import ctypes
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cython_lapack
+from scipy.linalg import cython_lapack, lapack
 
 _INT_P = ctypes.POINTER(ctypes.c_int)
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
@@ -31,8 +31,12 @@ def _capsule_function(name: str, prototype):
     return prototype(get_pointer(capsule, get_name(capsule)))
 
 
-# void dpotrf(char *uplo, int *n, double *a, int *lda, int *info); CFUNCTYPE releases the lock
-_dpotrf = _capsule_function("dpotrf", ctypes.CFUNCTYPE(None, ctypes.c_char_p, _INT_P, _DOUBLE_P, _INT_P, _INT_P))
+# void dpotrf(char *uplo, int *n, double *a, int *lda, int *info); CFUNCTYPE releases the lock.
+# A scipy without the capsule (none is known) falls back to its f2py wrapper, lock held.
+try:
+    _dpotrf = _capsule_function("dpotrf", ctypes.CFUNCTYPE(None, ctypes.c_char_p, _INT_P, _DOUBLE_P, _INT_P, _INT_P))
+except (AttributeError, KeyError, ValueError):  # pragma: no cover - every scipy >= 1.11 has it
+    _dpotrf = None
 
 
 def dpotrf_lower(a: NDArray) -> int:
@@ -43,6 +47,11 @@ def dpotrf_lower(a: NDArray) -> int:
         raise ValueError("dpotrf_lower needs a square, Fortran-ordered float64 array")
     if not a.flags.writeable:
         raise ValueError("dpotrf_lower overwrites its argument: it must be writeable")
+    if _dpotrf is None:
+        out, info = lapack.dpotrf(a, lower=1, overwrite_a=1, clean=0)
+        if out is not a:  # pragma: no cover - f2py works in place on a Fortran-ordered float64 array
+            a[...] = out
+        return int(info)
     n = ctypes.c_int(a.shape[0])
     info = ctypes.c_int(0)
     _dpotrf(b"L", ctypes.byref(n), a.ctypes.data_as(_DOUBLE_P), ctypes.byref(n), ctypes.byref(info))
