@@ -286,16 +286,19 @@ class FictitiousDomainModel:
 
         The order follows what each part needs: the mobility ``M`` and the beams' ``T``
         depend on the shape at the start of the step only, the loads (the magnetics) on
-        the right-hand side only. So ``M`` and the Cholesky factor of ``M + T`` are formed
-        by :meth:`_factor` (in the fluid thread where there is one) while the magnetics
-        and the beams' load response are computed; the same arithmetic in either case.
+        the right-hand side only. So the product ``M = C G C^T`` and the Cholesky factor
+        of ``M + T`` (:meth:`_factor`) are formed in the fluid thread, where there is one,
+        while the magnetics and the beams' load response are computed; the interpolation
+        rows they start from are prepared here first (interpreter-bound numpy calls). The
+        same arithmetic in either case.
         """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
         t_new = state.t + sc.dt
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
-        fluid = self._submit(self.mobility.matrix_and_flux_weights, points)
+        rows = self.mobility.prepare(points)  # the interpreter-bound part, here
+        fluid = self._submit(self.mobility.matrix, rows)
         unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
         Sinv_Pt = self._beam_response(unloaded)
         factor = self._submit(self._factor, fluid, Sinv_Pt[:, self._per, :])  # after the mobility
@@ -306,14 +309,14 @@ class FictitiousDomainModel:
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
-            L, w = factor.result()
+            L = factor.result()
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
         v, lam = self._coupled_solve(rel, state, L, Sinv_Pt, Sinv_r, u_d, sc)
-        flux = float(w @ lam) + q_d
+        flux = float(rows.flux_weights @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
         field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
         new = advance(b, sc, state, v)
@@ -334,12 +337,10 @@ class FictitiousDomainModel:
             done.set_exception(err)
         return done
 
-    def _factor(self, fluid: Future, T_blocks: NDArray) -> tuple[NDArray, NDArray]:
-        """Cholesky factor ``L`` of ``M + T`` (:func:`cholesky_in_place`) and the flux weights
-        ``w``, from the future ``(M, w)`` of the mobility and the diagonal blocks of ``T``
-        (n_cilia, 2n, 2n)."""
-        M, w = fluid.result()
-        return cholesky_in_place(add_block_diagonal(M, T_blocks)), w
+    def _factor(self, fluid: Future, T_blocks: NDArray) -> NDArray:
+        """Cholesky factor ``L`` of ``M + T`` (:func:`cholesky_in_place`), from the future of
+        the mobility ``M`` and the diagonal blocks of ``T`` (n_cilia, 2n, 2n)."""
+        return cholesky_in_place(add_block_diagonal(fluid.result(), T_blocks))
 
     def _beam_response(self, rel) -> NDArray:
         """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node

@@ -29,6 +29,7 @@ import hashlib
 import zipfile
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -39,6 +40,17 @@ from .._validate import positive
 from .channel import PeriodicChannel
 
 GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
+
+
+class PointRows(NamedTuple):
+    """Interpolation rows of 2k point components in the mobility's buffer (:meth:`PointMobility.prepare`):
+    ``slots`` and ``weights`` (2k, 9) (``C[i, slot] = weight``), ``n_slots`` one past the
+    highest slot in use, and the flux weights ``w = C g`` (2k,) [m/(N s)]."""
+
+    slots: NDArray
+    weights: NDArray
+    n_slots: int
+    flux_weights: NDArray
 
 
 class PointMobility:
@@ -231,12 +243,27 @@ class PointMobility:
         ``v = M F`` are the point velocities [m/s] and ``q = w . F`` the bulk flux [m^2/s]
         for point forces ``F`` (flattened (k, 2), [N/m]) on the fluid.
         """
+        rows = self.prepare(points)
+        return self.matrix(rows), rows.flux_weights
+
+    def prepare(self, points: ArrayLike) -> "PointRows":
+        """The interpolation rows of ``points`` in the buffer's slots, the Green's function
+        entries they touch gathered into the buffer, and the flux weights ``w`` (2k,): all
+        of :meth:`matrix_and_flux_weights` but the compiled product :meth:`matrix`. The
+        coupled step prepares in its main thread (interpreter-bound numpy calls) and
+        multiplies in the fluid thread; the buffer must not be prepared for other points
+        before :meth:`matrix` of these has returned."""
         cols, vals, dofs = self._region_rows(points)
         self._slots_for(dofs)  # the buffer now holds G at the DOFs C touches
         wall = cols < 0  # weight 0: any slot, any DOF will do
         slots = np.where(wall, 0, self._slot_of[cols])
         w = np.einsum("ij,ij->i", vals, np.where(wall, 0.0, self.g[cols]))
-        return congruence(slots, vals, self._buffer, int(slots.max()) + 1), w
+        return PointRows(slots, vals, int(slots.max()) + 1, w)
+
+    def matrix(self, rows: "PointRows") -> NDArray:
+        """``M = C G C^T`` (2k x 2k) [m/(N s)] for the rows of :meth:`prepare`: one compiled
+        pass (:func:`congruence`) that releases the interpreter lock."""
+        return congruence(rows.slots, rows.weights, self._buffer, rows.n_slots)
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
