@@ -393,6 +393,51 @@ def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
     assert not (tmp_path / "three").exists()  # refused before any work
 
 
+def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable():
+    """An exception in the main thread's part (here the loads) waits for the fluid thread's
+    product and factor before it propagates, so that the next step's preparation never
+    rewrites the mobility's buffer under the product (the product is slowed down here, so
+    that an overlap would be seen); retried, the steps equal those of a one-thread model
+    that never failed."""
+    import threading
+    import time
+
+    case = Case(name="retry", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01))
+    model, reference = CoupledModel(case, threads=2), CoupledModel(case)
+    loads, matrix, prepare = model.loads, model.mobility.matrix, model.mobility.prepare
+    calls, busy, overlaps = [], threading.Event(), []
+
+    def failing_once(q, t):
+        calls.append(t)
+        if len(calls) == 3:
+            raise RuntimeError("load failed")
+        return loads(q, t)
+
+    def slow_matrix(rows):
+        busy.set()
+        time.sleep(0.05)
+        try:
+            return matrix(rows)
+        finally:
+            busy.clear()
+
+    def watched_prepare(points):
+        overlaps.append(busy.is_set())
+        return prepare(points)
+
+    model.loads, model.mobility.matrix, model.mobility.prepare = failing_once, slow_matrix, watched_prepare
+    s = r = model.initial_state()
+    for _ in range(5):
+        try:
+            s, _ = model.step(s)
+        except RuntimeError:
+            s, _ = model.step(s)
+        r, _ = reference.step(r)
+    model.close()
+    assert len(calls) == 6 and len(overlaps) == 6 and not any(overlaps)
+    assert np.array_equal(s.q, r.q) and np.array_equal(s.v, r.v)
+
+
 def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia():
     """The CLI's default: one thread for one cilium, two for several where two CPUs are free."""
     import os

@@ -26,7 +26,7 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -302,10 +302,13 @@ class FictitiousDomainModel:
         unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
         Sinv_Pt = self._beam_response(unloaded)
         factor = self._submit(self._factor, fluid, Sinv_Pt[:, self._per, :])  # after the mobility
-        external, couple = self.loads(state.q, t_new)
-        rel = unloaded.with_load(external)
-        Sinv_r = rel.solve(rel.r[..., None])[..., 0]
-        u_d, q_d = self.background(points, t_new)
+        try:
+            external, couple = self.loads(state.q, t_new)
+            rel = unloaded.with_load(external)
+            Sinv_r = rel.solve(rel.r[..., None])[..., 0]
+            u_d, q_d = self.background(points, t_new)
+        finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
+            wait([factor])
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
