@@ -444,6 +444,6 @@ def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia():
 
     from magcilia.simulation import default_threads
 
-    cpus = len(os.sched_getaffinity(0))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     assert default_threads(Case()) == 1
     assert default_threads(Case(field=dict(phase="12/1"))) == (2 if cpus >= 2 else 1)

@@ -40,7 +40,7 @@ CONTACT_CUT = 0.5
 def default_threads(case: Case) -> int:
     """The threads ``magcilia run`` gives one case: 2 for a cell of several cilia where
     this process may use two CPUs (the fluid thread takes the mobility and the Cholesky,
-    0.7-0.8x the step time of one thread for six cilia, docs/performance.md), else 1. The
+    0.65-0.82x the step time of one thread for six cilia, docs/performance.md), else 1. The
     results are the same either way (bit for bit, tested); a sweep runs one case per core
     at one thread."""
     import os
@@ -63,7 +63,7 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     (for tests of interruption). ``threads = 2`` forms the fluid mobility and the
     Cholesky factor of the coupled matrix in a second thread
     (:class:`~magcilia.coupling.FictitiousDomainModel`: the same results; six cilia a step
-    in 0.7-0.8x the time, docs/performance.md; :func:`default_threads` is the CLI's choice).
+    in 0.65-0.82x the time, docs/performance.md; :func:`default_threads` is the CLI's choice).
     ``green_cache``: a directory where the fluid's precomputed Green's function is kept
     and, for a case with the same channel, loaded instead of recomputed (the same
     numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
