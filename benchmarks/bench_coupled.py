@@ -15,7 +15,7 @@ second beat in every case of the reference study), and the cilia spread over the
 height, so that the mobility touches about twice the fluid DOFs (docs/performance.md).
 
 Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--threads 2]   (BLAS on one thread, as in a run;
-      --threads 2 forms the mobility in a second thread, as magcilia run --threads 2)
+      --threads 2 forms the mobility and the Cholesky in a second thread, as magcilia run --threads 2)
       python benchmarks/bench_coupled.py --state RUN/checkpoint.npz   (from a run's saved state, its own case)
       python benchmarks/bench_coupled.py --parts [--state ...]          (where a step's time goes)
       ... --green-cache DIR   (the fluid precompute kept on disk between runs of the same channel)
