@@ -36,7 +36,7 @@ from magcilia.config import Case
 from magcilia.coupling import CoupledModel, add_block_diagonal, cholesky_in_place
 from magcilia.recording import load_checkpoint
 
-from bench_study import REFERENCE_CHOLESKY_MS, cholesky_ms  # the machine-speed calibration
+from bench_study import REFERENCE_CHOLESKY_MS, cholesky_ms, two_core_cholesky_ms  # machine-speed calibrations
 
 
 def phase_of(n_cilia: int) -> str:
@@ -97,13 +97,15 @@ def main(cilia=(1, 6), steps=300, baseline_steps=3, threads=1, state_path=None, 
         blocks = []
         for _ in range(repeat):  # each block of steps after a calibration of the machine's speed
             calibration = cholesky_ms()
+            two_cores = two_core_cholesky_ms() if threads == 2 else float("nan")
             t0 = time.perf_counter()
             s = state
             for _ in range(steps):
                 s, _ = model.step(s, case.numerics.dt)
             blocks.append(((time.perf_counter() - t0) / steps, calibration))
             if repeat > 1:
-                print(f"  {steps} steps: {blocks[-1][0] * 1e3:6.2f} ms a step; calibration before them {calibration:.2f} ms")
+                print(f"  {steps} steps: {blocks[-1][0] * 1e3:6.2f} ms a step; calibration before them {calibration:.2f} ms"
+                      + (f", on two cores at once {two_cores:.2f} ms" if threads == 2 else ""))
         t_fast = float(np.median([b[0] for b in blocks]))
         t0 = time.perf_counter()
         for _ in range(baseline_steps):

@@ -47,6 +47,38 @@ def cholesky_ms() -> float:
     return best
 
 
+def two_core_cholesky_ms() -> float:
+    """Best time [ms] of two 480-row Cholesky factorisations at once, one in each of two
+    threads (``magcilia._lapack.dpotrf_lower``, which releases the interpreter lock), the
+    SPD matrix of :func:`cholesky_ms`: about :func:`cholesky_ms` where the process gets two
+    full cores, up to twice it where the second is taken. For two-thread timings."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from magcilia._lapack import dpotrf_lower
+
+    X = np.random.default_rng(0).normal(size=(480, 480))
+    A = np.asfortranarray(X @ X.T + 480.0 * np.eye(480))
+    work = [A.copy(order="F"), A.copy(order="F")]
+
+    def twenty(i: int) -> None:
+        for _ in range(20):
+            work[i][...] = A
+            dpotrf_lower(work[i])
+
+    best = float("inf")
+    with threadpool_limits(limits=1), ThreadPoolExecutor(max_workers=1) as other:
+        for _ in range(5):
+            t0 = time.perf_counter()
+            done = other.submit(twenty, 1)
+            twenty(0)
+            done.result()
+            best = min(best, (time.perf_counter() - t0) / 20 * 1e3)
+    return best
+
+
 def step_ms() -> float:
     """Best time of 100 one-cilium coupled steps [ms a step], one BLAS thread."""
     from threadpoolctl import threadpool_limits
