@@ -2,13 +2,14 @@
 
 * :class:`PeriodicChannel` -- Taylor-Hood Q2/Q1 Stokes solver, factorised once;
 * :class:`ChannelSolution` -- a solved field: flux, point values, ParaView output;
-* :class:`PointMobility`   -- precomputed point-force mobility ``C A^-1 C^T`` and flux weights;
+* :class:`PointMobility`   -- precomputed point-force mobility ``C A^-1 C^T`` and flux weights
+  (:class:`PointRows`: the interpolation rows it prepares for its compiled product);
 * :class:`MeshGrading`, :class:`ChannelMesh` -- the structured graded mesh.
 """
 
 from .channel import ChannelSolution, PeriodicChannel, write_grid_fields
 from .mesh import ChannelMesh, MeshGrading
-from .mobility import PointMobility
+from .mobility import PointMobility, PointRows
 
 __all__ = [
     "ChannelMesh",
@@ -16,5 +17,6 @@ __all__ = [
     "MeshGrading",
     "PeriodicChannel",
     "PointMobility",
+    "PointRows",
     "write_grid_fields",
 ]
