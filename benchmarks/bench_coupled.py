@@ -144,7 +144,6 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None)
         points = model.constrained_points(s.q)
         M, _ = model.mobility.matrix_and_flux_weights(points)
         Sinv_Pt = model._beam_response(rel)
-        Sinv_r = rel.solve(rel.r[..., None])[..., 0]
         T_blocks = Sinv_Pt[:, model._per, :]
         L = cholesky_in_place(add_block_diagonal(M.copy(), T_blocks))
         u = np.zeros(points.size)
@@ -158,7 +157,7 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None)
             "beam response S^-1 P^T": lambda: model._beam_response(rel),
             "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
             "Cholesky of M + T (with a copy of M)": lambda: cholesky_in_place(add_block_diagonal(M.copy(), T_blocks)),
-            "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(rel, s, L, Sinv_Pt, Sinv_r, u, sc),
+            "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(rel, s, L, Sinv_Pt, T_blocks, rel.velocities(), u, sc),
             "whole step": lambda: model.step(s),
         }
         where = f"{warm} steps from rest" if saved is None else f"t = {s.t / case.beat_period:.2f} t_beat"

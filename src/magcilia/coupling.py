@@ -301,11 +301,12 @@ class FictitiousDomainModel:
         fluid = self._submit(self.mobility.matrix, rows)
         unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
         Sinv_Pt = self._beam_response(unloaded)
-        factor = self._submit(self._factor, fluid, Sinv_Pt[:, self._per, :])  # after the mobility
+        T_blocks = Sinv_Pt[:, self._per, :]  # T = P S^-1 P^T, one diagonal block per cilium
+        factor = self._submit(self._factor, fluid, T_blocks)  # after the mobility
         try:
             external, couple = self.loads(state.q, t_new)
             rel = unloaded.with_load(external)
-            Sinv_r = rel.solve(rel.r[..., None])[..., 0]
+            v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
         finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
             wait([factor])
@@ -318,7 +319,7 @@ class FictitiousDomainModel:
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
-        v, lam = self._coupled_solve(rel, state, L, Sinv_Pt, Sinv_r, u_d, sc)
+        v, lam = self._coupled_solve(rel, state, L, Sinv_Pt, T_blocks, v_prime, u_d, sc)
         flux = float(rows.flux_weights @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
         field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
@@ -353,8 +354,8 @@ class FictitiousDomainModel:
         rhs[:, per, np.arange(per.size)] = 1.0
         return rel.solve(rhs)
 
-    def _coupled_solve(self, rel, state: BeamState, L: NDArray, Sinv_Pt: NDArray, Sinv_r: NDArray,
-                       u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
+    def _coupled_solve(self, rel, state: BeamState, L: NDArray, Sinv_Pt: NDArray, T_blocks: NDArray,
+                       v_prime: NDArray, u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
 
         The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
@@ -364,13 +365,12 @@ class FictitiousDomainModel:
         ``L`` of ``M + T`` (:meth:`_factor`). Wall contact adds
         multipliers ``mu`` on the node y-velocities, found by the active set on
         ``z(mu) = z0 + W mu`` with ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
-        ``Sinv_Pt``, ``Sinv_r``: ``S^-1 P^T`` and ``S^-1 r`` of the step relation ``rel``.
+        ``Sinv_Pt``: ``S^-1 P^T`` of the step relation ``rel``, ``T_blocks`` its rows at the
+        constrained DOFs (``T``'s diagonal blocks), ``v_prime``: ``v' = rel.velocities()``.
         """
         b = self.beams
         nc = b.n_cilia
         per = self._per
-        T_blocks = Sinv_Pt[:, per, :]  # T's diagonal blocks, one per cilium
-        v_prime = rel.v_star + Sinv_r
         lam_net = cholesky_solve(L, v_prime[:, per].reshape(-1) - u_d)
         v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
         y_star = advance(b, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
