@@ -156,6 +156,74 @@ def test_congruence_kernel_matches_dense_products():
         congruence(cols, vals, B, B.shape[1] + 1)
 
 
+def test_congruence_kernel_result_does_not_depend_on_the_slot_layout():
+    """The kernel forms ``h`` for the rows from ``i`` on only from the lowest slot they
+    touch: the same matrix to the last bit for the same buffer entries laid out in any
+    order (a wrong lowest slot would read entries of ``h`` it never formed)."""
+    from magcilia.fluid.mobility import congruence
+
+    rng = np.random.default_rng(11)
+    n, k = 80, 26
+    A = rng.normal(size=(n, n))
+    B = A + A.T
+    # rows of neighbouring "elements": slots that grow with the row, as in the step's layout
+    base = np.sort(rng.integers(0, n - 9, size=k))
+    cols = base[:, None] + rng.integers(0, 9, size=(k, 9))
+    vals = rng.normal(size=(k, 9))
+    reference = congruence(cols, vals, B, n)
+    for _ in range(3):
+        perm = rng.permutation(n)  # slot s of the reference holds what slot perm[s] holds here
+        where = np.argsort(perm)
+        M = congruence(where[cols], vals, B[np.ix_(perm, perm)], n)
+        assert np.array_equal(M, reference)
+    C = np.zeros((k, n))
+    np.add.at(C, (np.repeat(np.arange(k), 9), cols.ravel()), vals.ravel())
+    assert np.max(np.abs(reference - C @ B @ C.T)) <= 1e-13 * np.max(np.abs(reference))
+
+
+def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matrix(small_mobility):
+    """The buffer's slots follow the order in which the rows first touch their DOFs; the
+    kernel's work that :func:`_row_slots` reports is the count of the ``h`` entries its
+    first loop forms; regrouping moves the entries and leaves the matrix as it was."""
+    from magcilia.fluid.mobility import _row_slots
+
+    ch, _ = small_mobility
+    mob = ch.mobility(reach_height=1.05 * L)  # a buffer of its own
+    pts = cilium_like_points(ch, 9)
+    M0, _ = mob.matrix_and_flux_weights(pts)
+    cols, _ = mob._region_rows(pts)
+    slots, work = _row_slots(cols, mob._slot_of)
+    # first touch, row by row: every row's new DOFs take the next slots
+    firsts = [s for s in slots[cols >= 0]]
+    seen = []
+    for sl in firsts:
+        if sl not in seen:
+            seen.append(sl)
+    assert seen == list(range(len(seen)))
+    # the work: entries lo .. n-1 for each block of four rows, lo the lowest slot from the block on
+    n = slots.max() + 1
+    expected = sum((n - slots[i:].min()) * min(4, len(slots) - i) for i in range(0, len(slots), 4))
+    assert work == expected < 0.8 * len(slots) * n
+    # move the points: the new DOFs go above the held ones; then regroup
+    moved = pts + np.array([0.2 * L, 0.0])
+    M1, _ = mob.matrix_and_flux_weights(moved)
+    cols1, _ = mob._region_rows(moved)
+    mob._regroup(np.flatnonzero(mob._slot_of >= 0)[::-1])  # the held DOFs, in another order
+    M1_regrouped, _ = mob.matrix_and_flux_weights(moved)
+    assert np.array_equal(M1_regrouped, M1)
+    Md, _ = mob.direct_matrix_and_flux_weights(moved)
+    assert np.max(np.abs(M1 - Md)) <= 1e-10 * np.max(np.abs(Md))
+    # the matrix at the first points, through the regrouped buffer, is the first one to round-off
+    M0_again, _ = mob.matrix_and_flux_weights(pts)
+    assert np.max(np.abs(M0_again - M0)) <= 1e-14 * np.max(np.abs(M0))
+    # moving on, the buffer regroups before the work grows by more than REGROUP_AFTER
+    for t in np.linspace(0.0, 1.0, 12):
+        p = pts + np.array([t * 0.6 * L, 0.1 * t * L])
+        mob.matrix_and_flux_weights(p)
+        _, work = _row_slots(mob._region_rows(p)[0], mob._slot_of)
+        assert work <= (1.0 + mob.REGROUP_AFTER) * mob._grouped_work
+
+
 def test_mobility_slot_cache_follows_moving_points(small_mobility):
     """Reusing gathered Green's function entries between calls gives the direct result."""
     ch, mob = small_mobility

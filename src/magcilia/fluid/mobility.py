@@ -169,18 +169,16 @@ class PointMobility:
         rhs[: ch.n_free_velocity] = ch.flux_functional
         return ch.solve_rhs(rhs)[: ch.n_free_velocity]
 
-    def _region_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
-        """The rows of ``C`` at the points (:meth:`PeriodicChannel.interpolation_rows`) and
-        the free DOFs they touch, the points checked to lie in the region."""
+    def _region_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
+        """The rows of ``C`` at the points (:meth:`PeriodicChannel.interpolation_rows`), the
+        points checked to lie in the region."""
         cols, vals = self.channel.interpolation_rows(points)
         y = np.asarray(points, dtype=float)[:, 1]
         above = y > self.reach_height
         if np.any(above):
             k = int(np.flatnonzero(above)[0])
             raise ValueError(f"points[{k}] has y = {y[k]} above the mobility's reach_height = {self.reach_height}")
-        touched = np.zeros(self.n_region, dtype=bool)  # the sorted unique DOFs, without a sort
-        touched[cols[cols >= 0]] = True
-        return cols, vals, np.flatnonzero(touched)
+        return cols, vals
 
     def green_block(self, rows: NDArray, cols: NDArray) -> NDArray:
         """Dense ``G[rows, cols]`` for free velocity DOF indices in the region.
@@ -205,37 +203,68 @@ class PointMobility:
         self._buffer = np.zeros((capacity, capacity))
         self._slot_dof = np.full(capacity, -1, dtype=np.int64)
         self._slot_of = np.full(self.n_region, -1, dtype=np.int64)
+        self._top = 0  # slots [0, top) hold a DOF each; the rest are free
+        self._grouped_work = 0  # the kernel's first-loop work just after the last regrouping
 
-    def _slots_for(self, dofs: NDArray) -> NDArray:
-        """Slots of ``dofs`` in the buffer of ``G`` entries, gathering only DOFs new this call.
+    def _slots_for(self, cols: NDArray) -> NDArray:
+        """The buffer slots (2k, 9) of the rows ``cols`` (free DOFs, -1 at wall nodes), the
+        Green's function entries between them gathered, only for DOFs new to the buffer.
 
         Between time steps the points move by a small fraction of an element, so the set
-        of touched DOFs changes by a few entries; only their rows and columns of ``G``
-        are gathered. Slots no longer in use keep finite stale values, multiplied by zero
-        columns of the interpolation.
+        of touched DOFs changes by a few entries; only their rows and columns of ``G`` are
+        gathered, into the slots above the highest in use. The kernel's first loop forms,
+        for the rows from ``i`` on, ``h`` only from the lowest slot they touch
+        (:func:`congruence`), so its work depends on the layout: least when the slots
+        follow the order in which the rows (cilium by cilium, node by node) first touch
+        their DOFs. That is the layout of a fresh buffer, and the buffer is regrouped
+        into it (:meth:`_regroup`, no gathering from ``G``) when the work has grown by
+        ``REGROUP_AFTER`` of what it was just after the last regrouping (stale and new
+        DOFs in between), or when there is no free slot left for the new DOFs. A wall
+        node's entry (weight 0) gets a slot its row uses anyway.
         """
-        if not hasattr(self, "_buffer"):
-            self._reset_slots(capacity=int(1.25 * dofs.size) + 32)
-        slot = self._slot_of[dofs]
-        new = dofs[slot < 0]
+        order = _first_touched(cols, self.n_region)
+        if not hasattr(self, "_buffer") or order.size > self._slot_dof.size:
+            self._reset_slots(capacity=int(1.25 * order.size) + 32)
+        held = self._slot_of[order] >= 0
+        if self._top + np.count_nonzero(~held) > self._slot_dof.size:
+            self._regroup(order[held])
+        self._gather(order[self._slot_of[order] < 0])
+        slots, work = _row_slots(cols, self._slot_of)
+        if self._grouped_work == 0:
+            self._grouped_work = work
+        elif work > (1.0 + self.REGROUP_AFTER) * self._grouped_work:
+            self._regroup(order)
+            slots, self._grouped_work = _row_slots(cols, self._slot_of)
+        return slots
+
+    #: relative growth of the mobility kernel's work (stale and new DOFs out of order) that
+    #: makes the buffer regroup: 0.2 regroups about once in 100 steps of a periodic six-cilium beat
+    REGROUP_AFTER = 0.2
+
+    def _gather(self, new: NDArray) -> None:
+        """``G`` between the DOFs ``new`` and all held ones, into the slots from the top on."""
         if new.size == 0:
-            return slot
-        in_use = np.zeros(self._slot_dof.size, dtype=bool)
-        in_use[slot[slot >= 0]] = True
-        free = np.flatnonzero(~in_use)
-        if new.size > free.size:  # grow the buffer and gather everything anew
-            self._reset_slots(capacity=int(1.25 * dofs.size) + 32)
-            return self._slots_for(dofs)
-        target = free[: new.size]
-        stale = self._slot_dof[target]
-        self._slot_of[stale[stale >= 0]] = -1
+            return
+        target = self._top + np.arange(new.size)
         self._slot_dof[target] = new
         self._slot_of[new] = target
-        occupied = np.flatnonzero(self._slot_dof >= 0)
-        block = self.green_block(new, self._slot_dof[occupied])
-        self._buffer[np.ix_(target, occupied)] = block
-        self._buffer[np.ix_(occupied, target)] = block.T
-        return self._slot_of[dofs]
+        self._top += new.size
+        block = self.green_block(new, self._slot_dof[: self._top])
+        self._buffer[target, : self._top] = block
+        self._buffer[: self._top, target] = block.T
+
+    def _regroup(self, keep: NDArray) -> None:
+        """Move the held DOFs ``keep`` into the slots ``0 .. keep.size - 1`` in that order,
+        their ``G`` entries with them (a permuted copy in the buffer); the other DOFs are
+        let go."""
+        old = self._slot_of[keep]
+        _permute_into(self._buffer, old)
+        self._slot_of[self._slot_dof[: self._top]] = -1
+        self._slot_dof[: self._top] = -1
+        self._slot_dof[: keep.size] = keep
+        self._slot_of[keep] = np.arange(keep.size)
+        self._top = keep.size
+        self._grouped_work = 0
 
     def matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """Mobility ``M`` (2k x 2k) [m/(N s)] and flux weights ``w`` (2k,) [m/(N s)].
@@ -253,11 +282,9 @@ class PointMobility:
         coupled step prepares in its main thread (interpreter-bound numpy calls) and
         multiplies in the fluid thread; the buffer must not be prepared for other points
         before :meth:`matrix` of these has returned."""
-        cols, vals, dofs = self._region_rows(points)
-        self._slots_for(dofs)  # the buffer now holds G at the DOFs C touches
-        wall = cols < 0  # weight 0: any slot, any DOF will do
-        slots = np.where(wall, 0, self._slot_of[cols])
-        w = np.einsum("ij,ij->i", vals, np.where(wall, 0.0, self.g[cols]))
+        cols, vals = self._region_rows(points)
+        slots = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
+        w = np.einsum("ij,ij->i", vals, np.where(cols < 0, 0.0, self.g[cols]))
         return PointRows(slots, vals, int(slots.max()) + 1, w)
 
     def matrix(self, rows: "PointRows") -> NDArray:
@@ -276,30 +303,99 @@ class PointMobility:
         return C @ X, C @ self.g
 
 
+@numba.njit(cache=True)
+def _first_touched(cols: NDArray, n_dofs: int) -> NDArray:
+    """The DOFs (>= 0) of ``cols`` (k, w) in the order rows ``0, 1, ...`` first touch them."""
+    seen = np.zeros(n_dofs, dtype=np.bool_)
+    order = np.empty(cols.size, dtype=np.int64)
+    found = 0
+    for i in range(cols.shape[0]):
+        for p in range(cols.shape[1]):
+            d = cols[i, p]
+            if d >= 0 and not seen[d]:
+                seen[d] = True
+                order[found] = d
+                found += 1
+    return order[:found]
+
+
+@numba.njit(cache=True)
+def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int]:
+    """The slots (k, w) of the DOFs ``cols`` (``slot_of[dof]``); a wall entry (-1, weight 0)
+    gets the highest slot of its row (0 in a row of wall entries only), so that it lies in
+    the range the kernel forms. With it, the work of :func:`congruence`'s first loop: the
+    entries of ``h`` it forms, ``sum`` over blocks of four rows of ``(n - lowest slot of
+    the rows from the block on) x rows``, ``n`` one past the highest slot."""
+    k, width = cols.shape
+    slots = np.empty((k, width), dtype=np.int64)
+    n = 0
+    for i in range(k):
+        top = 0
+        for p in range(width):
+            if cols[i, p] >= 0:
+                top = max(top, slot_of[cols[i, p]])
+        for p in range(width):
+            slots[i, p] = slot_of[cols[i, p]] if cols[i, p] >= 0 else top
+        n = max(n, top + 1)
+    first = _lowest_from(slots)
+    work = 0
+    for i in range(0, k, 4):
+        work += (n - first[i]) * min(4, k - i)
+    return slots, work
+
+
 @numba.njit(cache=True, nogil=True)
-def _combine_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, i: int, h: NDArray) -> None:
-    """``h[:n] = sum_p vals[i, p] B[cols[i, p], :n]``: the leading ``n`` entries of ``B c_i``.
+def _lowest_from(cols: NDArray) -> NDArray:
+    """``first[i]``: the lowest entry of the rows ``i, i+1, ...`` of ``cols`` (k, w)."""
+    k, width = cols.shape
+    first = np.empty(k, dtype=np.int64)
+    low = np.iinfo(np.int64).max
+    for i in range(k - 1, -1, -1):
+        for p in range(width):
+            low = min(low, cols[i, p])
+        first[i] = low
+    return first
+
+
+@numba.njit(cache=True)
+def _permute_into(B: NDArray, old: NDArray) -> None:
+    """``B[:m, :m] = B[old][:, old]`` (m = old.size), through a temporary of the rows."""
+    m = old.size
+    rows = np.empty((m, m))
+    for a in range(m):
+        src = B[old[a]]
+        dst = rows[a]
+        for b in range(m):
+            dst[b] = src[old[b]]
+    for a in range(m):
+        B[a, :m] = rows[a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _combine_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int, i: int, h: NDArray) -> None:
+    """``h[lo:n] = sum_p vals[i, p] B[cols[i, p], lo:n]``: entries ``lo .. n-1`` of ``B c_i``.
 
     For the nine nodes of a Q2 row, one pass over ``h`` with the nine rows of ``B`` read
     side by side (one store per entry instead of nine read-modify-writes); any other width
-    row by row.
+    row by row. (Slices that start at 0, so that the loop vectorises.)
     """
+    g = h[lo:n]
     if cols.shape[1] == 9:
-        r0, r1, r2 = B[cols[i, 0]], B[cols[i, 1]], B[cols[i, 2]]
-        r3, r4, r5 = B[cols[i, 3]], B[cols[i, 4]], B[cols[i, 5]]
-        r6, r7, r8 = B[cols[i, 6]], B[cols[i, 7]], B[cols[i, 8]]
+        r0, r1, r2 = B[cols[i, 0], lo:n], B[cols[i, 1], lo:n], B[cols[i, 2], lo:n]
+        r3, r4, r5 = B[cols[i, 3], lo:n], B[cols[i, 4], lo:n], B[cols[i, 5], lo:n]
+        r6, r7, r8 = B[cols[i, 6], lo:n], B[cols[i, 7], lo:n], B[cols[i, 8], lo:n]
         c0, c1, c2, c3, c4 = vals[i, 0], vals[i, 1], vals[i, 2], vals[i, 3], vals[i, 4]
         c5, c6, c7, c8 = vals[i, 5], vals[i, 6], vals[i, 7], vals[i, 8]
-        for s in range(n):
-            h[s] = ((c0 * r0[s] + c1 * r1[s] + c2 * r2[s]) + (c3 * r3[s] + c4 * r4[s] + c5 * r5[s])
+        for s in range(n - lo):
+            g[s] = ((c0 * r0[s] + c1 * r1[s] + c2 * r2[s]) + (c3 * r3[s] + c4 * r4[s] + c5 * r5[s])
                     + (c6 * r6[s] + c7 * r7[s] + c8 * r8[s]))
         return
-    h[:n] = 0.0
+    g[:] = 0.0
     for p in range(cols.shape[1]):
         c = vals[i, p]
-        row = B[cols[i, p]]
-        for s in range(n):
-            h[s] += c * row[s]
+        row = B[cols[i, p], lo:n]
+        for s in range(n - lo):
+            g[s] += c * row[s]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -315,21 +411,23 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     fluid thread): through scipy's sparse-dense products the same needs the (k x slots)
     intermediate, a transposed copy of it and a symmetrising pass, 2.6x the time of the
     first compiled form (docs/performance.md), which this one takes 0.60-0.65 of.
-    The step's buffer fills its lowest free slots first, so ``n`` (one past the highest slot
-    in use) stays near the number of DOFs in use, below the buffer's capacity (0.79-0.84 of
-    it over 300 steps of a periodic beat of six cilia: the share of ``B`` the first loop
-    reads, with the same result to the last bit).
+    The rows from ``i`` on read ``h`` only at their own slots, so the block of rows
+    ``i .. i+3`` forms ``h`` only from the lowest slot any row from ``i`` on touches: about
+    half of the first loop's work where the slots follow the order in which the rows
+    first touch them (the step's buffer, :meth:`PointMobility._slots_for`), with the same
+    result to the last bit in any layout.
     """
     if n > B.shape[1]:
         raise ValueError("congruence: n exceeds the columns of B")
     k, width = cols.shape
     out = np.empty((k, k))
+    first = _lowest_from(cols)  # rows i.. read h from slot first[i] on
     H = np.empty((4, n))
     h0, h1, h2, h3 = H[0], H[1], H[2], H[3]
     for i in range(0, k, 4):
         b = min(4, k - i)
         for m in range(b):
-            _combine_rows(cols, vals, B, n, i + m, H[m])
+            _combine_rows(cols, vals, B, first[i], n, i + m, H[m])
         for m in range(b):  # the block's own upper triangle
             for j in range(i + m, i + b):
                 acc = 0.0
