@@ -382,17 +382,26 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
     ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)``, ``ln |q|`` through ``log1p`` near 1, ``q``
     never divided out: its argument from ``s_k conj(s_{k+1})``, its modulus from ``|s_k|^2``).
     ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``, ``cos_b`` their sines.
+    A pair right after its mirror (as :func:`_far_field_system` lists them) takes ``sin a``
+    and ``cos a`` from it (``a`` changes sign, exactly), and a self pair those of 0: the
+    four transcendental functions of ``a`` once per pair of strips, not per block.
     """
     s = np.empty(4, dtype=np.complex128)
     m = np.empty(4)  # |s_k|^2
+    sin_a = cos_a = 0j
     for p in range(near_e.size):
         e, j = near_e[p], near_j[p]
         dz = zc[e] - zc[j]
         if period > 0.0:
-            ar, ai = np.pi * dz.real / period, np.pi * dz.imag / period
-            cosh, sinh = np.cosh(ai), np.sinh(ai)
-            sin_a = complex(np.sin(ar) * cosh, np.cos(ar) * sinh)
-            cos_a = complex(np.cos(ar) * cosh, -np.sin(ar) * sinh)
+            if e == j:  # sin and cos of a = 0, as the formulas below give them
+                sin_a, cos_a = complex(0.0, 0.0), complex(1.0, -0.0)
+            elif p > 0 and near_e[p - 1] == j and near_j[p - 1] == e:
+                sin_a = -sin_a  # the mirrored pair just before: a -> -a, sin odd, cos even, exactly
+            else:
+                ar, ai = np.pi * dz.real / period, np.pi * dz.imag / period
+                cosh, sinh = np.cosh(ai), np.sinh(ai)
+                sin_a = complex(np.sin(ar) * cosh, np.cos(ar) * sinh)
+                cos_a = complex(np.cos(ar) * cosh, -np.sin(ar) * sinh)
             for k in range(4):
                 s[k] = sin_a * cos_b[k, j] - cos_a * sin_b[k, j]
         else:
