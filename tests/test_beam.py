@@ -242,6 +242,31 @@ def test_crossed_cilia_are_reported_with_the_time():
     check_separation(q[..., :2] * [1, 1] + [[[0, 0]], [[0, 5e-6]]], 1e-3, 1e-6, 0.0)
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_separation_check_of_close_boxes_agrees_with_all_node_pairs(seed):
+    """The check computes node distances only where bounding boxes come close; it must
+    refuse exactly the shapes whose closest approach over all node pairs and images
+    (:func:`closest_approach`) is below the minimum, and name that pair."""
+    rng = np.random.default_rng(seed)
+    width, n_cilia = 6 * 167e-6, 6
+    base = (np.arange(n_cilia) + 0.5) * width / n_cilia
+    # random bent shapes that lean over their neighbours: curvature random per cilium
+    s = np.linspace(0.0, 100e-6, 21)
+    bend = rng.uniform(-3.0, 3.0, size=(n_cilia, 1)) / 100e-6
+    angle = np.pi / 2 + bend * s
+    ds = np.diff(s)[None, :]
+    x = np.concatenate([np.zeros((n_cilia, 1)), np.cumsum(np.cos(angle[:, :-1]) * ds, axis=1)], axis=1)
+    y = np.concatenate([np.zeros((n_cilia, 1)), np.cumsum(np.sin(angle[:, :-1]) * ds, axis=1)], axis=1)
+    nodes = np.stack([x + base[:, None], y], axis=-1)
+    d, i, j = closest_approach(nodes, width)
+    for limit in (0.5 * d, 2.0 * d):
+        if d < limit:
+            with pytest.raises(ContactError, match=rf"cilia ({i} and {j}|{j} and {i}) came within {d:.3e} m"):
+                check_separation(nodes, width, limit, 0.0)
+        else:
+            check_separation(nodes, width, limit, 0.0)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_active_set_solves_the_complementarity_problem_as_nnls_does(seed):
     """For SPD ``W`` the LCP is ``min 1/2 mu W mu - (b - z0) mu, mu >= 0``: compare with

@@ -188,12 +188,27 @@ def _box_distance_lower_bound(nodes: NDArray, width: float) -> NDArray:
 
 def check_separation(nodes: NDArray, width: float, min_distance: float, time: float) -> None:
     """Raise :class:`ContactError` naming the cilia and the time when two come closer than
-    ``min_distance`` [m]: crossed beams are never simulated silently. Pairs whose bounding
-    boxes stay farther apart than ``min_distance`` are skipped (the usual case)."""
-    if not np.any(_box_distance_lower_bound(nodes, width) < min_distance):
+    ``min_distance`` [m]: crossed beams are never simulated silently. Only the pairs (and
+    images) whose bounding boxes come closer than ``min_distance`` have their node
+    distances computed: any closer approach lies among them."""
+    near = np.argwhere(_box_distance_lower_bound(nodes, width) < min_distance)
+    if near.size == 0:
         return
-    d, i, j = closest_approach(nodes, width)
+    d, i, j = _closest_of_pairs(nodes, width, near)
     if d < min_distance:
         raise ContactError(
             f"cilia {i} and {j} came within {d:.3e} m (< min_distance {min_distance:.3e} m) at t = {time:.6e} s"
         )
+
+
+def _closest_of_pairs(nodes: NDArray, width: float, pairs: NDArray) -> tuple[float, int, int]:
+    """Smallest node distance over ``pairs`` (m, 3) of ``(i, j, image)``: cilium i against
+    cilium j shifted by ``(image - 1) width`` in x (as in :func:`_box_distance_lower_bound`).
+    Returns ``(distance, cilium_i, cilium_j)``."""
+    i, j, image = pairs.T
+    other = nodes[j].copy()
+    other[..., 0] += ((image - 1) * width)[:, None]
+    d = np.hypot(nodes[i][:, :, None, 0] - other[:, None, :, 0], nodes[i][:, :, None, 1] - other[:, None, :, 1])
+    closest = d.reshape(len(pairs), -1).min(axis=1)
+    k = int(np.argmin(closest))
+    return float(closest[k]), int(i[k]), int(j[k])
