@@ -547,8 +547,22 @@ def _jacobi_sweeps(A: NDArray, b: NDArray, inverse: NDArray, start: NDArray | No
     for sweep in range(1, max_iterations + 1):
         dx = np.matmul(inverse, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
         x += dx
-        if np.max(np.abs(dx)) <= rtol * np.max(np.abs(x)):
-            return x, sweep
-        if not np.all(np.isfinite(x)):
+        update, size, finite = _update_and_size(dx, x)
+        if not finite:
             break
+        if update <= rtol * size:
+            return x, sweep
     return None, sweep
+
+
+@numba.njit(cache=True, nogil=True)
+def _update_and_size(dx: NDArray, x: NDArray) -> tuple[float, float, bool]:
+    """``max |dx|``, ``max |x|`` and whether every ``x`` is finite, in one pass (three numpy
+    reductions and their temporaries cost a third of a block-Jacobi sweep of six cilia)."""
+    update = size = 0.0
+    finite = True
+    for i in range(x.size):
+        update = max(update, abs(dx[i]))
+        size = max(size, abs(x[i]))
+        finite = finite and np.isfinite(x[i])
+    return update, size, finite
