@@ -438,12 +438,14 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
     assert np.array_equal(s.q, r.q) and np.array_equal(s.v, r.v)
 
 
-def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia():
-    """The CLI's default: one thread for one cilium, two for several where two CPUs are free."""
+@pytest.mark.parametrize("cpus, several", [(1, 1), (2, 2), (8, 2)])
+def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia(monkeypatch, cpus, several):
+    """The CLI's default: one thread for one cilium, two for several where two CPUs are
+    free to the process (its CPU affinity set to ``cpus`` CPUs here)."""
     import os
 
     from magcilia.simulation import default_threads
 
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
     assert default_threads(Case()) == 1
-    assert default_threads(Case(field=dict(phase="12/1"))) == (2 if cpus >= 2 else 1)
+    assert default_threads(Case(field=dict(phase="12/1"))) == several

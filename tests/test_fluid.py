@@ -194,12 +194,8 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
     cols, _ = mob._region_rows(pts)
     slots, work = _row_slots(cols, mob._slot_of)
     # first touch, row by row: every row's new DOFs take the next slots
-    firsts = [s for s in slots[cols >= 0]]
-    seen = []
-    for sl in firsts:
-        if sl not in seen:
-            seen.append(sl)
-    assert seen == list(range(len(seen)))
+    first_seen = list(dict.fromkeys(slots[cols >= 0].tolist()))
+    assert first_seen == list(range(len(first_seen)))
     # the work: entries lo .. n-1 for each block of four rows, lo the lowest slot from the block on
     n = slots.max() + 1
     expected = sum((n - slots[i:].min()) * min(4, len(slots) - i) for i in range(0, len(slots), 4))
@@ -207,7 +203,6 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
     # move the points: the new DOFs go above the held ones; then regroup
     moved = pts + np.array([0.2 * L, 0.0])
     M1, _ = mob.matrix_and_flux_weights(moved)
-    cols1, _ = mob._region_rows(moved)
     mob._regroup(np.flatnonzero(mob._slot_of >= 0)[::-1])  # the held DOFs, in another order
     M1_regrouped, _ = mob.matrix_and_flux_weights(moved)
     assert np.array_equal(M1_regrouped, M1)
