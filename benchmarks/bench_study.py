@@ -50,8 +50,10 @@ def cholesky_ms() -> float:
 def two_core_cholesky_ms() -> float:
     """Best time [ms] of two 480-row Cholesky factorisations at once, one in each of two
     threads (``magcilia._lapack.dpotrf_lower``, which releases the interpreter lock), the
-    SPD matrix of :func:`cholesky_ms`: about :func:`cholesky_ms` where the process gets two
-    full cores, up to twice it where the second is taken. For two-thread timings."""
+    SPD matrix of :func:`cholesky_ms`: about the time of one such call alone (0.6 of
+    :func:`cholesky_ms`, which goes through ``scipy.linalg.cho_factor``; 3.1 against 5.1
+    ms on 2026-12-17) where the process gets two full cores, up to twice that where the
+    second is taken. For two-thread timings."""
     from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np

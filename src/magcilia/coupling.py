@@ -494,8 +494,9 @@ class FictitiousDomainModel:
 class CoupledModel(FictitiousDomainModel):
     """All parts of one magnetic-cilia case, built once: channel (factorised), mobility,
     beams, field, magnetization model. ``threads``: 1, or 2 to form the fluid mobility and
-    the Cholesky factor in a second thread; ``green_cache``: a directory for the precomputed Green's function, shared
-    by cases with the same channel (:class:`FictitiousDomainModel`)."""
+    the Cholesky factor in a second thread; ``green_cache``: a directory for the
+    precomputed Green's function, shared by cases with the same channel
+    (:class:`FictitiousDomainModel`)."""
 
     def __init__(self, case: Case, threads: int = 1, green_cache: str | Path | None = None) -> None:
         self.case = case
