@@ -372,24 +372,47 @@ def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArr
     return offsets, normals
 
 
-@numba.njit(cache=True, nogil=True)
 def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi, period):
     """Write the blocks ``delta_ej I - chi_e T_ej`` of the near pairs ``(near_e, near_j)`` into
-    ``A`` (2n, 2n), ``T_ej`` from the exact side charges of source strip j (the compiled
-    form of :meth:`IntegralEquationMagnetization._exact_pairs`, same formulas: ``s_k = sin a
-    cos b_k - cos a sin b_k`` with ``a = pi (z_e - z_j) / W``, ``b_k = pi o_k / W``; ``s_k =
-    z_e - z_j - o_k`` alone in space, ``period = 0``; the side field
-    ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)``, ``ln |q|`` through ``log1p`` near 1, ``q``
-    never divided out: its argument from ``s_k conj(s_{k+1})``, its modulus from ``|s_k|^2``).
-    ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``, ``cos_b`` their sines.
+    ``A`` (2n, 2n), ``T_ej`` from the exact side charges of source strip j (the formulas of
+    :meth:`IntegralEquationMagnetization._exact_pairs`): the side k -> k+1 gives the field
+    ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)`` with ``s_k = sin a cos b_k - cos a sin b_k``,
+    ``a = pi (z_e - z_j) / W``, ``b_k = pi o_k / W`` (``s_k = z_e - z_j - o_k`` alone in space,
+    ``period = 0``). ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``,
+    ``cos_b`` their sines.
+
+    In three passes: the compiled :func:`_near_side_ratios` forms, for every pair and side,
+    ``q = s_k / s_{k+1}`` as ``s_k conj(s_{k+1})`` (for its argument) and ``|q|^2`` (and
+    ``|q|^2 - 1`` from the squared moduli, for ``log1p`` near 1); numpy's vectorised
+    ``arctan2``, ``log1p`` and ``log`` take the logarithms of all of them at once, 4-10x
+    faster than one call each from compiled code (within 1 ulp of them); the compiled
+    :func:`_near_blocks_into` sums the sides and writes the blocks.
+    """
+    wr, wi, d, q2 = _near_side_ratios(near_e, near_j, zc, offsets, sin_b, cos_b, period)
+    arg = np.arctan2(wi, wr)
+    log_abs = np.where(np.abs(d) < 0.5, np.log1p(d), np.log(q2))
+    log_abs *= 0.5
+    _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_side_ratios(near_e, near_j, zc, offsets, sin_b, cos_b, period):
+    """For the near pairs ``p`` and sides ``k`` (:func:`_near_field_into`), ``q = s_k /
+    s_{k+1}`` in the pieces its logarithm needs, each (pairs, 4): ``s_k conj(s_{k+1})``
+    (real and imaginary part; the argument of ``q``, no complex division), ``|q|^2 - 1``
+    from the squared moduli and ``|q|^2``.
+
     A pair right after its mirror (as :func:`_far_field_system` lists them) takes ``sin a``
     and ``cos a`` from it (``a`` changes sign, exactly), and a self pair those of 0: the
     four transcendental functions of ``a`` once per pair of strips, not per block.
     """
+    pairs = near_e.size
+    wr, wi = np.empty((pairs, 4)), np.empty((pairs, 4))
+    d, q2 = np.empty((pairs, 4)), np.empty((pairs, 4))
     s = np.empty(4, dtype=np.complex128)
     m = np.empty(4)  # |s_k|^2
     sin_a = cos_a = 0j
-    for p in range(near_e.size):
+    for p in range(pairs):
         e, j = near_e[p], near_j[p]
         dz = zc[e] - zc[j]
         if period > 0.0:
@@ -409,20 +432,29 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
                 s[k] = dz - offsets[k, j]
         for k in range(4):
             m[k] = s[k].real * s[k].real + s[k].imag * s[k].imag
-        t00 = t01 = t10 = t11 = 0.0
         for k in range(4):
             k1 = (k + 1) % 4
-            # log q for q = s_k / s_k1 = s_k conj(s_k1) / |s_k1|^2: the argument from the
-            # product, |q|^2 - 1 from the squared moduli; no complex division
-            wr = s[k].real * s[k1].real + s[k].imag * s[k1].imag
-            wi = s[k].imag * s[k1].real - s[k].real * s[k1].imag
-            d = (m[k] - m[k1]) / m[k1]
-            log_abs = 0.5 * np.log1p(d) if abs(d) < 0.5 else 0.5 * np.log(m[k] / m[k1])
-            arg = np.arctan2(wi, wr)
+            wr[p, k] = s[k].real * s[k1].real + s[k].imag * s[k1].imag
+            wi[p, k] = s[k].imag * s[k1].real - s[k].real * s[k1].imag
+            d[p, k] = (m[k] - m[k1]) / m[k1]
+            q2[p, k] = m[k] / m[k1]
+    return wr, wi, d, q2
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs):
+    """Write ``delta_ej I - chi_e T_ej`` of the near pairs into ``A`` from ``log q = log_abs +
+    i arg`` of their sides (pairs, 4) (:func:`_near_field_into`): the side field
+    ``g = conj(i nu) log q / (2 pi)`` has components ``(Re g, -Im g)``, its charge density
+    per unit magnetization is ``nu . M``."""
+    for p in range(near_e.size):
+        e, j = near_e[p], near_j[p]
+        t00 = t01 = t10 = t11 = 0.0
+        for k in range(4):
             nr, ni = normals[k, j].real, normals[k, j].imag
-            # g = conj(i nu) log q / (2 pi), conj(i nu) = -ni - i nr; field (Re g, -Im g)
-            hx = (nr * arg - ni * log_abs) / (2.0 * np.pi)
-            hy = (nr * log_abs + ni * arg) / (2.0 * np.pi)
+            # conj(i nu) = -ni - i nr
+            hx = (nr * arg[p, k] - ni * log_abs[p, k]) / (2.0 * np.pi)
+            hy = (nr * log_abs[p, k] + ni * arg[p, k]) / (2.0 * np.pi)
             t00 += hx * nr
             t01 += hx * ni
             t10 += hy * nr
@@ -445,10 +477,17 @@ def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     ``zc`` the centres (complex), ``sin_c``, ``cos_c`` their ``sin``, ``cos (pi z / W)``,
     ``moment`` ``l h`` of each strip, ``period`` W (0: alone in space). Dipole kernel
     ``K = (pi/W)^2 / (2 pi sin^2(u_e - u_j))`` (``1 / (2 pi dz^2)`` alone in space), the
-    pair sine by the addition formula; block ``[[Re K, -Im K], [-Im K, -Re K]] l_j h_j``.
-    The kernel is even (``s^2`` is the same for ``(e, j)`` and ``(j, e)``), so each pair is
-    visited once, for both blocks, and ``1 / s^2 = conj(s^2) / |s^2|^2`` takes no complex
-    division; whether a block is near is decided for each of the two by its source's reach.
+    pair sine by the addition formula; block ``[[Re K, -Im K], [-Im K, -Re K]] l_j h_j``,
+    ``1 / s^2 = conj(s^2) / |s^2|^2`` without a complex division.
+
+    Row by row: for target ``e``, first the near pairs ``(e, j)`` and their mirrors
+    ``(j, e)`` for ``j > e``, each mirror listed right after its pair (the order
+    :func:`_near_field_into` reuses the sines in), then the dipole blocks of row ``e``
+    for every source, near ones included (the near pass writes over them; the self block
+    is 0): a branch-free loop that writes along the row and vectorises. Visiting each
+    pair once for both its blocks took 1.4-1.9x the time, for its writes down a column
+    of ``A`` (docs/performance.md); the blocks are the same to the last bit (``s`` of
+    ``(j, e)`` is ``-s`` of ``(e, j)``, exactly, and ``s^2`` is even).
     """
     n = zc.size
     A = np.empty((2 * n, 2 * n))
@@ -456,49 +495,47 @@ def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     near_j = np.empty(n * n, dtype=np.int64)
     found = 0
     scale = (np.pi / period) ** 2 / (2.0 * np.pi) if period > 0.0 else 1.0 / (2.0 * np.pi)
+    x, y = zc.real.copy(), zc.imag.copy()
+    if period > 0.0:
+        sr, si, cr, ci = sin_c.real.copy(), sin_c.imag.copy(), cos_c.real.copy(), cos_c.imag.copy()
+    else:
+        sr, si, cr, ci = x, y, x, y
     for e in range(n):
         near_e[found] = e  # the self pair
         near_j[found] = e
         found += 1
         for j in range(e + 1, n):
-            dx = zc[e].real - zc[j].real
+            dx = x[e] - x[j]
             if period > 0.0:
                 dx -= period * np.rint(dx / period)
-            dy = zc[e].imag - zc[j].imag
+            dy = y[e] - y[j]
             d2 = dx * dx + dy * dy
-            near_ej, near_je = d2 < reach2[j], d2 < reach2[e]
-            if near_ej:
+            if d2 < reach2[j]:
                 near_e[found] = e
                 near_j[found] = j
                 found += 1
-            if near_je:
+            if d2 < reach2[e]:
                 near_e[found] = j
                 near_j[found] = e
                 found += 1
-            if near_ej and near_je:
-                continue
-            if period > 0.0:
-                s = sin_c[e] * cos_c[j] - cos_c[e] * sin_c[j]
+        c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
+        row0, row1 = A[2 * e], A[2 * e + 1]
+        ser, sei, cer, cei = sr[e], si[e], cr[e], ci[e]
+        for j in range(n):
+            if period > 0.0:  # s = sin u_e cos u_j - cos u_e sin u_j
+                s_r = (ser * cr[j] - sei * ci[j]) - (cer * sr[j] - cei * si[j])
+                s_i = (ser * ci[j] + sei * cr[j]) - (cer * si[j] + cei * sr[j])
             else:
-                s = zc[e] - zc[j]
-            s2r, s2i = s.real * s.real - s.imag * s.imag, 2.0 * s.real * s.imag
-            w = scale / (s2r * s2r + s2i * s2i)
-            if not near_ej:
-                _write_dipole_block(A, e, j, chi, w * moment[j] * s2r, -w * moment[j] * s2i)
-            if not near_je:
-                _write_dipole_block(A, j, e, chi, w * moment[e] * s2r, -w * moment[e] * s2i)
+                s_r, s_i = x[e] - x[j], y[e] - y[j]
+            s2r, s2i = s_r * s_r - s_i * s_i, 2.0 * s_r * s_i
+            size = s2r * s2r + s2i * s2i
+            w = scale / size if size > 0.0 else 0.0
+            kr, ki = w * moment[j] * s2r, -w * moment[j] * s2i  # K l_j h_j = kr + i ki
+            row0[2 * j] = -(c00 * kr - c01 * ki)
+            row0[2 * j + 1] = c00 * ki + c01 * kr
+            row1[2 * j] = -(c10 * kr - c11 * ki)
+            row1[2 * j + 1] = c10 * ki + c11 * kr
     return A, near_e[:found], near_j[:found]
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _write_dipole_block(A, e, j, chi, kr, ki):
-    """Block ``(e, j)`` of ``I - chi T`` for a far pair: ``-chi_e [[kr, -ki], [-ki, -kr]]``
-    with ``K = kr + i ki`` the dipole kernel times the source's ``l h``."""
-    c00, c01, c10, c11 = chi[e, 0, 0], chi[e, 0, 1], chi[e, 1, 0], chi[e, 1, 1]
-    A[2 * e, 2 * j] = -(c00 * kr - c01 * ki)
-    A[2 * e, 2 * j + 1] = c00 * ki + c01 * kr
-    A[2 * e + 1, 2 * j] = -(c10 * kr - c11 * ki)
-    A[2 * e + 1, 2 * j + 1] = c10 * ki + c11 * kr
 
 
 def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
