@@ -157,7 +157,8 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None)
             "beam response S^-1 P^T": lambda: model._beam_response(rel),
             "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
             "Cholesky of M + T (with a copy of M)": lambda: cholesky_in_place(add_block_diagonal(M.copy(), T_blocks)),
-            "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(rel, s, L, Sinv_Pt, T_blocks, rel.velocities(), u, sc),
+            "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(
+                s, L, Sinv_Pt, T_blocks, rel.velocities(), u, model._contact_bounds(rel, s, sc), sc),
             "whole step": lambda: model.step(s),
         }
         where = f"{warm} steps from rest" if saved is None else f"t = {s.t / case.beat_period:.2f} t_beat"

@@ -85,6 +85,13 @@ def _block_diagonal(blocks: NDArray) -> NDArray:
     return add_block_diagonal(out, blocks)
 
 
+def _apply_blocks(blocks: NDArray, x: NDArray) -> NDArray:
+    """``blocks[c] @ x_c`` for each cilium c: ``blocks`` (nc, m, k), ``x`` (nc k,); (nc, m).
+    (``matmul``: a third of the time of the equivalent ``einsum``.)"""
+    nc = blocks.shape[0]
+    return np.matmul(blocks, x.reshape(nc, -1, 1))[..., 0]
+
+
 def add_block_diagonal(A: NDArray, blocks: NDArray) -> NDArray:
     """``A += blockdiag(blocks)`` in place for a C-ordered ``A`` (nb k, nb k) and ``blocks``
     (nb, k, k); returns ``A``. The coupled step adds the beams' ``T`` to the mobility this
@@ -308,6 +315,7 @@ class FictitiousDomainModel:
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
+            bounds = self._contact_bounds(rel, state, sc)
         finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
             wait([factor])
         if u_d is None:
@@ -319,7 +327,7 @@ class FictitiousDomainModel:
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
                 "the time step is too large for this shape"
             ) from err
-        v, lam = self._coupled_solve(rel, state, L, Sinv_Pt, T_blocks, v_prime, u_d, sc)
+        v, lam = self._coupled_solve(state, L, Sinv_Pt, T_blocks, v_prime, u_d, bounds, sc)
         flux = float(rows.flux_weights @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
         field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
@@ -354,8 +362,16 @@ class FictitiousDomainModel:
         rhs[:, per, np.arange(per.size)] = 1.0
         return rel.solve(rhs)
 
-    def _coupled_solve(self, rel, state: BeamState, L: NDArray, Sinv_Pt: NDArray, T_blocks: NDArray,
-                       v_prime: NDArray, u_d: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
+    def _contact_bounds(self, rel, state: BeamState, sc: Newmark) -> NDArray:
+        """Lower bounds on the y-velocities of the constrained nodes (n_cilia * n,) [m/s] that
+        keep them at least ``gap`` above the wall at the end of the step: ``y_{n+1} = y* +
+        gain (v_y - v*_y) >= gap``, ``y*`` the height after the trial velocity ``v*`` of the
+        step relation ``rel``. Independent of the fluid, so formed before its factor is ready."""
+        y_star = advance(self.beams, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
+        return rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
+
+    def _coupled_solve(self, state: BeamState, L: NDArray, Sinv_Pt: NDArray, T_blocks: NDArray,
+                       v_prime: NDArray, u_d: NDArray, bounds: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
         """Node velocities (n_cilia, n_free) and forces on the fluid (2k,) of one step.
 
         The beams are eliminated through their step relation: with ``T = P S^-1 P^T``
@@ -364,17 +380,13 @@ class FictitiousDomainModel:
         alone is nearly singular, e.g. several nodes in one element), here by the factor
         ``L`` of ``M + T`` (:meth:`_factor`). Wall contact adds
         multipliers ``mu`` on the node y-velocities, found by the active set on
-        ``z(mu) = z0 + W mu`` with ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
-        ``Sinv_Pt``: ``S^-1 P^T`` of the step relation ``rel``, ``T_blocks`` its rows at the
-        constrained DOFs (``T``'s diagonal blocks), ``v_prime``: ``v' = rel.velocities()``.
+        ``z(mu) = z0 + W mu >= bounds`` (:meth:`_contact_bounds`) with
+        ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
+        ``Sinv_Pt``: ``S^-1 P^T`` of the step relation, ``T_blocks`` its rows at the
+        constrained DOFs (``T``'s diagonal blocks), ``v_prime``: ``v'`` of the step relation.
         """
-        b = self.beams
-        nc = b.n_cilia
-        per = self._per
-        lam_net = cholesky_solve(L, v_prime[:, per].reshape(-1) - u_d)
-        v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
-        y_star = advance(b, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
-        bounds = rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
+        lam_net = cholesky_solve(L, v_prime[:, self._per].reshape(-1) - u_d)
+        v = v_prime - _apply_blocks(Sinv_Pt, lam_net)
         z0 = v[:, 1::3].reshape(-1)
         if np.all(z0 >= bounds):
             self._contact_hint = None
@@ -392,7 +404,7 @@ class FictitiousDomainModel:
         self._contact_hint = mu > 0.0
         a = np.flatnonzero(mu > 0.0)
         lam_net = lam_net + response.forces(a, mu[a])
-        v = v_prime - np.einsum("cij,cj->ci", Sinv_Pt, lam_net.reshape(nc, -1))
+        v = v_prime - _apply_blocks(Sinv_Pt, lam_net)
         lam = lam_net.copy()
         lam[self._y_in_lambda] += mu
         return v, lam
