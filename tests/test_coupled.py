@@ -332,6 +332,33 @@ def test_cholesky_in_place_is_the_lower_factor_of_the_upper_triangle():
         cholesky_in_place(S - 2.0 * np.max(np.linalg.eigvalsh(S)) * np.eye(30))
 
 
+@pytest.mark.parametrize("binding", ["compiled", "numpy fallback"])
+def test_factor_with_blocks_is_the_cholesky_of_the_matrix_plus_the_blocks(binding, monkeypatch):
+    """The fluid thread's one compiled call (block addition and LAPACK's factorisation) gives
+    the factor of ``add_block_diagonal`` + ``cholesky_in_place`` to the last bit, also through
+    the fallback for a scipy without the LAPACK capsule; not positive definite raises."""
+    import magcilia.coupling as coupling
+    from magcilia.coupling import add_block_diagonal, cholesky_in_place, factor_with_blocks
+
+    if binding != "compiled":
+        monkeypatch.setattr(coupling, "DPOTRF_POINTERS", None)
+    rng = np.random.default_rng(3)
+    nb, k = 4, 10
+    X = rng.normal(size=(nb * k, nb * k))
+    A = X @ X.T + 1e-3 * np.eye(nb * k)
+    Y = rng.normal(size=(nb, k, k))
+    blocks = Y @ Y.transpose(0, 2, 1)
+    reference = cholesky_in_place(add_block_diagonal(A.copy(), blocks))
+    factor = factor_with_blocks(A.copy(), blocks)
+    assert factor.flags.f_contiguous
+    assert np.array_equal(np.tril(factor), np.tril(reference))
+    L = np.tril(factor)
+    exact = A + coupling._block_diagonal(blocks)
+    assert np.allclose(L @ L.T, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
+    with pytest.raises(np.linalg.LinAlgError, match="leading minor 1 "):
+        factor_with_blocks(-A, blocks)
+
+
 def test_wall_response_is_the_contact_response_of_the_coupled_system():
     """``_WallResponse`` (lower Cholesky factor of M + T, columns on demand) against the dense
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
@@ -404,7 +431,7 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
 
     case = Case(name="retry", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01))
     model, reference = CoupledModel(case, threads=2), CoupledModel(case)
-    loads, matrix, prepare = model.loads, model.mobility.matrix, model.mobility.prepare
+    loads, upper_rows, prepare = model.loads, model.mobility.upper_rows, model.mobility.prepare
     calls, busy, overlaps = [], threading.Event(), []
 
     def failing_once(q, t):
@@ -413,11 +440,13 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
             raise RuntimeError("load failed")
         return loads(q, t)
 
-    def slow_matrix(rows):
+    def slow_fluid_rows(rows, out, r0, r1):
+        if not threading.current_thread().name.startswith("magcilia-fluid"):
+            return upper_rows(rows, out, r0, r1)  # the main thread's own rows
         busy.set()
         time.sleep(0.05)
         try:
-            return matrix(rows)
+            return upper_rows(rows, out, r0, r1)
         finally:
             busy.clear()
 
@@ -425,7 +454,7 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
         overlaps.append(busy.is_set())
         return prepare(points)
 
-    model.loads, model.mobility.matrix, model.mobility.prepare = failing_once, slow_matrix, watched_prepare
+    model.loads, model.mobility.upper_rows, model.mobility.prepare = failing_once, slow_fluid_rows, watched_prepare
     s = r = model.initial_state()
     for _ in range(5):
         try:

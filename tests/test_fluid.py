@@ -219,6 +219,39 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
         assert work <= (1.0 + mob.REGROUP_AFTER) * mob._grouped_work
 
 
+def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mobility):
+    """The coupled step forms the upper triangle of ``M`` in two row ranges, one per thread:
+    the same entries as the whole matrix, to the last bit, in either order; the split row
+    is a multiple of four, carries the asked share of the kernel's work (counted as in
+    :func:`_row_slots`), and a range that does not start at a block of four is refused."""
+    from magcilia.fluid.mobility import PointMobility, _lowest_from
+
+    ch, mob = small_mobility
+    pts = cilium_like_points(ch, 13)
+    rows = mob.prepare(pts)
+    assert np.array_equal(rows.first, _lowest_from(rows.slots))
+    M = mob.matrix(rows)
+    k = M.shape[0]
+    upper = np.triu(np.ones((k, k), dtype=bool))
+    n, slots = rows.n_slots, rows.slots
+    block_work = [(n - slots[i:].min() + k - i) * min(4, k - i) for i in range(0, k, 4)]
+    for share in (0.0, 0.2, 0.5, 1.0):
+        split = PointMobility.split_rows(rows, share)
+        assert split % 4 == 0 or split == k
+        later = sum(block_work[split // 4:])
+        assert later <= share * sum(block_work)
+        if split > 0:  # one block more would exceed the share
+            assert later + block_work[split // 4 - 1] > share * sum(block_work)
+        for ranges in (((0, split), (split, k)), ((split, k), (0, split))):
+            out = np.full((k, k), np.nan)
+            for r0, r1 in ranges:
+                mob.upper_rows(rows, out, r0, r1)
+            assert np.array_equal(out[upper], M[upper])
+            assert np.all(np.isnan(out[~upper]))  # nothing below the diagonal written
+    with pytest.raises(ValueError, match="multiples of 4"):
+        mob.upper_rows(rows, np.empty((k, k)), 2, k)
+
+
 def test_mobility_slot_cache_follows_moving_points(small_mobility):
     """Reusing gathered Green's function entries between calls gives the direct result."""
     ch, mob = small_mobility

@@ -46,3 +46,19 @@ def test_dpotrf_lower_refuses_what_lapack_would_misread():
     read_only.flags.writeable = False
     with pytest.raises(ValueError, match="writeable"):
         dpotrf_lower(read_only)
+
+
+def test_the_compiled_binding_is_the_same_call():
+    """``dpotrf_lower_compiled`` (for numba code) on the C-ordered transpose gives the factor
+    of ``dpotrf_lower`` bit for bit, and the same ``info`` for a matrix that is not positive definite."""
+    if _lapack.DPOTRF_POINTERS is None:  # pragma: no cover - every scipy >= 1.11 has the capsule
+        pytest.skip("no cython_lapack capsule")
+    a = spd(37, 2)
+    f = a.copy(order="F")
+    assert dpotrf_lower(f) == 0
+    t = np.ascontiguousarray(a.T)
+    assert _lapack.dpotrf_lower_compiled(t, _lapack.DPOTRF_POINTERS) == 0
+    assert np.array_equal(np.tril(t.T), np.tril(f))
+    b = spd(6, 0)
+    b[3, 3] = -1e3
+    assert _lapack.dpotrf_lower_compiled(np.ascontiguousarray(b.T), _lapack.DPOTRF_POINTERS) == 4

@@ -7,12 +7,17 @@ The same routine, from the same library, is exported by ``scipy.linalg.cython_la
 a ``ctypes`` call of it releases the lock for the call. Nothing is reimplemented: this
 is the binding, with LAPACK's own argument convention (Fortran order, 32-bit integers
 as in scipy's LP64 build).
+
+:func:`dpotrf_lower_compiled` is the same call for compiled (numba) code, which holds no
+interpreter lock to release: a caller's own compiled loop and the factorisation then run
+as one call without the lock (the coupled step's fluid thread, :mod:`magcilia.coupling`).
 """
 
 from __future__ import annotations
 
 import ctypes
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cython_lapack, lapack
@@ -38,6 +43,11 @@ try:
 except (AttributeError, KeyError, ValueError):  # pragma: no cover - every scipy >= 1.11 has it
     _dpotrf = None
 
+#: The same function typed for numba, which calls ctypes functions of plain pointers: the
+#: argument ``dpotrf`` of :func:`dpotrf_lower_compiled` (``None`` without the capsule).
+DPOTRF_POINTERS = None if _dpotrf is None else ctypes.CFUNCTYPE(None, *[ctypes.c_void_p] * 5)(
+    ctypes.cast(_dpotrf, ctypes.c_void_p).value)
+
 
 def dpotrf_lower(a: NDArray) -> int:
     """Overwrite the Fortran-ordered square float64 ``a`` with its lower Cholesky factor
@@ -56,3 +66,18 @@ def dpotrf_lower(a: NDArray) -> int:
     info = ctypes.c_int(0)
     _dpotrf(b"L", ctypes.byref(n), a.ctypes.data_as(_DOUBLE_P), ctypes.byref(n), ctypes.byref(info))
     return info.value
+
+
+@numba.njit(nogil=True, cache=True)
+def dpotrf_lower_compiled(a_t: NDArray, dpotrf) -> int:
+    """:func:`dpotrf_lower` of ``a_t.T`` for compiled code: ``a_t`` is the C-ordered transpose
+    of the matrix (so that ``a_t.T`` is its Fortran-ordered self), its upper triangle read
+    and overwritten with ``L^T``; LAPACK's ``info``. ``dpotrf``: :data:`DPOTRF_POINTERS`
+    (an argument, not a global, so that the compiled code can be cached: the address
+    changes from process to process). The caller checks that ``a_t`` is square and
+    C-contiguous."""
+    n = np.full(1, a_t.shape[0], dtype=np.int32)
+    info = np.zeros(1, dtype=np.int32)
+    uplo = np.full(1, ord("L"), dtype=np.uint8)
+    dpotrf(uplo.ctypes.data, n.ctypes.data, a_t.ctypes.data, n.ctypes.data, info.ctypes.data)
+    return info[0]

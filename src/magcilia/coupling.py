@@ -30,6 +30,7 @@ from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
@@ -45,7 +46,7 @@ from .beam import (
     check_separation,
     step_relation,
 )
-from ._lapack import dpotrf_lower
+from ._lapack import DPOTRF_POINTERS, dpotrf_lower, dpotrf_lower_compiled
 from .analytical import point_force_flux
 from .config import Case
 from .fluid import PeriodicChannel
@@ -53,6 +54,10 @@ from .magnetics import MagneticMaterial, RotatingField, Strips, magnetic_couple
 from .statics import magnetization_model
 
 
+# The fraction of the mobility product's work (its last rows) that the main thread does in
+# a two-thread step, beside the fluid thread's rows (FictitiousDomainModel.step): the
+# fluid thread's part (product and Cholesky factor) is the longer one (docs/performance.md).
+MAIN_THREAD_SHARE = 0.25
 CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
 # A node crossing a fluid element edge is an isolated kink of its path (left out of the
 # adaptive step's estimate, kinked_nodes) when it moves less than this fraction of the
@@ -119,6 +124,35 @@ def cholesky_in_place(A: NDArray) -> NDArray:
     if info > 0:
         raise np.linalg.LinAlgError(f"leading minor {info} of the coupled matrix is not positive definite")
     return L
+
+
+def factor_with_blocks(A: NDArray, blocks: NDArray) -> NDArray:
+    """``cholesky_in_place(add_block_diagonal(A, blocks))``: the lower factor of ``A +
+    blockdiag(blocks)`` (``A`` C-ordered, overwritten, its upper triangle read; ``blocks``
+    (nb, k, k)), the same numbers. One compiled call that never takes the interpreter lock
+    (:func:`~magcilia._lapack.dpotrf_lower_compiled`): in the fluid thread, numpy's block
+    addition held the lock for 0.15 ms and waited for it while the main thread ran
+    interpreter-bound code (docs/performance.md)."""
+    nb, k, _ = blocks.shape
+    if not (DPOTRF_POINTERS is not None and A.flags.c_contiguous and A.dtype == np.float64 and A.shape == (nb * k, nb * k)):
+        return cholesky_in_place(add_block_diagonal(A, blocks))
+    info = _add_blocks_and_factor(A, np.ascontiguousarray(blocks, dtype=np.float64), DPOTRF_POINTERS)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"leading minor {info} of the coupled matrix is not positive definite")
+    return A.T
+
+
+@numba.njit(nogil=True, cache=True)
+def _add_blocks_and_factor(A, blocks, dpotrf):
+    """``A += blockdiag(blocks)`` on the upper triangle (all the factorisation reads), then
+    LAPACK's lower Cholesky of ``A.T`` in place; ``info``."""
+    nb, k, _ = blocks.shape
+    for c in range(nb):
+        for i in range(k):
+            row = A[c * k + i]
+            for j in range(i, k):
+                row[c * k + j] += blocks[c, i, j]
+    return dpotrf_lower_compiled(A, dpotrf)
 
 
 def triangular_solve(L: NDArray, b: NDArray, transpose: bool = False) -> NDArray:
@@ -293,11 +327,13 @@ class FictitiousDomainModel:
 
         The order follows what each part needs: the mobility ``M`` and the beams' ``T``
         depend on the shape at the start of the step only, the loads (the magnetics) on
-        the right-hand side only. So the product ``M = C G C^T`` and the Cholesky factor
-        of ``M + T`` (:meth:`_factor`) are formed in the fluid thread, where there is one,
-        while the magnetics and the beams' load response are computed; the interpolation
-        rows they start from are prepared here first (interpreter-bound numpy calls). The
-        same arithmetic in either case.
+        the right-hand side only. So the product ``M = C G C^T`` (its upper triangle) and
+        the Cholesky factor of ``M + T`` (:meth:`_factor`) are formed in the fluid thread,
+        where there is one, while the magnetics and the beams' load response are computed.
+        The interpolation rows they start from are prepared here first (interpreter-bound
+        numpy calls), and this thread forms the last rows of ``M``, ``MAIN_THREAD_SHARE``
+        of its work, beside the fluid thread's rows: the fluid thread's part is the longer
+        one. The same arithmetic in either case.
         """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
@@ -305,19 +341,24 @@ class FictitiousDomainModel:
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
         rows = self.mobility.prepare(points)  # the interpreter-bound part, here
-        fluid = self._submit(self.mobility.matrix, rows)
-        unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
-        Sinv_Pt = self._beam_response(unloaded)
-        T_blocks = Sinv_Pt[:, self._per, :]  # T = P S^-1 P^T, one diagonal block per cilium
-        factor = self._submit(self._factor, fluid, T_blocks)  # after the mobility
+        k = points.size
+        M = np.empty((k, k))
+        split = k if self._pool is None else self.mobility.split_rows(rows, MAIN_THREAD_SHARE)
+        submitted = [self._submit(self.mobility.upper_rows, rows, M, 0, split)]
         try:
+            unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
+            Sinv_Pt = self._beam_response(unloaded)
+            T_blocks = Sinv_Pt[:, self._per, :]  # T = P S^-1 P^T, one diagonal block per cilium
+            self.mobility.upper_rows(rows, M, split, k)  # this thread's rows (none without a fluid thread)
+            factor = self._submit(self._factor, submitted[0], T_blocks)  # after the fluid thread's rows
+            submitted.append(factor)
             external, couple = self.loads(state.q, t_new)
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
             bounds = self._contact_bounds(rel, state, sc)
         finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
-            wait([factor])
+            wait(submitted)
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
@@ -350,9 +391,9 @@ class FictitiousDomainModel:
         return done
 
     def _factor(self, fluid: Future, T_blocks: NDArray) -> NDArray:
-        """Cholesky factor ``L`` of ``M + T`` (:func:`cholesky_in_place`), from the future of
+        """Cholesky factor ``L`` of ``M + T`` (:func:`factor_with_blocks`), from the future of
         the mobility ``M`` and the diagonal blocks of ``T`` (n_cilia, 2n, 2n)."""
-        return cholesky_in_place(add_block_diagonal(fluid.result(), T_blocks))
+        return factor_with_blocks(fluid.result(), T_blocks)
 
     def _beam_response(self, rel) -> NDArray:
         """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node

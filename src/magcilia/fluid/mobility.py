@@ -45,12 +45,14 @@ GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
 class PointRows(NamedTuple):
     """Interpolation rows of 2k point components in the mobility's buffer (:meth:`PointMobility.prepare`):
     ``slots`` and ``weights`` (2k, 9) (``C[i, slot] = weight``), ``n_slots`` one past the
-    highest slot in use, and the flux weights ``w = C g`` (2k,) [m/(N s)]."""
+    highest slot in use, the flux weights ``w = C g`` (2k,) [m/(N s)], and ``first`` (2k,):
+    the lowest slot of the rows from each row on (where the kernel's ``h`` starts)."""
 
     slots: NDArray
     weights: NDArray
     n_slots: int
     flux_weights: NDArray
+    first: NDArray
 
 
 class PointMobility:
@@ -285,12 +287,35 @@ class PointMobility:
         cols, vals = self._region_rows(points)
         slots = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
         w = np.einsum("ij,ij->i", vals, np.where(cols < 0, 0.0, self.g[cols]))
-        return PointRows(slots, vals, int(slots.max()) + 1, w)
+        return PointRows(slots, vals, int(slots.max()) + 1, w, _lowest_from(slots))
 
     def matrix(self, rows: "PointRows") -> NDArray:
         """``M = C G C^T`` (2k x 2k) [m/(N s)] for the rows of :meth:`prepare`: one compiled
         pass (:func:`congruence`) that releases the interpreter lock."""
         return congruence(rows.slots, rows.weights, self._buffer, rows.n_slots)
+
+    def upper_rows(self, rows: "PointRows", out: NDArray, r0: int, r1: int) -> NDArray:
+        """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of :meth:`matrix` into
+        ``out`` (2k, 2k), nothing else of it written; returns ``out``. ``r0`` and ``r1`` are
+        multiples of four (or ``r1`` = 2k). Two threads may form disjoint row ranges of one
+        ``out`` at once (:func:`congruence_rows`, compiled, without the interpreter lock):
+        the coupled step needs only the upper triangle, for its Cholesky factor."""
+        congruence_rows(rows.slots, rows.weights, self._buffer, rows.n_slots, rows.first, r0, r1, out)
+        return out
+
+    @staticmethod
+    def split_rows(rows: "PointRows", share: float) -> int:
+        """The row ``r`` (a multiple of four) from which the rows carry about ``share`` (0..1)
+        of the work of :meth:`upper_rows` for all rows: its block of four rows from ``i``
+        forms ``n_slots - first[i]`` entries of ``h`` and ``2k - i`` sums a row, nine products
+        each (:func:`congruence_rows`)."""
+        k = rows.first.size
+        start = np.arange(0, k, 4)
+        size = np.minimum(4, k - start)
+        work = size * ((rows.n_slots - rows.first[start]) + (k - start))
+        later = np.cumsum(work[::-1])[::-1]  # work of the blocks from each block on
+        within = later <= share * later[0]
+        return int(start[np.argmax(within)]) if np.any(within) else k
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
@@ -404,15 +429,37 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``, with
     every ``cols < n`` (only the leading ``n`` columns of ``B`` are read).
 
+    The upper triangle by :func:`congruence_rows` (all rows), the lower one mirrored in
+    tiles. Compiled (numba), releasing the interpreter lock (for the fluid thread): through
+    scipy's sparse-dense products the same needs the (k x slots) intermediate, a
+    transposed copy of it and a symmetrising pass, 2.6x the time of the first compiled
+    form (docs/performance.md).
+    """
+    k = cols.shape[0]
+    out = np.empty((k, k))
+    congruence_rows(cols, vals, B, n, _lowest_from(cols), 0, k, out)
+    tile = 32
+    for i0 in range(0, k, tile):
+        for j0 in range(0, i0 + 1, tile):
+            for i in range(i0, min(i0 + tile, k)):
+                for j in range(j0, min(j0 + tile, i)):
+                    out[i, j] = out[j, i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def congruence_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, first: NDArray, r0: int, r1: int,
+                    out: NDArray) -> None:
+    """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of ``C B C^T`` into ``out``
+    (k, k), as in :func:`congruence`; ``first = _lowest_from(cols)``, ``r0`` and ``r1``
+    multiples of four (or ``r1 >= k``). Nothing else of ``out`` is written, so that two threads can form disjoint row
+    ranges of one matrix at once, with the same numbers as one call for all rows.
+
     Four rows at a time: ``h_m = B c_m`` for rows ``i .. i+3``, the combination of the few
     rows of ``B`` each touches (:func:`_combine_rows`), then ``M_mj = c_j . h_m`` for
-    ``j >= m``, the four sums of a column ``j`` sharing its loads of ``c_j``; the lower
-    triangle mirrored in tiles. Compiled (numba), releasing the interpreter lock (for the
-    fluid thread): through scipy's sparse-dense products the same needs the (k x slots)
-    intermediate, a transposed copy of it and a symmetrising pass, 2.6x the time of the
-    first compiled form (docs/performance.md), which this one takes 0.60-0.65 of.
-    The rows from ``i`` on read ``h`` only at their own slots, so the block of rows
-    ``i .. i+3`` forms ``h`` only from the lowest slot any row from ``i`` on touches: about
+    ``j >= m``, the four sums of a column ``j`` sharing its loads of ``c_j``. The rows from
+    ``i`` on read ``h`` only at their own slots, so the block of rows ``i .. i+3`` forms
+    ``h`` only from the lowest slot any row from ``i`` on touches (``first[i]``): about
     half of the first loop's work where the slots follow the order in which the rows
     first touch them (the step's buffer, :meth:`PointMobility._slots_for`), with the same
     result to the last bit in any layout.
@@ -420,11 +467,11 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     if n > B.shape[1]:
         raise ValueError("congruence: n exceeds the columns of B")
     k, width = cols.shape
-    out = np.empty((k, k))
-    first = _lowest_from(cols)  # rows i.. read h from slot first[i] on
+    if r0 % 4 != 0 or (r1 % 4 != 0 and r1 < k):
+        raise ValueError("congruence_rows: r0 and r1 must be multiples of 4 (or r1 >= k)")
     H = np.empty((4, n))
     h0, h1, h2, h3 = H[0], H[1], H[2], H[3]
-    for i in range(0, k, 4):
+    for i in range(r0, min(r1, k), 4):
         b = min(4, k - i)
         for m in range(b):
             _combine_rows(cols, vals, B, first[i], n, i + m, H[m])
@@ -445,10 +492,3 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
                 a2 += v * h2[c]
                 a3 += v * h3[c]
             out[i, j], out[i + 1, j], out[i + 2, j], out[i + 3, j] = a0, a1, a2, a3
-    tile = 32
-    for i0 in range(0, k, tile):
-        for j0 in range(0, i0 + 1, tile):
-            for i in range(i0, min(i0 + tile, k)):
-                for j in range(j0, min(j0 + tile, i)):
-                    out[i, j] = out[j, i]
-    return out
