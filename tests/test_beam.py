@@ -303,17 +303,24 @@ def test_contact_fallback_accepts_a_solution_when_every_bound_is_zero():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(-3e-4, 3e-4), min_size=4, max_size=4), st.floats(1e-4, 1e-3))
-def test_bounding_box_distance_never_exceeds_the_closest_approach(offsets, width):
-    from magcilia.beam.contact import _box_distance_lower_bound
+@given(st.lists(st.floats(-3e-4, 3e-4), min_size=4, max_size=4), st.floats(1e-4, 1e-3), st.sampled_from([0.5, 0.97]))
+def test_bounding_boxes_never_hide_the_closest_approach(offsets, width, second):
+    """The separation check looks at node pairs only where bounding boxes come close: for
+    any limit above the closest approach over all node pairs (:func:`closest_approach`) it
+    finds that approach, to the last bit, and the pair; below it, it finds none closer. The
+    second cilium stands mid-cell or at the cell's edge, where the closest approach is
+    often to the first one's periodic image."""
+    from magcilia.beam.contact import _closest_within_boxes
 
-    b = CiliaBeams(TAPERED, 8, [[0.0, 1e-6], [0.5 * width, 1e-6]])
+    b = CiliaBeams(TAPERED, 8, [[0.0, 1e-6], [second * width, 1e-6]])
     q = b.q_rest[..., :2].copy()
     q[0, :, 1] += np.linspace(0, offsets[0], b.n_nodes)
     q[1, :, 0] += np.linspace(0, offsets[1], b.n_nodes)
     q[1, :, 1] += np.linspace(0, offsets[2], b.n_nodes) + offsets[3]
-    d, _, _ = closest_approach(q, width)
-    assert np.min(_box_distance_lower_bound(q, width)) <= d + 1e-15
+    d, i, j = closest_approach(q, width)
+    found, fi, fj = _closest_within_boxes(q, width, d * (1.0 + 1e-12) + 1e-18)
+    assert found == d and {fi, fj} == {i, j}
+    assert _closest_within_boxes(q, width, d)[0] >= d
 
 
 @pytest.mark.parametrize(

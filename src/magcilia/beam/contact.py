@@ -12,6 +12,7 @@ routine serves the coupled solve, with the coupled system's matrix.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
@@ -173,42 +174,49 @@ def closest_approach(nodes: NDArray, width: float) -> tuple[float, int, int]:
     return best
 
 
-def _box_distance_lower_bound(nodes: NDArray, width: float) -> NDArray:
-    """Distances between the bounding boxes of different cilia (and of each cilium and its
-    images one cell away), (n, n, 3): lower bounds of the node distances [m]."""
-    lo, hi = nodes.min(axis=1), nodes.max(axis=1)  # (n, 2)
-    shift = np.array([-width, 0.0, width])
-    gx = np.maximum(lo[None, :, 0, None] + shift - hi[:, None, 0, None], lo[:, None, 0, None] - hi[None, :, 0, None] - shift)
-    gy = np.maximum(lo[None, :, 1] - hi[:, None, 1], lo[:, None, 1] - hi[None, :, 1])[..., None]
-    d = np.hypot(np.maximum(gx, 0.0), np.maximum(gy, 0.0))
-    n = nodes.shape[0]
-    d[np.arange(n), np.arange(n), 1] = np.inf  # a cilium with itself
-    return d
-
-
 def check_separation(nodes: NDArray, width: float, min_distance: float, time: float) -> None:
     """Raise :class:`ContactError` naming the cilia and the time when two come closer than
     ``min_distance`` [m]: crossed beams are never simulated silently. Only the pairs (and
     images) whose bounding boxes come closer than ``min_distance`` have their node
-    distances computed: any closer approach lies among them."""
-    near = np.argwhere(_box_distance_lower_bound(nodes, width) < min_distance)
-    if near.size == 0:
-        return
-    d, i, j = _closest_of_pairs(nodes, width, near)
+    distances computed: any closer approach lies among them. One compiled pass
+    (:func:`_closest_within_boxes`): in numpy the same took 0.09-0.26 ms of each coupled
+    step, in the part that no second thread shortens."""
+    d, i, j = _closest_within_boxes(np.ascontiguousarray(nodes, dtype=float), float(width), float(min_distance))
     if d < min_distance:
         raise ContactError(
             f"cilia {i} and {j} came within {d:.3e} m (< min_distance {min_distance:.3e} m) at t = {time:.6e} s"
         )
 
 
-def _closest_of_pairs(nodes: NDArray, width: float, pairs: NDArray) -> tuple[float, int, int]:
-    """Smallest node distance over ``pairs`` (m, 3) of ``(i, j, image)``: cilium i against
-    cilium j shifted by ``(image - 1) width`` in x (as in :func:`_box_distance_lower_bound`).
-    Returns ``(distance, cilium_i, cilium_j)``."""
-    i, j, image = pairs.T
-    other = nodes[j].copy()
-    other[..., 0] += ((image - 1) * width)[:, None]
-    d = np.hypot(nodes[i][:, :, None, 0] - other[:, None, :, 0], nodes[i][:, :, None, 1] - other[:, None, :, 1])
-    closest = d.reshape(len(pairs), -1).min(axis=1)
-    k = int(np.argmin(closest))
-    return float(closest[k]), int(i[k]), int(j[k])
+@numba.njit(cache=True)
+def _closest_within_boxes(nodes, width, min_distance):
+    """``(distance, i, j)``: the closest node approach over the cilium pairs ``i, j`` (and each
+    cilium's images one cell away, ``j = i``) whose bounding boxes come closer than
+    ``min_distance``; ``(inf, -1, -1)`` if none do. ``nodes`` (n_cilia, n_nodes, 2) [m]; cilium
+    ``j`` is shifted by ``-width, 0, width`` in x. The distance between the boxes is a lower
+    bound of the node distances, so no approach closer than ``min_distance`` is missed."""
+    n, nn, _ = nodes.shape
+    lo_x, lo_y = np.empty(n), np.empty(n)
+    hi_x, hi_y = np.empty(n), np.empty(n)
+    for c in range(n):
+        lo_x[c], hi_x[c] = nodes[c, :, 0].min(), nodes[c, :, 0].max()
+        lo_y[c], hi_y[c] = nodes[c, :, 1].min(), nodes[c, :, 1].max()
+    best, bi, bj = np.inf, -1, -1
+    for i in range(n):
+        for j in range(n):
+            gy = max(max(lo_y[j] - hi_y[i], lo_y[i] - hi_y[j]), 0.0)
+            for image in range(3):
+                if i == j and image == 1:
+                    continue  # a cilium with itself
+                shift = (image - 1) * width
+                gx = max(max(lo_x[j] + shift - hi_x[i], lo_x[i] - hi_x[j] - shift), 0.0)
+                if np.hypot(gx, gy) >= min_distance:
+                    continue
+                closest = np.inf
+                for a in range(nn):
+                    for b in range(nn):
+                        closest = min(closest, np.hypot(nodes[i, a, 0] - nodes[j, b, 0] - shift,
+                                                        nodes[i, a, 1] - nodes[j, b, 1]))
+                if closest < best:
+                    best, bi, bj = closest, i, j
+    return best, bi, bj
