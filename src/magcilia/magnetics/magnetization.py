@@ -212,10 +212,11 @@ class IntegralEquationMagnetization:
             raise ValueError(f"near_factor must be > 0 (inf: exact everywhere), got {near_factor!r}")
         self.near_factor = float(near_factor)
         self.chi_par, self.chi_perp = material.intrinsic()
-        # The last solve's block inverses and magnetization: where the next solve starts. A
-        # hint, not state: the iteration converges to the solution of the equations (to
-        # 1e-14) from any start; it changes the sweeps and saves the inversion, not the result.
-        self._jacobi_hint: tuple[NDArray | None, NDArray | None] = (None, None)
+        # The last solve's block inverses and the last three magnetizations (newest first):
+        # where the next solve starts. A hint, not state: the iteration converges to the
+        # solution of the equations (to 1e-14) from any start; it changes the sweeps and
+        # saves the inversion, not the result.
+        self._jacobi_hint: tuple[NDArray | None, tuple[NDArray, ...]] = (None, ())
 
     # --- kernels (complex notation z = x + i y, fields as H_x - i H_y) -------------------
     def _sines(self, z: NDArray) -> tuple[NDArray, NDArray]:
@@ -351,15 +352,26 @@ class IntegralEquationMagnetization:
         M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
         # keep the block inverses while they converge in few sweeps (they stay good while
         # the shapes change by a small fraction of an element), refresh them otherwise
-        self._jacobi_hint = (inverse if sweeps <= self.REFRESH_AFTER_SWEEPS else None, M)
+        previous = self._jacobi_hint[1] if start is not None else ()
+        self._jacobi_hint = (inverse if sweeps <= self.REFRESH_AFTER_SWEEPS else None, (M, *previous[:2]))
         return M.reshape(nc, ne, 2)
 
     def _jacobi_start(self, size: int) -> tuple[NDArray | None, NDArray | None]:
-        """The last solve's block inverses and magnetization, where they fit this system."""
-        inverse, start = self._jacobi_hint
-        if start is None or start.size != size:
+        """The kept block inverses, and the start extrapolated from the last magnetizations
+        ``M1, M2, M3`` (newest first) where they fit this system: ``3 M1 - 3 M2 + M3``
+        (quadratic), ``2 M1 - M2`` from two, ``M1`` from one. In a run the solves follow
+        the beat one time step apart, so the quadratic start is off by ``O(dt^3)``: 3e-7 of
+        ``M`` for six cilia at dt = 1 us, against 1.6e-3 for the last magnetization alone,
+        which takes 6.6 block-Jacobi sweeps on average instead of 8.6 (docs/performance.md).
+        (Unequal steps, as in the adaptive step, only make the start less good.)"""
+        inverse, last = self._jacobi_hint
+        if not last or last[0].size != size:
             return None, None
-        return inverse, start
+        if len(last) == 3:
+            return inverse, 3.0 * (last[0] - last[1]) + last[2]
+        if len(last) == 2:
+            return inverse, 2.0 * last[0] - last[1]
+        return inverse, last[0]
 
 
 def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
