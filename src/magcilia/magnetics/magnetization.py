@@ -590,28 +590,38 @@ def _jacobi_sweeps(A: NDArray, b: NDArray, inverse: NDArray, start: NDArray | No
                    max_iterations: int) -> tuple[NDArray | None, int]:
     """Block-Jacobi sweeps with the block inverses ``inverse`` from ``start`` (default
     ``D^-1 b``): ``(x, sweeps)`` once the update is below ``rtol`` of ``x``, ``(None, sweeps)``
-    if that has not happened in ``max_iterations`` sweeps or the iterate is not finite."""
+    if that has not happened in ``max_iterations`` sweeps or the iterate is not finite.
+    The sweeps are one compiled call (:func:`_sweeps`)."""
     n_blocks, k, _ = inverse.shape
     x = np.matmul(inverse, b.reshape(n_blocks, k, 1)).reshape(-1) if start is None else start.copy()
-    for sweep in range(1, max_iterations + 1):
-        dx = np.matmul(inverse, (b - A @ x).reshape(n_blocks, k, 1)).reshape(-1)
-        x += dx
-        update, size, finite = _update_and_size(dx, x)
-        if not finite:
-            break
-        if update <= rtol * size:
-            return x, sweep
-    return None, sweep
+    converged, sweeps = _sweeps(np.ascontiguousarray(A), np.ascontiguousarray(b), np.ascontiguousarray(inverse),
+                                x, rtol, max_iterations)
+    return (x, sweeps) if converged else (None, sweeps)
 
 
 @numba.njit(cache=True, nogil=True)
-def _update_and_size(dx: NDArray, x: NDArray) -> tuple[float, float, bool]:
-    """``max |dx|``, ``max |x|`` and whether every ``x`` is finite, in one pass (three numpy
-    reductions and their temporaries cost a third of a block-Jacobi sweep of six cilia)."""
-    update = size = 0.0
-    finite = True
-    for i in range(x.size):
-        update = max(update, abs(dx[i]))
-        size = max(size, abs(x[i]))
-        finite = finite and np.isfinite(x[i])
-    return update, size, finite
+def _sweeps(A: NDArray, b: NDArray, inverse: NDArray, x: NDArray, rtol: float, max_iterations: int) -> tuple[bool, int]:
+    """``x <- x + D^-1 (b - A x)`` in place until ``max |dx| <= rtol max |x|``: ``(True,
+    sweeps)``, or ``(False, sweeps)`` after ``max_iterations`` or at an iterate that is not
+    finite. The products by BLAS (numba's ``np.dot``), the update, the stopping test and
+    the finiteness check in one pass: as numpy calls, their overhead and temporaries cost
+    a third of each sweep of six cilia."""
+    n_blocks, k, _ = inverse.shape
+    dx = np.empty_like(x)
+    sweep = 0
+    for sweep in range(1, max_iterations + 1):
+        r = b - np.dot(A, x)
+        for c in range(n_blocks):
+            dx[c * k:(c + 1) * k] = np.dot(inverse[c], r[c * k:(c + 1) * k])
+        update = size = 0.0
+        finite = True
+        for i in range(x.size):
+            x[i] += dx[i]
+            update = max(update, abs(dx[i]))
+            size = max(size, abs(x[i]))
+            finite = finite and np.isfinite(x[i])
+        if not finite:
+            return False, sweep
+        if update <= rtol * size:
+            return True, sweep
+    return False, sweep
