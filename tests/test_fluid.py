@@ -131,8 +131,9 @@ def test_mobility_is_spd_and_matches_direct_solve(small_mobility):
 
 def test_congruence_kernel_matches_dense_products():
     """The compiled ``C B C^T`` from the rows of ``C`` (fixed width, repeated columns and
-    zero weights included, as the padded wall nodes of the interpolation) equals the dense
-    product, and is exactly symmetric."""
+    zero weights included, as the padded wall nodes of the interpolation; rows ``i`` and
+    ``i + 2`` with the same columns, as two points in one element, which the kernel
+    combines in one pass) equals the dense product, and is exactly symmetric."""
     from magcilia.fluid.mobility import congruence
 
     rng = np.random.default_rng(7)
@@ -143,6 +144,9 @@ def test_congruence_kernel_matches_dense_products():
     # partial block of four, and one that does not
     for k, width in ((25, 9), (24, 9), (23, 4), (3, 9)):
         cols = rng.integers(0, n, size=(k, width))
+        for i in range(0, k - 7, 8):  # points sharing an element: x rows in one block, y rows in the next
+            cols[i + 2] = cols[i]
+            cols[i + 7] = cols[i + 5]
         vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
         vals[1] = 0.0  # a row of wall nodes only
         C = np.zeros((k, n + 15))
