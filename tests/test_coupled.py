@@ -420,6 +420,23 @@ def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
     assert not (tmp_path / "three").exists()  # refused before any work
 
 
+@pytest.mark.parametrize("phase", ["in-phase", "6/1"])
+def test_steps_with_an_odd_number_of_constrained_nodes(phase):
+    """11 elements a cilium: 22 constrained DOFs a cilium, so the mobility's rows do not
+    end on a block of four (one cilium: 22 rows; three: 66). One and two threads step, the
+    same to the last bit."""
+    numerics = dict(COARSE["numerics"], beam_elements=11)
+    case = Case(name="odd", numerics=numerics, field=dict(phase=phase), run=dict(beats=0.01))
+    one, two = CoupledModel(case), CoupledModel(case, threads=2)
+    s1 = s2 = one.initial_state()
+    for _ in range(3):
+        s1, out1 = one.step(s1)
+        s2, out2 = two.step(s2)
+    two.close()
+    assert np.array_equal(s1.q, s2.q) and out1.flux == out2.flux
+    assert out1.flux == pytest.approx(one.flux_checks(out1)[1], rel=1e-9)
+
+
 def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable():
     """An exception in the main thread's part (here the loads) waits for the fluid thread's
     product and factor before it propagates, so that the next step's preparation never

@@ -55,8 +55,9 @@ from .statics import magnetization_model
 
 
 # The fraction of the mobility product's work (its last rows) that the main thread does in
-# a two-thread step, beside the fluid thread's rows (FictitiousDomainModel.step): the
-# fluid thread's part (product and Cholesky factor) is the longer one (docs/performance.md).
+# a two-thread step, beside the fluid thread's rows (FictitiousDomainModel.step): without
+# it the fluid thread's part (product and Cholesky factor) is the longer one, by 2.4-2.7 ms
+# for six cilia (docs/performance.md).
 MAIN_THREAD_SHARE = 0.25
 CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
 # A node crossing a fluid element edge is an isolated kink of its path (left out of the
@@ -332,8 +333,8 @@ class FictitiousDomainModel:
         where there is one, while the magnetics and the beams' load response are computed.
         The interpolation rows they start from are prepared here first (interpreter-bound
         numpy calls), and this thread forms the last rows of ``M``, ``MAIN_THREAD_SHARE``
-        of its work, beside the fluid thread's rows: the fluid thread's part is the longer
-        one. The same arithmetic in either case.
+        of its work, beside the fluid thread's rows: the fluid thread's part would
+        otherwise be the longer one. The same arithmetic in either case.
         """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)

@@ -297,7 +297,7 @@ class PointMobility:
     def upper_rows(self, rows: "PointRows", out: NDArray, r0: int, r1: int) -> NDArray:
         """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of :meth:`matrix` into
         ``out`` (2k, 2k), nothing else of it written; returns ``out``. ``r0`` and ``r1`` are
-        multiples of four (or ``r1`` = 2k). Two threads may form disjoint row ranges of one
+        multiples of four, or 2k. Two threads may form disjoint row ranges of one
         ``out`` at once (:func:`congruence_rows`, compiled, without the interpreter lock):
         the coupled step needs only the upper triangle, for its Cholesky factor."""
         congruence_rows(rows.slots, rows.weights, self._buffer, rows.n_slots, rows.first, r0, r1, out)
@@ -445,6 +445,7 @@ def _combine_two_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int,
 
 @numba.njit(cache=True, nogil=True)
 def _same_columns(cols: NDArray, i: int, j: int) -> bool:
+    """Whether rows ``i`` and ``j`` of ``cols`` are equal, entry by entry."""
     for p in range(cols.shape[1]):
         if cols[i, p] != cols[j, p]:
             return False
@@ -480,7 +481,7 @@ def congruence_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, first: NDA
                     out: NDArray) -> None:
     """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of ``C B C^T`` into ``out``
     (k, k), as in :func:`congruence`; ``first = _lowest_from(cols)``, ``r0`` and ``r1``
-    multiples of four (or ``r1 >= k``). Nothing else of ``out`` is written, so that two threads can form disjoint row
+    multiples of four (or ``>= k``: an empty range from ``r0 = k``). Nothing else of ``out`` is written, so that two threads can form disjoint row
     ranges of one matrix at once, with the same numbers as one call for all rows.
 
     Four rows at a time: ``h_m = B c_m`` for rows ``i .. i+3``, the combination of the few
@@ -498,8 +499,8 @@ def congruence_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, first: NDA
     if n > B.shape[1]:
         raise ValueError("congruence: n exceeds the columns of B")
     k, width = cols.shape
-    if r0 % 4 != 0 or (r1 % 4 != 0 and r1 < k):
-        raise ValueError("congruence_rows: r0 and r1 must be multiples of 4 (or r1 >= k)")
+    if (r0 % 4 != 0 and r0 < k) or (r1 % 4 != 0 and r1 < k):
+        raise ValueError("congruence_rows: r0 and r1 must be multiples of 4 (or >= k)")
     H = np.empty((4, n))
     h0, h1, h2, h3 = H[0], H[1], H[2], H[3]
     for i in range(r0, min(r1, k), 4):
