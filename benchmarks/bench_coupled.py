@@ -33,7 +33,7 @@ import scipy.sparse.linalg as spla
 
 from magcilia.beam import BeamState, step_relation
 from magcilia.config import Case
-from magcilia.coupling import CoupledModel, add_block_diagonal, cholesky_in_place
+from magcilia.coupling import CoupledModel, factor_with_blocks
 from magcilia.recording import load_checkpoint
 
 from bench_study import REFERENCE_CHOLESKY_MS, cholesky_ms, two_core_cholesky_ms  # machine-speed calibrations
@@ -145,7 +145,8 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None)
         M, _ = model.mobility.matrix_and_flux_weights(points)
         Sinv_Pt = model._beam_response(rel)
         T_blocks = Sinv_Pt[:, model._per, :]
-        L = cholesky_in_place(add_block_diagonal(M.copy(), T_blocks))
+        L = factor_with_blocks(M.copy(), T_blocks)
+        rows = model.mobility.prepare(points)
         u = np.zeros(points.size)
         strips = Strips.from_nodes(s.q[..., :2], model.beams.element_thickness)
         mag = model.magnetics
@@ -155,8 +156,9 @@ def parts(cilia=(1, 6), warm=300, repeat=200, state_path=None, green_cache=None)
             "  system matrix I - chi T": lambda: model.magnetics.system_matrix(strips, chi),
             "beam step relation": lambda: step_relation(model.beams, sc, s, external),
             "beam response S^-1 P^T": lambda: model._beam_response(rel),
-            "mobility + flux weights": lambda: model.mobility.matrix_and_flux_weights(points),
-            "Cholesky of M + T (with a copy of M)": lambda: cholesky_in_place(add_block_diagonal(M.copy(), T_blocks)),
+            "mobility: rows and flux weights": lambda: model.mobility.prepare(points),
+            "mobility: upper triangle of C G C^T": lambda: model.mobility.upper_rows(rows, np.empty_like(M), 0, M.shape[0]),
+            "Cholesky of M + T (with a copy of M)": lambda: factor_with_blocks(M.copy(), T_blocks),
             "coupled solve (right-hand side, contact)": lambda: model._coupled_solve(
                 s, L, Sinv_Pt, T_blocks, rel.velocities(), u, model._contact_bounds(rel, s, sc), sc),
             "whole step": lambda: model.step(s),
