@@ -362,8 +362,9 @@ class IntegralEquationMagnetization:
         (quadratic), ``2 M1 - M2`` from two, ``M1`` from one. In a run the solves follow
         the beat one time step apart, so the quadratic start is off by ``O(dt^3)``: 3e-7 of
         ``M`` for six cilia at dt = 1 us, against 1.6e-3 for the last magnetization alone,
-        which takes 6.6 block-Jacobi sweeps on average instead of 8.6 (docs/performance.md).
-        (Unequal steps, as in the adaptive step, only make the start less good.)"""
+        and the solve takes 6.5 block-Jacobi sweeps on average instead of 8.6
+        (docs/performance.md). Unequal steps (the adaptive step) or unrelated shapes only
+        make the start less good: the sweeps converge from any start."""
         inverse, last = self._jacobi_hint
         if not last or last[0].size != size:
             return None, None
