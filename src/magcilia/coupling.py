@@ -135,7 +135,8 @@ def factor_with_blocks(A: NDArray, blocks: NDArray) -> NDArray:
     addition held the lock for 0.15 ms and waited for it while the main thread ran
     interpreter-bound code (docs/performance.md)."""
     nb, k, _ = blocks.shape
-    if not (DPOTRF_POINTERS is not None and A.flags.c_contiguous and A.dtype == np.float64 and A.shape == (nb * k, nb * k)):
+    compiled = DPOTRF_POINTERS is not None and A.flags.c_contiguous and A.dtype == np.float64
+    if not (compiled and A.shape == (nb * k, nb * k)):
         return cholesky_in_place(add_block_diagonal(A, blocks))
     info = _add_blocks_and_factor(A, np.ascontiguousarray(blocks, dtype=np.float64), DPOTRF_POINTERS)
     if info > 0:

@@ -481,8 +481,9 @@ def congruence_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, first: NDA
                     out: NDArray) -> None:
     """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of ``C B C^T`` into ``out``
     (k, k), as in :func:`congruence`; ``first = _lowest_from(cols)``, ``r0`` and ``r1``
-    multiples of four (or ``>= k``: an empty range from ``r0 = k``). Nothing else of ``out`` is written, so that two threads can form disjoint row
-    ranges of one matrix at once, with the same numbers as one call for all rows.
+    multiples of four (or ``>= k``: an empty range from ``r0 = k``). Nothing else of
+    ``out`` is written, so that two threads can form disjoint row ranges of one matrix at
+    once, with the same numbers as one call for all rows.
 
     Four rows at a time: ``h_m = B c_m`` for rows ``i .. i+3``, the combination of the few
     rows of ``B`` each touches (:func:`_combine_rows`), then ``M_mj = c_j . h_m`` for
