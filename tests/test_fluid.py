@@ -227,7 +227,9 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
     """The coupled step forms the upper triangle of ``M`` in two row ranges, one per thread:
     the same entries as the whole matrix, to the last bit, in either order; the split row
     is a multiple of four, carries the asked share of the kernel's work (counted as in
-    :func:`_row_slots`), and a range that does not start at a block of four is refused."""
+    :func:`_row_slots`), and a range that does not start at a block of four is refused. The
+    entries equal the direct sparse solves' (the independent reference), also for a row
+    count that does not end on a block of four, where the empty range starts at ``k``."""
     from magcilia.fluid.mobility import PointMobility, _lowest_from
 
     ch, mob = small_mobility
@@ -252,8 +254,20 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
                 mob.upper_rows(rows, out, r0, r1)
             assert np.array_equal(out[upper], M[upper])
             assert np.all(np.isnan(out[~upper]))  # nothing below the diagonal written
+    Md, _ = mob.direct_matrix_and_flux_weights(pts)
+    assert np.max(np.abs(M[upper] - Md[upper])) <= 1e-10 * np.max(np.abs(Md))
     with pytest.raises(ValueError, match="multiples of 4"):
         mob.upper_rows(rows, np.empty((k, k)), 2, k)
+    odd = pts[:-1]  # 2 (2 * 13 - 1) = 50 rows: the last block has two
+    rows = mob.prepare(odd)
+    k = 2 * len(odd)
+    out = np.full((k, k), np.nan)
+    mob.upper_rows(rows, out, k, k)  # the empty range of a thread with no rows
+    assert np.all(np.isnan(out))
+    mob.upper_rows(rows, out, 0, k)
+    Md, _ = mob.direct_matrix_and_flux_weights(odd)
+    upper = np.triu(np.ones((k, k), dtype=bool))
+    assert np.max(np.abs(out[upper] - Md[upper])) <= 1e-10 * np.max(np.abs(Md))
 
 
 def test_mobility_slot_cache_follows_moving_points(small_mobility):
