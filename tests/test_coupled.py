@@ -437,25 +437,28 @@ def test_steps_with_an_odd_number_of_constrained_nodes(phase):
     assert out1.flux == pytest.approx(one.flux_checks(out1)[1], rel=1e-9)
 
 
-def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable():
-    """An exception in the main thread's part (here the loads) waits for the fluid thread's
-    product and factor before it propagates, so that the next step's preparation never
-    rewrites the mobility's buffer under the product (the product is slowed down here, so
-    that an overlap would be seen); retried, the steps equal those of a one-thread model
-    that never failed."""
+@pytest.mark.parametrize("failing", ["loads", "_beam_response"])
+def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable(failing):
+    """An exception in the main thread's part waits for the fluid thread's product and
+    factor before it propagates, so that the next step's preparation never rewrites the
+    mobility's buffer under the product (the product is slowed down here, so that an
+    overlap would be seen); retried, the steps equal those of a one-thread model that never
+    failed. The failure comes after the main thread has handed ``T`` to the fluid thread
+    (the loads) or before (the beams' response): then the fluid thread must stop waiting
+    for it, or the step would never return."""
     import threading
     import time
 
     case = Case(name="retry", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01))
     model, reference = CoupledModel(case, threads=2), CoupledModel(case)
-    loads, upper_rows, prepare = model.loads, model.mobility.upper_rows, model.mobility.prepare
+    part, upper_rows, prepare = getattr(model, failing), model.mobility.upper_rows, model.mobility.prepare
     calls, busy, overlaps = [], threading.Event(), []
 
-    def failing_once(q, t):
-        calls.append(t)
+    def failing_once(*args):
+        calls.append(args)
         if len(calls) == 3:
-            raise RuntimeError("load failed")
-        return loads(q, t)
+            raise RuntimeError(f"{failing} failed")
+        return part(*args)
 
     def slow_fluid_rows(rows, out, r0, r1):
         if not threading.current_thread().name.startswith("magcilia-fluid"):
@@ -471,17 +474,27 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
         overlaps.append(busy.is_set())
         return prepare(points)
 
-    model.loads, model.mobility.upper_rows, model.mobility.prepare = failing_once, slow_fluid_rows, watched_prepare
-    s = r = model.initial_state()
-    for _ in range(5):
-        try:
-            s, _ = model.step(s)
-        except RuntimeError:
-            s, _ = model.step(s)
-        r, _ = reference.step(r)
+    setattr(model, failing, failing_once)
+    model.mobility.upper_rows, model.mobility.prepare = slow_fluid_rows, watched_prepare
+    states = [model.initial_state()]
+
+    def steps():
+        for _ in range(5):
+            try:
+                states.append(model.step(states[-1])[0])
+            except RuntimeError:
+                states.append(model.step(states[-1])[0])
+
+    runner = threading.Thread(target=steps, daemon=True)  # a step that never returns fails, not hangs
+    runner.start()
+    runner.join(timeout=120)
+    assert not runner.is_alive(), "a step never returned: the fluid thread still waits"
     model.close()
+    r = reference.initial_state()
+    for _ in range(5):
+        r, _ = reference.step(r)
     assert len(calls) == 6 and len(overlaps) == 6 and not any(overlaps)
-    assert np.array_equal(s.q, r.q) and np.array_equal(s.v, r.v)
+    assert np.array_equal(states[-1].q, r.q) and np.array_equal(states[-1].v, r.v)
 
 
 @pytest.mark.parametrize("cpus, several", [(1, 1), (2, 2), (8, 2)])

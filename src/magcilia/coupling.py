@@ -330,12 +330,15 @@ class FictitiousDomainModel:
         The order follows what each part needs: the mobility ``M`` and the beams' ``T``
         depend on the shape at the start of the step only, the loads (the magnetics) on
         the right-hand side only. So the product ``M = C G C^T`` (its upper triangle) and
-        the Cholesky factor of ``M + T`` (:meth:`_factor`) are formed in the fluid thread,
-        where there is one, while the magnetics and the beams' load response are computed.
-        The interpolation rows they start from are prepared here first (interpreter-bound
+        the Cholesky factor of ``M + T`` are formed in the fluid thread, where there is
+        one, while the magnetics and the beams' load response are computed. The
+        interpolation rows they start from are prepared here first (interpreter-bound
         numpy calls), and this thread forms the last rows of ``M``, ``MAIN_THREAD_SHARE``
         of its work, beside the fluid thread's rows: the fluid thread's part would
-        otherwise be the longer one. The same arithmetic in either case.
+        otherwise be the longer one. The fluid thread's rows and factor are one task
+        (:meth:`_rows_and_factor`), handed ``T`` once this thread's rows are formed too:
+        each wake-up of a waiting thread cost 0.5 ms on the 2-core machine
+        (docs/performance.md). The same arithmetic in either case.
         """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
@@ -346,20 +349,27 @@ class FictitiousDomainModel:
         k = points.size
         M = np.empty((k, k))
         split = k if self._pool is None else self.mobility.split_rows(rows, MAIN_THREAD_SHARE)
-        submitted = [self._submit(self.mobility.upper_rows, rows, M, 0, split)]
+        handoff: Future = Future()  # T's blocks, once this thread's rows of M are formed too
+        submitted = []
+        if self._pool is not None:
+            submitted.append(self._pool.submit(self._rows_and_factor, rows, M, split, handoff))
         try:
             unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
             Sinv_Pt = self._beam_response(unloaded)
             T_blocks = Sinv_Pt[:, self._per, :]  # T = P S^-1 P^T, one diagonal block per cilium
             self.mobility.upper_rows(rows, M, split, k)  # this thread's rows (none without a fluid thread)
-            factor = self._submit(self._factor, submitted[0], T_blocks)  # after the fluid thread's rows
-            submitted.append(factor)
+            handoff.set_result(T_blocks)
+            if self._pool is None:
+                submitted.append(self._submit(self._rows_and_factor, rows, M, split, handoff))
+            factor = submitted[0]
             external, couple = self.loads(state.q, t_new)
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
             bounds = self._contact_bounds(rel, state, sc)
         finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
+            if not handoff.done():  # this thread failed before handing T over: stop the fluid thread waiting
+                handoff.set_exception(RuntimeError("the coupled step was abandoned"))
             wait(submitted)
         if u_d is None:
             u_d = np.zeros(points.size)
@@ -392,10 +402,13 @@ class FictitiousDomainModel:
             done.set_exception(err)
         return done
 
-    def _factor(self, fluid: Future, T_blocks: NDArray) -> NDArray:
-        """Cholesky factor ``L`` of ``M + T`` (:func:`factor_with_blocks`), from the future of
-        the mobility ``M`` and the diagonal blocks of ``T`` (n_cilia, 2n, 2n)."""
-        return factor_with_blocks(fluid.result(), T_blocks)
+    def _rows_and_factor(self, rows, M: NDArray, split: int, handoff: Future) -> NDArray:
+        """Rows ``0 .. split - 1`` of the upper triangle of the mobility ``M`` (``rows`` from
+        :meth:`PointMobility.prepare`), then the Cholesky factor ``L`` of ``M + T``
+        (:func:`factor_with_blocks`) once ``handoff`` holds the diagonal blocks of ``T``
+        (n_cilia, 2n, 2n), set when the other rows of ``M`` are formed too."""
+        self.mobility.upper_rows(rows, M, 0, split)
+        return factor_with_blocks(M, handoff.result())
 
     def _beam_response(self, rel) -> NDArray:
         """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node
@@ -421,7 +434,7 @@ class FictitiousDomainModel:
         (block diagonal) and ``v' = v* + S^-1 r``, the net forces ``lam~`` solve the SPD
         system ``(M + T) lam~ = P v' - u_d`` (well posed even where the fluid mobility
         alone is nearly singular, e.g. several nodes in one element), here by the factor
-        ``L`` of ``M + T`` (:meth:`_factor`). Wall contact adds
+        ``L`` of ``M + T`` (:meth:`_rows_and_factor`). Wall contact adds
         multipliers ``mu`` on the node y-velocities, found by the active set on
         ``z(mu) = z0 + W mu >= bounds`` (:meth:`_contact_bounds`) with
         ``W = E (T^-1 + M^-1)^-1 E^T``; ``lam = lam~ + E^T mu``.
