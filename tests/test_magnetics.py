@@ -287,6 +287,31 @@ def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
     assert np.allclose(lhs, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
 
 
+def test_strips_and_susceptibility_tensors_are_the_chords_and_their_frame():
+    """The compiled chords of :meth:`Strips.from_nodes` rebuild the nodes (``x_e + l_e t_e =
+    x_{e+1}``, centres halfway, unit tangents), and ``chi = chi_par t t^T + chi_perp n n^T``
+    has ``t`` and ``n`` as eigenvectors with eigenvalues ``chi_par`` and ``chi_perp``;
+    coincident nodes are refused."""
+    from magcilia.magnetics.magnetization import susceptibility_tensors
+
+    rng = np.random.default_rng(3)
+    nodes = np.cumsum(rng.uniform(-1.0, 1.0, (3, 13, 2)) * 5e-6, axis=1)
+    q = np.concatenate([nodes, np.zeros((3, 13, 1))], axis=-1)  # a strided view, as the coupled step passes
+    strips = Strips.from_nodes(q[..., :2], np.full(12, 2e-6))
+    t = strips.tangents
+    assert np.allclose(np.linalg.norm(t, axis=-1), 1.0, rtol=0, atol=4e-16)
+    assert np.allclose(nodes[:, :-1] + strips.lengths[..., None] * t, nodes[:, 1:], rtol=0, atol=1e-20)
+    assert np.allclose(strips.centers, 0.5 * (nodes[:, 1:] + nodes[:, :-1]), rtol=0, atol=1e-21)
+    chi = susceptibility_tensors(strips, 4.6, 0.8)
+    n = strips.normals
+    assert np.allclose(np.einsum("ceij,cej->cei", chi, t), 4.6 * t, rtol=0, atol=5e-15)
+    assert np.allclose(np.einsum("ceij,cej->cei", chi, n), 0.8 * n, rtol=0, atol=5e-15)
+    assert np.allclose(chi, np.swapaxes(chi, -1, -2), rtol=0, atol=2e-15)
+    nodes[1, 5] = nodes[1, 4]
+    with pytest.raises(ValueError, match="positive length"):
+        Strips.from_nodes(nodes, np.full(12, 2e-6))
+
+
 @pytest.mark.parametrize("period, near_factor", [(5.01 * L, 8.0), (5.01 * L, 1.5), (5.01 * L, np.inf), (None, 8.0)])
 def test_compiled_system_matrix_is_identity_minus_chi_times_the_interaction_matrix(period, near_factor):
     """The one-pass ``I - chi T`` (far dipoles in compiled code, near pairs exact) against

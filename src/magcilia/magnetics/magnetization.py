@@ -113,13 +113,14 @@ class Strips:
 
     @classmethod
     def from_nodes(cls, nodes: NDArray, thickness: NDArray) -> "Strips":
-        """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or (nc, ne)."""
-        d = nodes[:, 1:] - nodes[:, :-1]
-        length = np.hypot(d[..., 0], d[..., 1])
-        if np.any(length <= 0):
+        """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or
+        (nc, ne). Centres ``(x_e + x_{e+1}) / 2``, lengths ``|x_{e+1} - x_e|``, tangents
+        ``(x_{e+1} - x_e) / l_e``, in one compiled pass (:func:`_chords`)."""
+        centers, tangents, length = _chords(np.asarray(nodes, dtype=float))
+        if not np.all(length > 0):
             raise ValueError("strips must have positive length (coincident nodes)")
         h = np.broadcast_to(np.asarray(thickness, dtype=float), length.shape)
-        return cls(0.5 * (nodes[:, 1:] + nodes[:, :-1]), d / length[..., None], length, h)
+        return cls(centers, tangents, length, h)
 
     @property
     def normals(self) -> NDArray:
@@ -128,9 +129,59 @@ class Strips:
 
 
 def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> NDArray:
-    """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2)."""
-    t, n = strips.tangents, strips.normals
-    return chi_par * t[..., :, None] * t[..., None, :] + chi_perp * n[..., :, None] * n[..., None, :]
+    """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2), ``n = (-t_y, t_x)``
+    (compiled, :func:`_susceptibility`)."""
+    return _susceptibility(np.ascontiguousarray(strips.tangents, dtype=float), float(chi_par), float(chi_perp))
+
+
+@numba.njit(cache=True, nogil=True)
+def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Centres (nc, ne, 2), unit tangents (nc, ne, 2) and lengths (nc, ne) of the chords
+    between consecutive nodes (nc, ne + 1, 2) (:meth:`Strips.from_nodes`); a chord of zero
+    length gets a zero tangent (the caller refuses it)."""
+    nc, ne = nodes.shape[0], nodes.shape[1] - 1
+    centers = np.empty((nc, ne, 2))
+    tangents = np.zeros((nc, ne, 2))
+    lengths = np.empty((nc, ne))
+    for c in range(nc):
+        for e in range(ne):
+            dx = nodes[c, e + 1, 0] - nodes[c, e, 0]
+            dy = nodes[c, e + 1, 1] - nodes[c, e, 1]
+            length = np.hypot(dx, dy)
+            lengths[c, e] = length
+            if length > 0:
+                tangents[c, e, 0] = dx / length
+                tangents[c, e, 1] = dy / length
+            centers[c, e, 0] = 0.5 * (nodes[c, e + 1, 0] + nodes[c, e, 0])
+            centers[c, e, 1] = 0.5 * (nodes[c, e + 1, 1] + nodes[c, e, 1])
+    return centers, tangents, lengths
+
+
+@numba.njit(cache=True, nogil=True)
+def _susceptibility(tangents: NDArray, chi_par: float, chi_perp: float) -> NDArray:
+    """:func:`susceptibility_tensors` from the unit tangents (..., 2): (..., 2, 2)."""
+    t = tangents.reshape(-1, 2)
+    out = np.empty((t.shape[0], 2, 2))
+    for e in range(t.shape[0]):
+        tx, ty = t[e, 0], t[e, 1]
+        nx, ny = -ty, tx
+        out[e, 0, 0] = chi_par * tx * tx + chi_perp * nx * nx
+        out[e, 0, 1] = chi_par * tx * ty + chi_perp * nx * ny
+        out[e, 1, 0] = chi_par * ty * tx + chi_perp * ny * nx
+        out[e, 1, 1] = chi_par * ty * ty + chi_perp * ny * ny
+    return out.reshape(tangents.shape + (2,))
+
+
+@numba.njit(cache=True, nogil=True)
+def _times_field(chi: NDArray, field: NDArray, per_row: int) -> NDArray:
+    """``chi_e H0_e`` (2n,) for the tensors ``chi`` (n, 2, 2) and the fields ``field`` (rows, 2)
+    [A/m], one row for each ``per_row`` consecutive strips (one cilium's elements)."""
+    out = np.empty(2 * chi.shape[0])
+    for e in range(chi.shape[0]):
+        hx, hy = field[e // per_row, 0], field[e // per_row, 1]
+        out[2 * e] = chi[e, 0, 0] * hx + chi[e, 0, 1] * hy
+        out[2 * e + 1] = chi[e, 1, 0] * hx + chi[e, 1, 1] * hy
+    return out
 
 
 def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> NDArray:
@@ -289,25 +340,25 @@ class IntegralEquationMagnetization:
         """``A = I - chi T`` (2n, 2n) of the integral equation, for the susceptibility tensors
         ``chi`` (n, 2, 2) of the n strips (rows and columns as in :meth:`interaction_matrix`).
 
-        Compiled (numba): one pass over all pairs forms the far pairs' dipole blocks times
-        ``chi`` and finds the near pairs (:func:`_far_field_system`), a second writes the
-        near pairs' exact blocks times ``chi`` (:func:`_near_field_into`). The same
+        Compiled (numba): one pass over the strips forms their complex geometry
+        (:func:`_strip_geometry`; its sines are one numpy call), one pass over all pairs
+        forms the far pairs' dipole blocks times ``chi`` and finds the near pairs
+        (:func:`_far_field_system`), a third writes the near pairs' exact blocks times
+        ``chi`` (:func:`_near_field_into`). The same
         formulas as :meth:`interaction_matrix`, which stays as the numpy reference: the
         two agree to round-off (tested), and this one needs none of its n x n temporaries
         (docs/performance.md).
         """
-        c = strips.centers.reshape(-1, 2)
-        l = strips.lengths.reshape(-1)
-        h = strips.thickness.reshape(-1)
-        zc = c[:, 0] + 1j * c[:, 1]
-        tau = (strips.tangents[..., 0] + 1j * strips.tangents[..., 1]).reshape(-1)
-        sin_c, cos_c = (zc, zc) if self.period is None else self._sines(zc)
-        reach = self.near_factor * np.maximum(l, h)
+        points, normals, moment, reach2 = _strip_geometry(
+            np.ascontiguousarray(strips.centers, dtype=float).reshape(-1, 2),
+            np.ascontiguousarray(strips.tangents, dtype=float).reshape(-1, 2),
+            np.ascontiguousarray(strips.lengths, dtype=float).reshape(-1),
+            np.ascontiguousarray(strips.thickness, dtype=float).reshape(-1), self.near_factor)
+        zc, offsets = points[0], points[1:]
+        sines, cosines = (points, points) if self.period is None else self._sines(points)  # one numpy call
         period = 0.0 if self.period is None else self.period
-        A, ie, ij = _far_field_system(zc, sin_c, cos_c, l * h, chi, reach * reach, period)
-        offsets, normals = _side_geometry(tau, l, h)
-        sin_b, cos_b = (offsets, offsets) if self.period is None else self._sines(offsets)
-        _near_field_into(A, ie, ij, zc, offsets, sin_b, cos_b, normals, chi, period)
+        A, ie, ij = _far_field_system(zc, sines[0], cosines[0], moment, chi, reach2, period)
+        _near_field_into(A, ie, ij, zc, offsets, sines[1:], cosines[1:], normals, chi, period)
         return A
 
     def _exact_pairs(self, dz: NDArray, tau: NDArray, l: NDArray, h: NDArray, source: NDArray) -> NDArray:
@@ -346,8 +397,7 @@ class IntegralEquationMagnetization:
         n = nc * ne
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
         A = self.system_matrix(strips, chi)
-        H0 = np.broadcast_to(field[:, None, :] / MU0, (nc, ne, 2)).reshape(n, 2)
-        rhs = np.matmul(chi, H0[..., None]).reshape(-1)
+        rhs = _times_field(chi, np.ascontiguousarray(field, dtype=float) / MU0, ne)  # chi H0
         inverse, start = self._jacobi_start(rhs.size)
         M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
         # keep the block inverses while they converge in few sweeps (they stay good while
@@ -373,6 +423,41 @@ class IntegralEquationMagnetization:
         if len(last) == 2:
             return inverse, 2.0 * last[0] - last[1]
         return inverse, last[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _strip_geometry(centers: NDArray, tangents: NDArray, lengths: NDArray, thickness: NDArray,
+                    near_factor: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """What the system matrix needs of the n strips (centres, tangents (n, 2), lengths and
+    thicknesses (n,) [m]), in one compiled pass: ``points`` (5, n) complex, the centres
+    ``z_c`` and below them the corner offsets ``o_k`` of :func:`_side_geometry` (so that
+    their sines are one numpy call); the side normals (4, n) of :func:`_side_geometry`; the
+    dipole moments per unit magnetization ``l h`` and the squared near reach
+    ``(near_factor max(l, h))^2`` (n,). The same numbers as the numpy forms."""
+    n = lengths.size
+    points = np.empty((5, n), dtype=np.complex128)
+    normals = np.empty((4, n), dtype=np.complex128)
+    moment = np.empty(n)
+    reach2 = np.empty(n)
+    for e in range(n):
+        tx, ty = tangents[e, 0], tangents[e, 1]
+        l, h = lengths[e], thickness[e]
+        points[0, e] = complex(centers[e, 0], centers[e, 1])
+        a, b = 0.5 * l, 0.5 * h
+        lx, ly = a * tx, a * ty  # l tau / 2
+        hx, hy = -b * ty, b * tx  # i h tau / 2
+        points[1, e] = complex(lx - hx, ly - hy)
+        points[2, e] = complex(lx + hx, ly + hy)
+        points[3, e] = complex(-lx + hx, -ly + hy)
+        points[4, e] = complex(-lx - hx, -ly - hy)
+        normals[0, e] = complex(tx, ty)
+        normals[1, e] = complex(-ty, tx)
+        normals[2, e] = complex(-tx, -ty)
+        normals[3, e] = complex(ty, -tx)
+        moment[e] = l * h
+        r = near_factor * max(l, h)
+        reach2[e] = r * r
+    return points, normals, moment, reach2
 
 
 def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
