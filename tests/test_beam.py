@@ -371,6 +371,32 @@ def test_banded_cholesky_solve_equals_lapack_banded_solve(n, bandwidth, k, seed)
         assert np.allclose(x[c], sla.solveh_banded(ab, rhs[c]), rtol=1e-12, atol=1e-12)
 
 
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(2, 30), bandwidth=st.integers(1, 6), seed=st.integers(0, 2**16))
+def test_unit_response_is_the_solve_of_the_unit_columns(n, bandwidth, seed):
+    """``StepRelation.unit_response`` (forward sweeps that skip each unit column's leading
+    zeros, from the relation's one band factor) equals ``solve`` of the unit columns to the
+    last bit, and the columns of the dense inverse; unordered columns and a matrix that is
+    not positive definite take the general routes, with the same result."""
+    from magcilia.beam.newmark import StepRelation
+
+    rng = np.random.default_rng(seed)
+    b = min(bandwidth, n - 1)
+    i, j = np.indices((n, n))
+    X = rng.uniform(-1.0, 1.0, size=(2, n, n)) * (np.abs(i - j) <= b)
+    S = X + np.swapaxes(X, 1, 2) + 4.0 * (b + 1) * np.eye(n)
+    dofs = np.sort(rng.choice(n, size=max(1, n // 2), replace=False))
+    E = np.zeros((2, n, dofs.size))
+    E[:, dofs, np.arange(dofs.size)] = 1.0
+    rel = StepRelation(np.zeros((2, n)), S, np.zeros((2, n)))
+    response = rel.unit_response(dofs)
+    assert np.array_equal(response, rel.solve(E))
+    assert np.allclose(response, np.linalg.inv(S)[:, :, dofs], rtol=0, atol=1e-13)
+    assert np.allclose(rel.unit_response(dofs[::-1]), response[:, :, ::-1], rtol=0, atol=1e-13)
+    indefinite = StepRelation(np.zeros((2, n)), S - 8.0 * (b + 1) * np.eye(n), np.zeros((2, n)))
+    assert np.allclose(indefinite.unit_response(dofs), np.linalg.inv(indefinite.S)[:, :, dofs], rtol=1e-10, atol=1e-12)
+
+
 def test_thicker_tip_is_allowed():
     g = CiliumGeometry(h0=1e-6, h1=2e-6)
     assert g.thickness(g.length) == pytest.approx(2e-6)

@@ -413,10 +413,7 @@ class FictitiousDomainModel:
     def _beam_response(self, rel) -> NDArray:
         """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node
         forces, one banded solve per cilium."""
-        b, per = self.beams, self._per
-        rhs = np.zeros((b.n_cilia, b.n_free, per.size))
-        rhs[:, per, np.arange(per.size)] = 1.0
-        return rel.solve(rhs)
+        return rel.unit_response(self._per)
 
     def _contact_bounds(self, rel, state: BeamState, sc: Newmark) -> NDArray:
         """Lower bounds on the y-velocities of the constrained nodes (n_cilia * n,) [m/s] that

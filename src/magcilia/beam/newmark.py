@@ -23,6 +23,7 @@ step. Only free DOFs (all but the clamped node) appear in ``S``, ``r``, ``v``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -106,12 +107,23 @@ class StepRelation:
 
     def with_load(self, external: NDArray) -> "StepRelation":
         """The same relation with the known load ``external`` (n_cilia, n_free) added to ``r``:
-        ``S`` does not depend on the load, so it can be formed before the load is known."""
-        return StepRelation(self.v_star, self.S, self.r + external)
+        ``S`` does not depend on the load, so it can be formed (and factorised) before the
+        load is known."""
+        loaded = StepRelation(self.v_star, self.S, self.r + external)
+        if "_band_factor" in self.__dict__:  # the same S: its factor too
+            loaded.__dict__["_band_factor"] = self._band_factor
+        return loaded
 
     def velocities(self, forces: NDArray | None = None) -> NDArray:
         rhs = self.r if forces is None else self.r + forces
         return self.v_star + self.solve(rhs[..., None])[..., 0]
+
+    @cached_property
+    def _band_factor(self) -> NDArray | None:
+        """The banded Cholesky factors of ``S`` (:func:`banded_cholesky_factor`), or ``None``
+        where one is not positive definite; formed once for all the relation's solves."""
+        L, definite = banded_cholesky_factor(self.S, min(BANDWIDTH, self.S.shape[1] - 1))
+        return L if definite else None
 
     def solve(self, rhs: NDArray) -> NDArray:
         """``S^-1 rhs`` per cilium, ``rhs`` (n_cilia, n_free, k).
@@ -123,57 +135,129 @@ class StepRelation:
         fails (a step so large that the geometric stiffness makes ``S`` indefinite) the dense
         LU is used.
         """
-        out, definite = banded_cholesky_solve(self.S, np.asarray(rhs, dtype=float), min(BANDWIDTH, self.S.shape[1] - 1))
-        return out if definite else np.linalg.solve(self.S, rhs)
+        L = self._band_factor
+        if L is None:
+            return np.linalg.solve(self.S, rhs)
+        return banded_factor_solve(L, np.asarray(rhs, dtype=float))
+
+    def unit_response(self, dofs: NDArray) -> NDArray:
+        """``S^-1 E`` (n_cilia, n_free, m) for the unit columns ``E[:, r] = e_{dofs[r]}``
+        (``dofs`` increasing): the velocities' response to unit nodal forces. The same
+        numbers as :meth:`solve` of ``E``, without its forward sweeps over the leading
+        zeros of each column."""
+        dofs = np.asarray(dofs, dtype=np.int64)
+        L = self._band_factor
+        if L is None or np.any(np.diff(dofs) <= 0):
+            rhs = np.zeros(self.r.shape + (dofs.size,))
+            rhs[:, dofs, np.arange(dofs.size)] = 1.0
+            return self.solve(rhs)
+        return banded_factor_unit_columns(L, dofs)
 
 
-@numba.njit(cache=True, nogil=True)
 def banded_cholesky_solve(S: NDArray, rhs: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
     """``S_c^-1 rhs_c`` for each c of symmetric positive definite band matrices ``S`` (nc, n, n)
     (upper triangle read, half-bandwidth ``bandwidth``) and right-hand sides (nc, n, k), by
-    the banded Cholesky factorisation ``S_c = L L^T``: O(n b^2 + n b k) a matrix.
+    the banded Cholesky factorisation ``S_c = L L^T`` (:func:`banded_cholesky_factor`,
+    :func:`banded_factor_solve`): O(n b^2 + n b k) a matrix.
 
-    Returns ``(x, True)``, or ``(partial, False)`` at the first matrix that is not positive
-    definite. Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's
-    banded ``pbtrs`` takes one pass per right-hand side: 3.6 ms for the 81 of each of six
-    cilia, against 0.6 ms for this, docs/performance.md).
+    Returns ``(x, True)``, or ``(rhs, False)`` where a matrix is not positive definite.
     """
+    L, definite = banded_cholesky_factor(S, bandwidth)
+    if not definite:
+        return rhs.copy(), False
+    return banded_factor_solve(L, rhs), True
+
+
+@numba.njit(cache=True, nogil=True)
+def banded_cholesky_factor(S: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
+    """Banded Cholesky factors ``L`` (nc, n, b + 1), ``L[c, i, d] = (L_c)_{i, i - d}``, of the
+    symmetric band matrices ``S`` (nc, n, n) (upper triangle read, half-bandwidth ``b``),
+    and whether all are positive definite (the factors are incomplete where not)."""
     nc, n, _ = S.shape
-    k = rhs.shape[2]
     b = bandwidth
-    out = rhs.copy()
-    L = np.zeros((n, b + 1))  # L[i, d] = L_{i, i - d}
+    L = np.zeros((nc, n, b + 1))
     for c in range(nc):
+        Lc = L[c]
         for i in range(n):
             for d in range(min(i, b), -1, -1):
                 j = i - d
                 acc = S[c, j, i]
                 for m in range(max(0, i - b), j):
-                    acc -= L[i, i - m] * L[j, j - m]
+                    acc -= Lc[i, i - m] * Lc[j, j - m]
                 if d > 0:
-                    L[i, d] = acc / L[j, 0]
+                    Lc[i, d] = acc / Lc[j, 0]
                 elif acc > 0.0:
-                    L[i, 0] = np.sqrt(acc)
+                    Lc[i, 0] = np.sqrt(acc)
                 else:
-                    return out, False
-        x = out[c]
+                    return L, False
+    return L, True
+
+
+@numba.njit(cache=True, nogil=True)
+def banded_factor_solve(L: NDArray, rhs: NDArray) -> NDArray:
+    """``S_c^-1 rhs_c`` from the factors of :func:`banded_cholesky_factor`, ``rhs`` (nc, n, k).
+    Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's banded
+    ``pbtrs`` takes one pass per right-hand side: 3.6 ms for the 81 of each of six cilia,
+    against 0.6 ms for this, docs/performance.md)."""
+    nc, n, b1 = L.shape
+    b = b1 - 1
+    k = rhs.shape[2]
+    out = rhs.copy()
+    for c in range(nc):
+        Lc, x = L[c], out[c]
         for i in range(n):  # L y = rhs
             for d in range(1, min(i, b) + 1):
-                l = L[i, d]
+                l = Lc[i, d]
                 for r in range(k):
                     x[i, r] -= l * x[i - d, r]
-            inv = 1.0 / L[i, 0]
+            inv = 1.0 / Lc[i, 0]
             for r in range(k):
                 x[i, r] *= inv
-        for i in range(n - 1, -1, -1):  # L^T x = y
-            for d in range(1, min(n - 1 - i, b) + 1):
-                l = L[i + d, d]
-                for r in range(k):
-                    x[i, r] -= l * x[i + d, r]
-            inv = 1.0 / L[i, 0]
+        _back_substitute(Lc, x, k)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _back_substitute(Lc: NDArray, x: NDArray, k: int) -> None:
+    """``x <- L^-T x`` in place for one band factor ``Lc`` (n, b + 1), the first ``k`` columns."""
+    n, b = Lc.shape[0], Lc.shape[1] - 1
+    for i in range(n - 1, -1, -1):
+        for d in range(1, min(n - 1 - i, b) + 1):
+            l = Lc[i + d, d]
             for r in range(k):
+                x[i, r] -= l * x[i + d, r]
+        inv = 1.0 / Lc[i, 0]
+        for r in range(k):
+            x[i, r] *= inv
+
+
+@numba.njit(cache=True, nogil=True)
+def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> NDArray:
+    """``S_c^-1 E`` (nc, n, m) from the factors of :func:`banded_cholesky_factor`, ``E[:, r] =
+    e_{dofs[r]}`` with ``dofs`` increasing. Column ``r`` of ``L^-1 E`` is zero above row
+    ``dofs[r]``, so the forward sweep of row ``i`` takes only the columns with
+    ``dofs[r] <= i`` (a leading run of them); the rest as :func:`banded_factor_solve`."""
+    nc, n, b1 = L.shape
+    b = b1 - 1
+    m = dofs.size
+    out = np.zeros((nc, n, m))
+    for c in range(nc):
+        Lc, x = L[c], out[c]
+        for r in range(m):
+            x[dofs[r], r] = 1.0
+        active = 0
+        for i in range(n):  # L y = E
+            while active < m and dofs[active] <= i:
+                active += 1
+            for d in range(1, min(i, b) + 1):
+                l = Lc[i, d]
+                for r in range(active):
+                    x[i, r] -= l * x[i - d, r]
+            inv = 1.0 / Lc[i, 0]
+            for r in range(active):
                 x[i, r] *= inv
-    return out, True
+        _back_substitute(Lc, x, m)
+    return out
 
 
 def configuration_update(beams: CiliaBeams, q: NDArray, dq_free: NDArray) -> NDArray:
