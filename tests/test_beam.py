@@ -372,12 +372,13 @@ def test_banded_cholesky_solve_equals_lapack_banded_solve(n, bandwidth, k, seed)
 
 
 @settings(max_examples=20, deadline=None)
-@given(n=st.integers(2, 30), bandwidth=st.integers(1, 6), seed=st.integers(0, 2**16))
+@given(n=st.integers(2, 30), bandwidth=st.integers(1, 5), seed=st.integers(0, 2**16))
 def test_unit_response_is_the_solve_of_the_unit_columns(n, bandwidth, seed):
     """``StepRelation.unit_response`` (forward sweeps that skip each unit column's leading
     zeros, from the relation's one band factor) equals ``solve`` of the unit columns to the
     last bit, and the columns of the dense inverse; unordered columns and a matrix that is
-    not positive definite take the general routes, with the same result."""
+    not positive definite take the general routes, with the same result. (Band matrices
+    of the half-bandwidth of the beams' ``S``, ``BANDWIDTH`` = 5, or less.)"""
     from magcilia.beam.newmark import StepRelation
 
     rng = np.random.default_rng(seed)

@@ -349,14 +349,43 @@ def test_factor_with_blocks_is_the_cholesky_of_the_matrix_plus_the_blocks(bindin
     Y = rng.normal(size=(nb, k, k))
     blocks = Y @ Y.transpose(0, 2, 1)
     reference = cholesky_in_place(add_block_diagonal(A.copy(), blocks))
-    factor = factor_with_blocks(A.copy(), blocks)
+    progress = np.zeros(2, dtype=np.int64)
+    factor = factor_with_blocks(A.copy(), blocks, progress)
     assert factor.flags.f_contiguous
     assert np.array_equal(np.tril(factor), np.tril(reference))
     L = np.tril(factor)
     exact = A + coupling._block_diagonal(blocks)
     assert np.allclose(L @ L.T, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
+    assert progress.tolist() == ([1, 1] if binding == "compiled" else [0, 0])  # the numpy route reports nothing
+    progress[:] = 0
     with pytest.raises(np.linalg.LinAlgError, match="leading minor 1 "):
-        factor_with_blocks(-A, blocks)
+        factor_with_blocks(-A, blocks, progress)
+    assert progress.tolist() == ([1, 2] if binding == "compiled" else [0, 0])
+
+
+@pytest.mark.parametrize("in_order", [True, False])
+def test_await_factor_polls_only_a_started_factorisation_and_otherwise_waits(monkeypatch, in_order):
+    """``await_factor`` returns ``A.T`` as soon as the compiled factorisation reports it
+    complete, without the task's future (here never set); a factorisation not started, or
+    one that failed, is waited for through the future, which re-raises the task's error. On
+    a machine whose stores may become visible out of order it always waits for the future."""
+    from concurrent.futures import Future
+
+    import magcilia.coupling as coupling
+
+    monkeypatch.setattr(coupling, "_STORES_IN_ORDER", in_order)
+    A = np.arange(9.0).reshape(3, 3)
+    never = Future()
+    if in_order:
+        assert np.array_equal(coupling.await_factor(never, np.array([1, 1]), A), A.T)
+    done = Future()
+    done.set_result("from the future")
+    for progress in ([0, 0], [1, 2], [1, 1] if not in_order else [0, 0]):
+        assert coupling.await_factor(done, np.array(progress), A) == "from the future"
+    failed = Future()
+    failed.set_exception(np.linalg.LinAlgError("leading minor 7"))
+    with pytest.raises(np.linalg.LinAlgError, match="minor 7"):
+        coupling.await_factor(failed, np.array([1, 2]), A)
 
 
 def test_wall_response_is_the_contact_response_of_the_coupled_system():

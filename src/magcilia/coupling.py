@@ -25,6 +25,7 @@ Per step (constraint geometry and magnetization taken at the start of the step):
 
 from __future__ import annotations
 
+import platform
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
@@ -58,7 +59,9 @@ from .statics import magnetization_model
 # a two-thread step, beside the fluid thread's rows (FictitiousDomainModel.step): without
 # it the fluid thread's part (product and Cholesky factor) is the longer one, by 2.4-2.7 ms
 # for six cilia (docs/performance.md).
-MAIN_THREAD_SHARE = 0.25
+MAIN_THREAD_SHARE = 0.2
+# Whether this machine's cores see each other's stores in program order (await_factor).
+_STORES_IN_ORDER = platform.machine().lower() in ("x86_64", "amd64")
 CONTACT_COMPLIANCE = 1e-10  # relative regularisation of the wall-contact response (see _coupled_solve)
 # A node crossing a fluid element edge is an isolated kink of its path (left out of the
 # adaptive step's estimate, kinked_nodes) when it moves less than this fraction of the
@@ -127,34 +130,65 @@ def cholesky_in_place(A: NDArray) -> NDArray:
     return L
 
 
-def factor_with_blocks(A: NDArray, blocks: NDArray) -> NDArray:
+def factor_with_blocks(A: NDArray, blocks: NDArray, progress: NDArray | None = None) -> NDArray:
     """``cholesky_in_place(add_block_diagonal(A, blocks))``: the lower factor of ``A +
     blockdiag(blocks)`` (``A`` C-ordered, overwritten, its upper triangle read; ``blocks``
     (nb, k, k)), the same numbers. One compiled call that never takes the interpreter lock
     (:func:`~magcilia._lapack.dpotrf_lower_compiled`): in the fluid thread, numpy's block
     addition held the lock for 0.15 ms and waited for it while the main thread ran
-    interpreter-bound code (docs/performance.md)."""
+    interpreter-bound code (docs/performance.md).
+
+    ``progress``: an int64 array of two, zeros, that the compiled call fills in as it goes:
+    ``progress[0] = 1`` as it starts, ``progress[1] = 1`` once the factor is complete (2 where
+    the matrix is not positive definite); left as it was on the numpy route
+    (:func:`await_factor`)."""
     nb, k, _ = blocks.shape
     compiled = DPOTRF_POINTERS is not None and A.flags.c_contiguous and A.dtype == np.float64
     if not (compiled and A.shape == (nb * k, nb * k)):
         return cholesky_in_place(add_block_diagonal(A, blocks))
-    info = _add_blocks_and_factor(A, np.ascontiguousarray(blocks, dtype=np.float64), DPOTRF_POINTERS)
+    if progress is None:
+        progress = np.zeros(2, dtype=np.int64)
+    info = _add_blocks_and_factor(A, np.ascontiguousarray(blocks, dtype=np.float64), DPOTRF_POINTERS, progress)
     if info > 0:
         raise np.linalg.LinAlgError(f"leading minor {info} of the coupled matrix is not positive definite")
     return A.T
 
 
 @numba.njit(nogil=True, cache=True)
-def _add_blocks_and_factor(A, blocks, dpotrf):
+def _add_blocks_and_factor(A, blocks, dpotrf, progress):
     """``A += blockdiag(blocks)`` on the upper triangle (all the factorisation reads), then
-    LAPACK's lower Cholesky of ``A.T`` in place; ``info``."""
+    LAPACK's lower Cholesky of ``A.T`` in place; ``info``, also in ``progress``
+    (:func:`factor_with_blocks`)."""
+    progress[0] = 1
     nb, k, _ = blocks.shape
     for c in range(nb):
         for i in range(k):
             row = A[c * k + i]
             for j in range(i, k):
                 row[c * k + j] += blocks[c, i, j]
-    return dpotrf_lower_compiled(A, dpotrf)
+    info = dpotrf_lower_compiled(A, dpotrf)
+    progress[1] = 1 if info == 0 else 2  # one store: what await_factor reads
+    return info
+
+
+def await_factor(task: Future, progress: NDArray, A: NDArray) -> NDArray:
+    """The factor ``L`` of the fluid thread's ``task`` (:meth:`FictitiousDomainModel._rows_and_factor`),
+    ``progress`` that of its :func:`factor_with_blocks` of ``A``, once the task is done with
+    ``A`` and the mobility's buffer.
+
+    While the task is inside the compiled factorisation (``progress = [1, 0]``), which needs
+    no interpreter lock, this thread polls ``progress`` instead of sleeping on the task's
+    future: a sleeping thread took 0.05-0.5 ms to wake on the 2-core machine
+    (docs/performance.md). Only where stores become visible to other cores in program
+    order (x86-64), so that the complete flag comes after the factor; elsewhere, before
+    the factorisation has started, and on any failure, it waits for the future (and
+    re-raises the task's exception)."""
+    if _STORES_IN_ORDER:
+        while progress[0] == 1 and progress[1] == 0 and not task.done():
+            pass
+        if progress[1] == 1:
+            return A.T
+    return task.result()
 
 
 def triangular_solve(L: NDArray, b: NDArray, transpose: bool = False) -> NDArray:
@@ -350,9 +384,10 @@ class FictitiousDomainModel:
         M = np.empty((k, k))
         split = k if self._pool is None else self.mobility.split_rows(rows, MAIN_THREAD_SHARE)
         handoff: Future = Future()  # T's blocks, once this thread's rows of M are formed too
+        progress = np.zeros(2, dtype=np.int64)  # of the factorisation (factor_with_blocks)
         submitted = []
         if self._pool is not None:
-            submitted.append(self._pool.submit(self._rows_and_factor, rows, M, split, handoff))
+            submitted.append(self._pool.submit(self._rows_and_factor, rows, M, split, handoff, progress))
         try:
             unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
             Sinv_Pt = self._beam_response(unloaded)
@@ -360,21 +395,22 @@ class FictitiousDomainModel:
             self.mobility.upper_rows(rows, M, split, k)  # this thread's rows (none without a fluid thread)
             handoff.set_result(T_blocks)
             if self._pool is None:
-                submitted.append(self._submit(self._rows_and_factor, rows, M, split, handoff))
+                submitted.append(self._submit(self._rows_and_factor, rows, M, split, handoff, progress))
             factor = submitted[0]
             external, couple = self.loads(state.q, t_new)
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
             bounds = self._contact_bounds(rel, state, sc)
-        finally:  # whatever happens here, the fluid thread is done with the mobility's buffer
+        except BaseException:  # the fluid thread must be done with the mobility's buffer first
             if not handoff.done():  # this thread failed before handing T over: stop the fluid thread waiting
                 handoff.set_exception(RuntimeError("the coupled step was abandoned"))
             wait(submitted)
+            raise
         if u_d is None:
             u_d = np.zeros(points.size)
         try:
-            L = factor.result()
+            L = await_factor(factor, progress, M)  # then also done with the buffer
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
@@ -402,13 +438,14 @@ class FictitiousDomainModel:
             done.set_exception(err)
         return done
 
-    def _rows_and_factor(self, rows, M: NDArray, split: int, handoff: Future) -> NDArray:
+    def _rows_and_factor(self, rows, M: NDArray, split: int, handoff: Future, progress: NDArray) -> NDArray:
         """Rows ``0 .. split - 1`` of the upper triangle of the mobility ``M`` (``rows`` from
         :meth:`PointMobility.prepare`), then the Cholesky factor ``L`` of ``M + T``
-        (:func:`factor_with_blocks`) once ``handoff`` holds the diagonal blocks of ``T``
-        (n_cilia, 2n, 2n), set when the other rows of ``M`` are formed too."""
+        (:func:`factor_with_blocks`, reporting to ``progress``) once ``handoff`` holds the
+        diagonal blocks of ``T`` (n_cilia, 2n, 2n), set when the other rows of ``M`` are
+        formed too."""
         self.mobility.upper_rows(rows, M, 0, split)
-        return factor_with_blocks(M, handoff.result())
+        return factor_with_blocks(M, handoff.result(), progress)
 
     def _beam_response(self, rel) -> NDArray:
         """``S^-1 P^T`` (n_cilia, n_free, 2n): the node velocities' response to unit node
