@@ -261,6 +261,13 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
     odd = pts[:-1]  # 2 (2 * 13 - 1) = 50 rows: the last block has two
     rows = mob.prepare(odd)
     k = 2 * len(odd)
+    n, slots = rows.n_slots, rows.slots
+    block_work = [(n - slots[i:].min() + k - i) * min(4, k - i) for i in range(0, k, 4)]
+    for share in (0.0, 0.01, 0.3, 1.0):
+        split = PointMobility.split_rows(rows, share)
+        later = sum(block_work[split // 4:]) if split < k else 0
+        assert (split % 4 == 0 or split == k) and later <= share * sum(block_work)
+        assert split == 0 or later + block_work[(split - 1) // 4] > share * sum(block_work)
     out = np.full((k, k), np.nan)
     mob.upper_rows(rows, out, k, k)  # the empty range of a thread with no rows
     assert np.all(np.isnan(out))

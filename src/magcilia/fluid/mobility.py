@@ -308,14 +308,9 @@ class PointMobility:
         """The row ``r`` (a multiple of four) from which the rows carry about ``share`` (0..1)
         of the work of :meth:`upper_rows` for all rows: its block of four rows from ``i``
         forms ``n_slots - first[i]`` entries of ``h`` and ``2k - i`` sums a row, nine products
-        each (:func:`congruence_rows`)."""
-        k = rows.first.size
-        start = np.arange(0, k, 4)
-        size = np.minimum(4, k - start)
-        work = size * ((rows.n_slots - rows.first[start]) + (k - start))
-        later = np.cumsum(work[::-1])[::-1]  # work of the blocks from each block on
-        within = later <= share * later[0]
-        return int(start[np.argmax(within)]) if np.any(within) else k
+        each (:func:`congruence_rows`). Compiled (:func:`_split_row`): it is on the way to
+        the fluid thread's start."""
+        return int(_split_row(rows.first, rows.n_slots, float(share)))
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
@@ -326,6 +321,24 @@ class PointMobility:
         rhs[: ch.n_free_velocity] = C.T.toarray()
         X = ch.solve_rhs(rhs)[: ch.n_free_velocity]
         return C @ X, C @ self.g
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_row(first: NDArray, n_slots: int, share: float) -> int:
+    """:meth:`PointMobility.split_rows`: the lowest block start ``i`` (a multiple of four) whose
+    blocks from ``i`` on carry at most ``share`` of all the work, ``size * ((n_slots -
+    first[i]) + (k - i))`` a block of ``size`` rows from ``i``; ``k`` where none does."""
+    k = first.size
+    total = 0
+    for i in range(0, k, 4):
+        total += min(4, k - i) * ((n_slots - first[i]) + (k - i))
+    split, later = k, 0
+    for i in range((k - 1) // 4 * 4, -1, -4):  # the blocks from the last one back: the work from i on grows
+        later += min(4, k - i) * ((n_slots - first[i]) + (k - i))
+        if later > share * total:
+            break
+        split = i
+    return split
 
 
 @numba.njit(cache=True)
