@@ -241,11 +241,15 @@ def test_complex_sin_cos_and_log_from_real_functions_match_numpy():
     assert np.max(np.abs(complex_log(q) - ref) / np.abs(ref)) < 1e-13
 
 
-def test_block_jacobi_solve_is_the_dense_solve_and_falls_back_when_blocks_couple_strongly():
+@pytest.mark.parametrize("nb", [4, 1])
+def test_block_jacobi_solve_is_the_dense_solve_and_falls_back_when_blocks_couple_strongly(nb):
+    """Several blocks (cilia) and one: the solution of the dense solve, from fresh, kept
+    (a nearby matrix's) and unfitting block inverses; the dense LU where the iteration
+    diverges (one block never does: its fresh inverse is the direct solve)."""
     from magcilia.magnetics.magnetization import block_jacobi_solve
 
     rng = np.random.default_rng(1)
-    nb, k = 4, 12
+    k = 12
     D = rng.normal(size=(nb, k, k)) + 4 * np.eye(k)
     A = 1e-2 * rng.normal(size=(nb * k, nb * k))
     for c in range(nb):

@@ -654,11 +654,14 @@ def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-1
     ``rtol`` of the solution; falls back to the dense LU if the fresh inverse has not
     converged either (cilia almost touching).
 
-    Returns ``(x, inverse, sweeps)``: the inverse iterated with last (``None`` for one
-    block, solved directly) and the number of sweeps it took.
+    One block (one cilium) is solved the same way: with a fresh inverse the first sweep is
+    the direct solve, and with the last step's inverse about seven sweeps of two
+    matrix-vector products take 0.9 of the time of the dense LU in a one-cilium step
+    (docs/performance.md).
+
+    Returns ``(x, inverse, sweeps)``: the inverse iterated with last (``None`` after the
+    dense fallback) and the number of sweeps it took.
     """
-    if n_blocks == 1:
-        return np.linalg.solve(A, b), None, 0
     if inverse is not None:
         x, sweeps = _jacobi_sweeps(A, b, inverse, start, rtol, max_iterations)
         if x is not None:
