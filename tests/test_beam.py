@@ -394,6 +394,8 @@ def test_unit_response_is_the_solve_of_the_unit_columns(n, bandwidth, seed):
     assert np.array_equal(response, rel.solve(E))
     assert np.allclose(response, np.linalg.inv(S)[:, :, dofs], rtol=0, atol=1e-13)
     assert np.allclose(rel.unit_response(dofs[::-1]), response[:, :, ::-1], rtol=0, atol=1e-13)
+    with pytest.raises(IndexError):  # a DOF out of range: refused, not read past the band factor
+        rel.unit_response(np.array([0, n]))
     indefinite = StepRelation(np.zeros((2, n)), S - 8.0 * (b + 1) * np.eye(n), np.zeros((2, n)))
     assert np.allclose(indefinite.unit_response(dofs), np.linalg.inv(indefinite.S)[:, :, dofs], rtol=1e-10, atol=1e-12)
 

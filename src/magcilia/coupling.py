@@ -421,7 +421,7 @@ class FictitiousDomainModel:
         power = float(lam @ v[:, self._per].reshape(-1))
         field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
         new = advance(b, sc, state, v)
-        if not np.all(np.isfinite(new.q)):
+        if not np.isfinite(new.q).all():
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
@@ -478,7 +478,7 @@ class FictitiousDomainModel:
         lam_net = cholesky_solve(L, v_prime[:, self._per].reshape(-1) - u_d)
         v = v_prime - _apply_blocks(Sinv_Pt, lam_net)
         z0 = v[:, 1::3].reshape(-1)
-        if np.all(z0 >= bounds):
+        if (z0 >= bounds).all():
             self._contact_hint = None
             return v, lam_net
         # W is singular where more wall nodes share a fluid element than its quadratic
@@ -585,7 +585,7 @@ class FictitiousDomainModel:
 
     def _check_inside(self, points: NDArray, t: float) -> None:
         outside = (points[:, 1] > self.reach) | (points[:, 1] < 0.0)
-        if np.any(outside):
+        if outside.any():
             k = int(np.flatnonzero(outside)[0])
             raise DivergenceError(
                 f"beam node {k} at y = {points[k, 1]:.3e} m left the region the mobility covers "

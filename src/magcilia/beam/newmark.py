@@ -147,11 +147,13 @@ class StepRelation:
         zeros of each column."""
         dofs = np.asarray(dofs, dtype=np.int64)
         L = self._band_factor
-        if L is None or np.any(np.diff(dofs) <= 0):
-            rhs = np.zeros(self.r.shape + (dofs.size,))
-            rhs[:, dofs, np.arange(dofs.size)] = 1.0
-            return self.solve(rhs)
-        return banded_factor_unit_columns(L, dofs)
+        if L is not None:
+            out, increasing = banded_factor_unit_columns(L, dofs)
+            if increasing:
+                return out
+        rhs = np.zeros(self.r.shape + (dofs.size,))
+        rhs[:, dofs, np.arange(dofs.size)] = 1.0
+        return self.solve(rhs)
 
 
 def banded_cholesky_solve(S: NDArray, rhs: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
@@ -232,15 +234,22 @@ def _back_substitute(Lc: NDArray, x: NDArray, k: int) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> NDArray:
+def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> tuple[NDArray, bool]:
     """``S_c^-1 E`` (nc, n, m) from the factors of :func:`banded_cholesky_factor`, ``E[:, r] =
-    e_{dofs[r]}`` with ``dofs`` increasing. Column ``r`` of ``L^-1 E`` is zero above row
-    ``dofs[r]``, so the forward sweep of row ``i`` takes only the columns with
-    ``dofs[r] <= i`` (a leading run of them); the rest as :func:`banded_factor_solve`."""
+    e_{dofs[r]}``, and whether ``dofs`` is increasing within ``0 .. n - 1`` (nothing is
+    solved where not). Column
+    ``r`` of ``L^-1 E`` is zero above row ``dofs[r]``, so the forward sweep of row ``i`` takes
+    only the columns with ``dofs[r] <= i`` (a leading run of them); the rest as
+    :func:`banded_factor_solve`."""
     nc, n, b1 = L.shape
     b = b1 - 1
     m = dofs.size
     out = np.zeros((nc, n, m))
+    if m > 0 and (dofs[0] < 0 or dofs[m - 1] >= n):
+        return out, False
+    for r in range(1, m):
+        if dofs[r] <= dofs[r - 1]:
+            return out, False
     for c in range(nc):
         Lc, x = L[c], out[c]
         for r in range(m):
@@ -257,7 +266,7 @@ def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> NDArray:
             for r in range(active):
                 x[i, r] *= inv
         _back_substitute(Lc, x, m)
-    return out
+    return out, True
 
 
 def configuration_update(beams: CiliaBeams, q: NDArray, dq_free: NDArray) -> NDArray:
@@ -288,7 +297,6 @@ def step_relation(
     if v_star is None:
         v_star = scheme.zero_increment_velocity(v, a)
     q_star = configuration_update(beams, state.q, scheme.increment(v_star, v, a))
-    D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
     acceleration = scheme.acceleration(v_star, v, a)
     if compiled:
         S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
@@ -297,6 +305,9 @@ def step_relation(
         f_full, K_full = beams.internal_force_and_tangent(q_star)
         S = M / (scheme.gamma * scheme.dt) + scheme.gain * beams.free_matrix(K_full)
         f_int, Ma = beams.free(f_full), np.einsum("cij,cj->ci", M, acceleration)
+    if np.ndim(drag) == 0 and drag == 0.0:  # no drag (the coupled step): D adds nothing
+        return StepRelation(v_star, S, external - Ma - f_int)
+    D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
     S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D
     r = external - Ma - f_int - D * v_star
     return StepRelation(v_star, S, r)

@@ -189,7 +189,7 @@ class PeriodicChannel:
         """
         pts = vectors2d(name, points).copy()
         bad = (pts[:, 1] < 0.0) | (pts[:, 1] > self.height)
-        if np.any(bad):
+        if bad.any():
             k = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"{name}[{k}] = {tuple(pts[k])} lies outside the channel: y must be in [0, {self.height}]"

@@ -177,7 +177,7 @@ class PointMobility:
         cols, vals = self.channel.interpolation_rows(points)
         y = np.asarray(points, dtype=float)[:, 1]
         above = y > self.reach_height
-        if np.any(above):
+        if above.any():
             k = int(np.flatnonzero(above)[0])
             raise ValueError(f"points[{k}] has y = {y[k]} above the mobility's reach_height = {self.reach_height}")
         return cols, vals

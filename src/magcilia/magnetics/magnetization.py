@@ -117,9 +117,10 @@ class Strips:
         (nc, ne). Centres ``(x_e + x_{e+1}) / 2``, lengths ``|x_{e+1} - x_e|``, tangents
         ``(x_{e+1} - x_e) / l_e``, in one compiled pass (:func:`_chords`)."""
         centers, tangents, length = _chords(np.asarray(nodes, dtype=float))
-        if not np.all(length > 0):
+        if not (length > 0).all():
             raise ValueError("strips must have positive length (coincident nodes)")
-        h = np.broadcast_to(np.asarray(thickness, dtype=float), length.shape)
+        h = np.empty_like(length)
+        h[...] = thickness  # (ne,) or (nc, ne)
         return cls(centers, tangents, length, h)
 
     @property
