@@ -370,8 +370,9 @@ class FictitiousDomainModel:
         numpy calls), and this thread forms the last rows of ``M``, ``MAIN_THREAD_SHARE``
         of its work, beside the fluid thread's rows: the fluid thread's part would
         otherwise be the longer one. The fluid thread's rows and factor are one task
-        (:meth:`_rows_and_factor`), handed ``T`` once this thread's rows are formed too:
-        each wake-up of a waiting thread cost 0.5 ms on the 2-core machine
+        (:meth:`_rows_and_factor`), handed ``T`` once this thread's rows are formed too,
+        and this thread polls the factorisation's progress at the end (:func:`await_factor`):
+        a wake-up of a sleeping thread cost up to 0.5 ms on the 2-core machine
         (docs/performance.md). The same arithmetic in either case.
         """
         b = self.beams

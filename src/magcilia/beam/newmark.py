@@ -237,10 +237,9 @@ def _back_substitute(Lc: NDArray, x: NDArray, k: int) -> None:
 def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> tuple[NDArray, bool]:
     """``S_c^-1 E`` (nc, n, m) from the factors of :func:`banded_cholesky_factor`, ``E[:, r] =
     e_{dofs[r]}``, and whether ``dofs`` is increasing within ``0 .. n - 1`` (nothing is
-    solved where not). Column
-    ``r`` of ``L^-1 E`` is zero above row ``dofs[r]``, so the forward sweep of row ``i`` takes
-    only the columns with ``dofs[r] <= i`` (a leading run of them); the rest as
-    :func:`banded_factor_solve`."""
+    solved where not). Column ``r`` of ``L^-1 E`` is zero above row ``dofs[r]``, so the
+    forward sweep of row ``i`` takes only the columns with ``dofs[r] <= i`` (a leading run
+    of them); the rest as :func:`banded_factor_solve`."""
     nc, n, b1 = L.shape
     b = b1 - 1
     m = dofs.size
