@@ -201,22 +201,28 @@ def banded_factor_solve(L: NDArray, rhs: NDArray) -> NDArray:
     Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's banded
     ``pbtrs`` takes one pass per right-hand side: 3.6 ms for the 81 of each of six cilia,
     against 0.6 ms for this, docs/performance.md)."""
-    nc, n, b1 = L.shape
-    b = b1 - 1
+    nc, n = L.shape[0], L.shape[1]
     k = rhs.shape[2]
     out = rhs.copy()
     for c in range(nc):
         Lc, x = L[c], out[c]
         for i in range(n):  # L y = rhs
-            for d in range(1, min(i, b) + 1):
-                l = Lc[i, d]
-                for r in range(k):
-                    x[i, r] -= l * x[i - d, r]
-            inv = 1.0 / Lc[i, 0]
-            for r in range(k):
-                x[i, r] *= inv
+            _forward_row(Lc, x, i, k)
         _back_substitute(Lc, x, k)
     return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")  # inlined: as a call it took 1.2x the time
+def _forward_row(Lc: NDArray, x: NDArray, i: int, k: int) -> None:
+    """Row ``i`` of ``x <- L^-1 x`` in place for one band factor ``Lc`` (n, b + 1), the first
+    ``k`` columns (rows above ``i`` already solved)."""
+    for d in range(1, min(i, Lc.shape[1] - 1) + 1):
+        l = Lc[i, d]
+        for r in range(k):
+            x[i, r] -= l * x[i - d, r]
+    inv = 1.0 / Lc[i, 0]
+    for r in range(k):
+        x[i, r] *= inv
 
 
 @numba.njit(cache=True, nogil=True)
@@ -240,8 +246,7 @@ def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> tuple[NDArray, bool
     solved where not). Column ``r`` of ``L^-1 E`` is zero above row ``dofs[r]``, so the
     forward sweep of row ``i`` takes only the columns with ``dofs[r] <= i`` (a leading run
     of them); the rest as :func:`banded_factor_solve`."""
-    nc, n, b1 = L.shape
-    b = b1 - 1
+    nc, n = L.shape[0], L.shape[1]
     m = dofs.size
     out = np.zeros((nc, n, m))
     if m > 0 and (dofs[0] < 0 or dofs[m - 1] >= n):
@@ -257,13 +262,7 @@ def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> tuple[NDArray, bool
         for i in range(n):  # L y = E
             while active < m and dofs[active] <= i:
                 active += 1
-            for d in range(1, min(i, b) + 1):
-                l = Lc[i, d]
-                for r in range(active):
-                    x[i, r] -= l * x[i - d, r]
-            inv = 1.0 / Lc[i, 0]
-            for r in range(active):
-                x[i, r] *= inv
+            _forward_row(Lc, x, i, active)
         _back_substitute(Lc, x, m)
     return out, True
 
