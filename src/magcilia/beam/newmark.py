@@ -64,6 +64,60 @@ class Newmark:
         dt, g, b = self.dt, self.gamma, self.beta
         return v + dt * (1.0 - g) * a - (g / (b * dt)) * (dt * v + dt**2 * (0.5 - b) * a)
 
+    @cached_property
+    def _coefficients(self) -> NDArray:
+        """The scalars of :meth:`acceleration`, :meth:`increment` and
+        :meth:`zero_increment_velocity`, formed as they form them, for :func:`_end_of_step`
+        and :func:`_trial`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta, beta,
+        dt (1 - gamma), gamma / (beta dt), dt^2 (1/2 - beta)``."""
+        dt, g, b = self.dt, self.gamma, self.beta
+        return np.array([g * dt, (1.0 - g) / g, dt, dt**2, 0.5 - b, b, dt * (1.0 - g), g / (b * dt),
+                         dt**2 * (0.5 - b)])
+
+    def end_of_step(self, q: NDArray, v: NDArray, a: NDArray, v_new: NDArray) -> tuple[NDArray, NDArray]:
+        """The configuration ``q + dq(v_new)`` (the clamped node left in place, as
+        :func:`configuration_update`) and the acceleration ``a(v_new)`` at the end of a step
+        from ``q`` (n_cilia, n_nodes, 3), ``v``, ``a`` (n_cilia, n_free): :meth:`increment`
+        and :meth:`acceleration` in one compiled pass, the same numbers to the last bit
+        (tested); their dozen numpy calls on arrays of a few hundred entries cost more than
+        the arithmetic, twice in every coupled step."""
+        return _end_of_step(q, v, a, v_new, self._coefficients)
+
+    def trial(self, q: NDArray, v: NDArray, a: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """The zero-increment trial of a step (:func:`step_relation`): ``v* =``
+        :meth:`zero_increment_velocity`, and ``q* = q + dq(v*)``, ``a(v*)`` as
+        :meth:`end_of_step` forms them, in one compiled pass; the same numbers to the last
+        bit (tested)."""
+        v_star = _zero_increment_velocity(v, a, self._coefficients)
+        q_star, acceleration = _end_of_step(q, v, a, v_star, self._coefficients)
+        return v_star, q_star, acceleration
+
+
+@numba.njit(cache=True, nogil=True)
+def _end_of_step(q: NDArray, v: NDArray, a: NDArray, v_new: NDArray, c: NDArray) -> tuple[NDArray, NDArray]:
+    """:meth:`Newmark.end_of_step` with the scalars ``c`` of :attr:`Newmark._coefficients`,
+    each entry formed as the numpy expressions form it."""
+    nc, n = v.shape
+    q_new = q.copy()
+    a_new = np.empty_like(v)
+    for k in range(nc):
+        for i in range(n):
+            acc = (v_new[k, i] - v[k, i]) / c[0] - c[1] * a[k, i]
+            a_new[k, i] = acc
+            q_new[k, 1 + i // 3, i % 3] += c[2] * v[k, i] + c[3] * (c[4] * a[k, i] + c[5] * acc)
+    return q_new, a_new
+
+
+@numba.njit(cache=True, nogil=True)
+def _zero_increment_velocity(v: NDArray, a: NDArray, c: NDArray) -> NDArray:
+    """:meth:`Newmark.zero_increment_velocity` with the scalars ``c`` of :attr:`Newmark._coefficients`."""
+    out = np.empty_like(v)
+    nc, n = v.shape
+    for k in range(nc):
+        for i in range(n):
+            out[k, i] = (v[k, i] + c[6] * a[k, i]) - c[7] * (c[2] * v[k, i] + c[8] * a[k, i])
+    return out
+
 
 @dataclass
 class BeamState:
@@ -291,11 +345,10 @@ def step_relation(
     (:meth:`~magcilia.beam.model.CiliaBeams.step_system`); ``False`` assembles the dense
     mass and tangent with numpy, the reference it is tested against.
     """
-    v, a = state.v, state.a
     if v_star is None:
-        v_star = scheme.zero_increment_velocity(v, a)
-    q_star = configuration_update(beams, state.q, scheme.increment(v_star, v, a))
-    acceleration = scheme.acceleration(v_star, v, a)
+        v_star, q_star, acceleration = scheme.trial(state.q, state.v, state.a)
+    else:
+        q_star, acceleration = scheme.end_of_step(state.q, state.v, state.a, v_star)
     if compiled:
         S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
     else:
@@ -313,10 +366,5 @@ def step_relation(
 
 def advance(beams: CiliaBeams, scheme: Newmark, state: BeamState, v_new: NDArray) -> BeamState:
     """The state at the end of the step for end-of-step velocities ``v_new``."""
-    dq = scheme.increment(v_new, state.v, state.a)
-    return BeamState(
-        configuration_update(beams, state.q, dq),
-        v_new,
-        scheme.acceleration(v_new, state.v, state.a),
-        state.t + scheme.dt,
-    )
+    q, a = scheme.end_of_step(state.q, state.v, state.a, v_new)
+    return BeamState(q, v_new, a, state.t + scheme.dt)
