@@ -48,6 +48,7 @@ from .beam import (
     step_relation,
 )
 from ._lapack import DPOTRF_POINTERS, dpotrf_lower, dpotrf_lower_compiled
+from ._validate import first_outside
 from .analytical import point_force_flux
 from .config import Case
 from .fluid import PeriodicChannel
@@ -189,6 +190,22 @@ def await_factor(task: Future, progress: NDArray, A: NDArray) -> NDArray:
         if progress[1] == 1:
             return A.T
     return task.result()
+
+
+@numba.njit(cache=True, nogil=True)
+def _couple_power(couple: NDArray, v: NDArray) -> float:
+    """``sum_c,e m_ce (omega_e + omega_e+1) / 2`` [W/m per element length]: the rate of work of
+    the element couples ``couple`` (n_cilia, ne) [N m / m] at the mean nodal rotation rate
+    of each element, ``omega`` the free DOFs ``v[:, 2::3]`` (n_cilia, n_free) [rad/s] and 0
+    at the clamped node; times the element length, the field's power into the cilia."""
+    total = 0.0
+    for c in range(couple.shape[0]):
+        previous = 0.0  # the clamped node
+        for e in range(couple.shape[1]):
+            omega = v[c, 3 * e + 2]
+            total += couple[c, e] * (0.5 * (previous + omega))
+            previous = omega
+    return total
 
 
 def triangular_solve(L: NDArray, b: NDArray, transpose: bool = False) -> NDArray:
@@ -373,7 +390,9 @@ class FictitiousDomainModel:
         (:meth:`_rows_and_factor`), handed ``T`` once this thread's rows are formed too,
         and this thread polls the factorisation's progress at the end (:func:`await_factor`):
         a wake-up of a sleeping thread cost up to 0.5 ms on the 2-core machine
-        (docs/performance.md). The same arithmetic in either case.
+        (docs/performance.md). Without a fluid thread, this thread forms all of ``M`` and
+        its factor as soon as ``T`` is known, with no futures in between. The same
+        arithmetic in either case.
         """
         b = self.beams
         sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
@@ -383,61 +402,62 @@ class FictitiousDomainModel:
         rows = self.mobility.prepare(points)  # the interpreter-bound part, here
         k = points.size
         M = np.empty((k, k))
-        split = k if self._pool is None else self.mobility.split_rows(rows, MAIN_THREAD_SHARE)
-        handoff: Future = Future()  # T's blocks, once this thread's rows of M are formed too
-        progress = np.zeros(2, dtype=np.int64)  # of the factorisation (factor_with_blocks)
+        handoff: Future | None = None  # T's blocks, once this thread's rows of M are formed too
         submitted = []
         if self._pool is not None:
+            split = self.mobility.split_rows(rows, MAIN_THREAD_SHARE)
+            handoff = Future()
+            progress = np.zeros(2, dtype=np.int64)  # of the factorisation (factor_with_blocks)
             submitted.append(self._pool.submit(self._rows_and_factor, rows, M, split, handoff, progress))
         try:
             unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
             Sinv_Pt = self._beam_response(unloaded)
             T_blocks = Sinv_Pt[:, self._per, :]  # T = P S^-1 P^T, one diagonal block per cilium
-            self.mobility.upper_rows(rows, M, split, k)  # this thread's rows (none without a fluid thread)
-            handoff.set_result(T_blocks)
-            if self._pool is None:
-                submitted.append(self._submit(self._rows_and_factor, rows, M, split, handoff, progress))
-            factor = submitted[0]
+            if handoff is None:  # all of M and its factor here, in this thread
+                L = self._factor(self.mobility.upper_rows(rows, M, 0, k), T_blocks, t_new)
+            else:
+                self.mobility.upper_rows(rows, M, split, k)  # this thread's rows
+                handoff.set_result(T_blocks)
             external, couple = self.loads(state.q, t_new)
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d = self.background(points, t_new)
             bounds = self._contact_bounds(rel, state, sc)
         except BaseException:  # the fluid thread must be done with the mobility's buffer first
-            if not handoff.done():  # this thread failed before handing T over: stop the fluid thread waiting
+            if handoff is not None and not handoff.done():  # failed before handing T over: stop the fluid thread waiting
                 handoff.set_exception(RuntimeError("the coupled step was abandoned"))
             wait(submitted)
             raise
         if u_d is None:
             u_d = np.zeros(points.size)
-        try:
-            L = await_factor(factor, progress, M)  # then also done with the buffer
-        except np.linalg.LinAlgError as err:
-            raise DivergenceError(
-                f"the coupled system is not positive definite at t = {t_new:.6e} s ({err}); "
-                "the time step is too large for this shape"
-            ) from err
+        if handoff is not None:
+            L = self._factor(M, T_blocks, t_new, submitted[0], progress)  # then also done with the buffer
         v, lam = self._coupled_solve(state, L, Sinv_Pt, T_blocks, v_prime, u_d, bounds, sc)
         flux = float(rows.flux_weights @ lam) + q_d
         power = float(lam @ v[:, self._per].reshape(-1))
-        field_power = 0.0 if couple is None else float(np.sum(couple * self._element_spin(v)) * b.l0)
+        field_power = 0.0 if couple is None else _couple_power(couple, v) * b.l0
         new = advance(b, sc, state, v)
         if not np.isfinite(new.q).all():
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, field_power)
 
-    def _submit(self, fn, *args) -> Future:
-        """``fn(*args)`` in the fluid thread (in the order submitted), or here and now
-        without one; either way a future of its result or of its exception."""
-        if self._pool is not None:
-            return self._pool.submit(fn, *args)
-        done: Future = Future()
+    def _factor(self, M: NDArray, T_blocks: NDArray, t: float, task: Future | None = None,
+                progress: NDArray | None = None) -> NDArray:
+        """The Cholesky factor ``L`` of ``M + T`` (``M``'s upper triangle formed, overwritten;
+        ``T_blocks`` its diagonal blocks): here (:func:`factor_with_blocks`), or from the
+        fluid thread's ``task`` (:meth:`_rows_and_factor`, reporting to ``progress``;
+        :func:`await_factor`). A matrix that is not positive definite means the step is
+        too large for the shape at ``t``."""
         try:
-            done.set_result(fn(*args))
-        except Exception as err:  # re-raised by result(), as from the thread
-            done.set_exception(err)
-        return done
+            if task is not None:
+                return await_factor(task, progress, M)
+            return factor_with_blocks(M, T_blocks)
+        except np.linalg.LinAlgError as err:
+            raise DivergenceError(
+                f"the coupled system is not positive definite at t = {t:.6e} s ({err}); "
+                "the time step is too large for this shape"
+            ) from err
 
     def _rows_and_factor(self, rows, M: NDArray, split: int, handoff: Future, progress: NDArray) -> NDArray:
         """Rows ``0 .. split - 1`` of the upper triangle of the mobility ``M`` (``rows`` from
@@ -579,15 +599,9 @@ class FictitiousDomainModel:
         kinked[:, :-1] |= crossed[:, 1:]
         return kinked
 
-    def _element_spin(self, v: NDArray) -> NDArray:
-        """Mean nodal rotation rate of each element (n_cilia, ne) [rad/s]."""
-        omega = np.concatenate([np.zeros((v.shape[0], 1)), v[:, 2::3]], axis=1)
-        return 0.5 * (omega[:, 1:] + omega[:, :-1])
-
     def _check_inside(self, points: NDArray, t: float) -> None:
-        outside = (points[:, 1] > self.reach) | (points[:, 1] < 0.0)
-        if outside.any():
-            k = int(np.flatnonzero(outside)[0])
+        k = first_outside(points[:, 1], 0.0, self.reach)
+        if k >= 0:
             raise DivergenceError(
                 f"beam node {k} at y = {points[k, 1]:.3e} m left the region the mobility covers "
                 f"(0 <= y <= {self.reach:.3e} m) at t = {t:.6e} s"
