@@ -7,6 +7,7 @@ silently clipped.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -57,3 +58,14 @@ def vectors2d(name: str, value: ArrayLike) -> NDArray[np.float64]:
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} must contain only finite numbers")
     return arr
+
+
+@numba.njit(cache=True, nogil=True)
+def first_outside(values: NDArray, low: float, high: float) -> int:
+    """Index of the first entry of ``values`` (1-D) not in ``[low, high]`` (NaN included), or
+    -1 if there is none: one compiled pass, for the checks on every step's points, where
+    the mask, ``any`` and ``flatnonzero`` of numpy cost more than the comparisons."""
+    for i in range(values.size):
+        if not (low <= values[i] <= high):
+            return i
+    return -1

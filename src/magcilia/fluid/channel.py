@@ -44,7 +44,7 @@ from skfem import Basis, BilinearForm, ElementQuad1, ElementQuad2, ElementVector
 from skfem.helpers import ddot, div, sym_grad
 
 from .._atomic import atomic_path
-from .._validate import choice, positive, vectors2d
+from .._validate import choice, first_outside, positive, vectors2d
 from .mesh import ChannelMesh, MeshGrading
 
 if TYPE_CHECKING:
@@ -187,16 +187,13 @@ class PeriodicChannel:
 
         Raises ``ValueError`` naming ``name`` when a point lies outside ``0 <= y <= H``.
         """
-        pts = vectors2d(name, points).copy()
-        bad = (pts[:, 1] < 0.0) | (pts[:, 1] > self.height)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
+        pts = vectors2d(name, points)
+        k = first_outside(pts[:, 1], 0.0, self.height)
+        if k >= 0:
             raise ValueError(
                 f"{name}[{k}] = {tuple(pts[k])} lies outside the channel: y must be in [0, {self.height}]"
             )
-        pts[:, 0] = np.mod(pts[:, 0], self.width)
-        pts[pts[:, 0] >= self.width, 0] = 0.0  # mod can round up to W
-        return pts
+        return _wrapped_x(pts, self.width)
 
     def interpolation_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The rows of :meth:`interpolation_matrix` as fixed-width arrays (2k, 9): the free
@@ -376,6 +373,17 @@ def write_grid_fields(path: str | Path, points: NDArray, nx: int, ny: int, field
         else:
             meshio.write(tmp, grid, file_format="vtu")
     return target
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrapped_x(points: NDArray, width: float) -> NDArray:
+    """A copy of ``points`` (k, 2) with x wrapped into ``[0, width)``: ``x mod W`` (as
+    ``np.mod``), and 0 where the modulo rounds up to ``W``."""
+    out = points.copy()
+    for i in range(points.shape[0]):
+        x = points[i, 0] % width
+        out[i, 0] = 0.0 if x >= width else x
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._atomic import atomic_path
-from .._validate import positive
+from .._validate import first_outside, positive
 from .channel import PeriodicChannel
 
 GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
@@ -174,11 +174,10 @@ class PointMobility:
     def _region_rows(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The rows of ``C`` at the points (:meth:`PeriodicChannel.interpolation_rows`), the
         points checked to lie in the region."""
-        cols, vals = self.channel.interpolation_rows(points)
+        cols, vals = self.channel.interpolation_rows(points)  # points checked finite, 0 <= y <= H
         y = np.asarray(points, dtype=float)[:, 1]
-        above = y > self.reach_height
-        if above.any():
-            k = int(np.flatnonzero(above)[0])
+        k = first_outside(y, -np.inf, self.reach_height)
+        if k >= 0:
             raise ValueError(f"points[{k}] has y = {y[k]} above the mobility's reach_height = {self.reach_height}")
         return cols, vals
 
