@@ -53,8 +53,13 @@ class RotatingField:
         return self.angular_frequency * t - np.asarray(self.phases)
 
     def __call__(self, t: float) -> NDArray:
+        """``B0 (cos a_i, sin a_i)`` (n_cilia, 2) [T], ``a_i`` the :meth:`angle` at ``t`` [s]."""
         a = self.angle(t)
-        return self.amplitude * np.column_stack([np.cos(a), np.sin(a)])
+        out = np.empty((a.size, 2))
+        np.cos(a, out=out[:, 0])
+        np.sin(a, out=out[:, 1])
+        out *= self.amplitude
+        return out
 
 
 @dataclass(frozen=True)

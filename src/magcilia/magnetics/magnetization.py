@@ -116,8 +116,8 @@ class Strips:
         """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or
         (nc, ne). Centres ``(x_e + x_{e+1}) / 2``, lengths ``|x_{e+1} - x_e|``, tangents
         ``(x_{e+1} - x_e) / l_e``, in one compiled pass (:func:`_chords`)."""
-        centers, tangents, length = _chords(np.asarray(nodes, dtype=float))
-        if not (length > 0).all():
+        centers, tangents, length, positive = _chords(np.asarray(nodes, dtype=float))
+        if not positive:
             raise ValueError("strips must have positive length (coincident nodes)")
         h = np.empty_like(length)
         h[...] = thickness  # (ne,) or (nc, ne)
@@ -136,14 +136,16 @@ def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> N
 
 
 @numba.njit(cache=True, nogil=True)
-def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray, bool]:
     """Centres (nc, ne, 2), unit tangents (nc, ne, 2) and lengths (nc, ne) of the chords
-    between consecutive nodes (nc, ne + 1, 2) (:meth:`Strips.from_nodes`); a chord of zero
-    length gets a zero tangent (the caller refuses it)."""
+    between consecutive nodes (nc, ne + 1, 2) (:meth:`Strips.from_nodes`), and whether all
+    lengths are positive; a chord of zero length (or NaN) gets a zero tangent (the caller
+    refuses it)."""
     nc, ne = nodes.shape[0], nodes.shape[1] - 1
     centers = np.empty((nc, ne, 2))
     tangents = np.zeros((nc, ne, 2))
     lengths = np.empty((nc, ne))
+    positive = True
     for c in range(nc):
         for e in range(ne):
             dx = nodes[c, e + 1, 0] - nodes[c, e, 0]
@@ -153,9 +155,11 @@ def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray]:
             if length > 0:
                 tangents[c, e, 0] = dx / length
                 tangents[c, e, 1] = dy / length
+            else:
+                positive = False
             centers[c, e, 0] = 0.5 * (nodes[c, e + 1, 0] + nodes[c, e, 0])
             centers[c, e, 1] = 0.5 * (nodes[c, e + 1, 1] + nodes[c, e, 1])
-    return centers, tangents, lengths
+    return centers, tangents, lengths, positive
 
 
 @numba.njit(cache=True, nogil=True)
@@ -190,9 +194,25 @@ def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> N
 
     ``magnetization`` (nc, ne, 2) [A/m]; ``field`` the applied B0, (nc, 2) or (nc, ne, 2) [T].
     """
+    if field.ndim == 2 and magnetization.flags.c_contiguous:  # one field per cilium: one compiled pass
+        return _couple_per_length(magnetization, np.ascontiguousarray(field, dtype=float),
+                                  np.ascontiguousarray(strips.thickness, dtype=float))
     B = field[:, None, :] if field.ndim == 2 else field
     nz = magnetization[..., 0] * B[..., 1] - magnetization[..., 1] * B[..., 0]
     return nz * strips.thickness
+
+
+@numba.njit(cache=True, nogil=True)
+def _couple_per_length(magnetization: NDArray, field: NDArray, thickness: NDArray) -> NDArray:
+    """:func:`magnetic_couple` for one field per cilium (nc, 2): ``(M_x B_y - M_y B_x) h``,
+    the same numbers as its numpy form."""
+    nc, ne, _ = magnetization.shape
+    out = np.empty((nc, ne))
+    for c in range(nc):
+        bx, by = field[c, 0], field[c, 1]
+        for e in range(ne):
+            out[c, e] = (magnetization[c, e, 0] * by - magnetization[c, e, 1] * bx) * thickness[c, e]
+    return out
 
 
 class LocalMagnetization:
@@ -341,8 +361,8 @@ class IntegralEquationMagnetization:
         """``A = I - chi T`` (2n, 2n) of the integral equation, for the susceptibility tensors
         ``chi`` (n, 2, 2) of the n strips (rows and columns as in :meth:`interaction_matrix`).
 
-        Compiled (numba): one pass over the strips forms their complex geometry
-        (:func:`_strip_geometry`; its sines are one numpy call), one pass over all pairs
+        Compiled (numba): one pass over the strips forms their complex geometry and its
+        sines (:func:`_strip_geometry`), one pass over all pairs
         forms the far pairs' dipole blocks times ``chi`` and finds the near pairs
         (:func:`_far_field_system`), a third writes the near pairs' exact blocks times
         ``chi`` (:func:`_near_field_into`). The same
@@ -350,14 +370,13 @@ class IntegralEquationMagnetization:
         two agree to round-off (tested), and this one needs none of its n x n temporaries
         (docs/performance.md).
         """
-        points, normals, moment, reach2 = _strip_geometry(
+        period = 0.0 if self.period is None else self.period
+        points, sines, cosines, normals, moment, reach2 = _strip_geometry(
             np.ascontiguousarray(strips.centers, dtype=float).reshape(-1, 2),
             np.ascontiguousarray(strips.tangents, dtype=float).reshape(-1, 2),
             np.ascontiguousarray(strips.lengths, dtype=float).reshape(-1),
-            np.ascontiguousarray(strips.thickness, dtype=float).reshape(-1), self.near_factor)
+            np.ascontiguousarray(strips.thickness, dtype=float).reshape(-1), self.near_factor, period)
         zc, offsets = points[0], points[1:]
-        sines, cosines = (points, points) if self.period is None else self._sines(points)  # one numpy call
-        period = 0.0 if self.period is None else self.period
         A, ie, ij = _far_field_system(zc, sines[0], cosines[0], moment, chi, reach2, period)
         _near_field_into(A, ie, ij, zc, offsets, sines[1:], cosines[1:], normals, chi, period)
         return A
@@ -428,13 +447,17 @@ class IntegralEquationMagnetization:
 
 @numba.njit(cache=True, nogil=True)
 def _strip_geometry(centers: NDArray, tangents: NDArray, lengths: NDArray, thickness: NDArray,
-                    near_factor: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+                    near_factor: float, period: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """What the system matrix needs of the n strips (centres, tangents (n, 2), lengths and
     thicknesses (n,) [m]), in one compiled pass: ``points`` (5, n) complex, the centres
-    ``z_c`` and below them the corner offsets ``o_k`` of :func:`_side_geometry` (so that
-    their sines are one numpy call); the side normals (4, n) of :func:`_side_geometry`; the
-    dipole moments per unit magnetization ``l h`` and the squared near reach
-    ``(near_factor max(l, h))^2`` (n,). The same numbers as the numpy forms."""
+    ``z_c`` and below them the corner offsets ``o_k`` of :func:`_side_geometry`, and their
+    ``sin`` and ``cos (pi z / W)`` (5, n) (:func:`complex_sin_cos`; the points themselves
+    where ``period`` W is 0, alone in space); the side normals (4, n) of
+    :func:`_side_geometry`; the dipole moments per unit magnetization ``l h`` and the
+    squared near reach ``(near_factor max(l, h))^2`` (n,). The same formulas as the numpy
+    forms; the sines from the C library's ``sin``, ``cos``, ``cosh``, ``sinh``, which differ
+    from numpy's vectorised ``cosh`` and ``sinh`` by at most an ulp (the numpy calls on
+    these 5 n values took longer than the rest of the pass)."""
     n = lengths.size
     points = np.empty((5, n), dtype=np.complex128)
     normals = np.empty((4, n), dtype=np.complex128)
@@ -458,7 +481,18 @@ def _strip_geometry(centers: NDArray, tangents: NDArray, lengths: NDArray, thick
         moment[e] = l * h
         r = near_factor * max(l, h)
         reach2[e] = r * r
-    return points, normals, moment, reach2
+    if period == 0.0:
+        return points, points, points, normals, moment, reach2
+    sines = np.empty((5, n), dtype=np.complex128)
+    cosines = np.empty((5, n), dtype=np.complex128)
+    scale = np.pi / period
+    for k in range(5):
+        for e in range(n):
+            a, b = scale * points[k, e].real, scale * points[k, e].imag
+            sa, ca, chb, shb = np.sin(a), np.cos(a), np.cosh(b), np.sinh(b)
+            sines[k, e] = complex(sa * chb, ca * shb)
+            cosines[k, e] = complex(ca * chb, -sa * shb)
+    return points, sines, cosines, normals, moment, reach2
 
 
 def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
