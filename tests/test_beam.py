@@ -458,3 +458,41 @@ def test_active_set_started_from_another_set_reaches_the_same_multipliers():
     cold = active_set_multipliers(z0, W, bounds)
     for start in (cold > 0, np.ones(m, bool), rng.random(m) < 0.5):
         assert np.allclose(active_set_multipliers(z0, W, bounds, start=start), cold, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1e-8, 1e-3), st.floats(0.5, 1.0), st.floats(0.05, 1.0), st.integers(1, 3), st.integers(0, 2**31))
+def test_compiled_newmark_update_is_the_numpy_update(dt, gamma, beta, n_cilia, seed):
+    """:meth:`Newmark.end_of_step` and :meth:`Newmark.trial` (compiled) equal
+    :meth:`~Newmark.increment`, :meth:`~Newmark.acceleration`,
+    :meth:`~Newmark.zero_increment_velocity` and ``configuration_update`` to the last bit,
+    the clamped node left in place; the trial velocity makes no increment."""
+    from magcilia.beam.newmark import configuration_update
+
+    beams = CiliaBeams(UNIFORM, 7, [[float(i), 0.0] for i in range(n_cilia)])
+    sc = Newmark(dt, gamma, beta)
+    rng = np.random.default_rng(seed)
+    q = beams.q_rest + rng.normal(size=beams.q_rest.shape)
+    v, a, v_new = (rng.normal(size=(n_cilia, beams.n_free)) * s for s in (1.0, 1.0 / dt, 1.0))
+    q_new, a_new = sc.end_of_step(q, v, a, v_new)
+    assert np.array_equal(q_new, configuration_update(beams, q, sc.increment(v_new, v, a)))
+    assert np.array_equal(a_new, sc.acceleration(v_new, v, a)) and np.array_equal(q_new[:, 0], q[:, 0])
+    v_star, q_star, a_star = sc.trial(q, v, a)
+    expected = sc.zero_increment_velocity(v, a)
+    assert np.array_equal(v_star, expected) and np.array_equal(a_star, sc.acceleration(expected, v, a))
+    assert np.array_equal(q_star, configuration_update(beams, q, sc.increment(expected, v, a)))
+    assert np.allclose(q_star, q, rtol=0, atol=1e-12 * np.abs(q).max())
+
+
+def test_couple_load_lumps_half_of_each_element_couple_on_its_nodes():
+    """``couple_load`` (compiled) against the lumping by numpy slices it replaced, to the
+    last bit; the load sums to the total couple ``sum m_e l0`` on the rotations only."""
+    beams = CiliaBeams(UNIFORM, 9, [[0.0, 0.0], [2.0, 0.0]])
+    m = np.random.default_rng(4).normal(size=(2, 9))
+    expected = np.zeros((2, beams.n_dofs))
+    expected[:, 2 : 3 * 9 : 3] += m * (0.5 * beams.l0)
+    expected[:, 5::3] += m * (0.5 * beams.l0)
+    load = beams.couple_load(m)
+    assert np.array_equal(load, expected)
+    assert np.allclose(load[:, 2::3].sum(axis=1), m.sum(axis=1) * beams.l0, rtol=1e-14, atol=0)
+    assert not load[:, 0::3].any() and not load[:, 1::3].any()

@@ -537,3 +537,35 @@ def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia(monkeypat
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
     assert default_threads(Case()) == 1
     assert default_threads(Case(field=dict(phase="12/1"))) == several
+
+
+def test_couple_power_is_the_couple_times_the_mean_element_spin():
+    """The compiled rate of work of the element couples against its numpy form:
+    ``m_e (omega_e + omega_e+1) / 2``, the clamped node's rotation rate 0."""
+    from magcilia.coupling import _couple_power
+
+    rng = np.random.default_rng(2)
+    couple, v = rng.normal(size=(3, 8)), rng.normal(size=(3, 24))
+    omega = np.concatenate([np.zeros((3, 1)), v[:, 2::3]], axis=1)
+    assert _couple_power(couple, v) == pytest.approx(np.sum(couple * 0.5 * (omega[:, 1:] + omega[:, :-1])),
+                                                     rel=1e-14, abs=0)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_coupled_matrix_that_is_not_positive_definite_stops_the_step_with_its_time(monkeypatch, threads):
+    """The factor of ``M + T`` failing (here forced) is a divergence naming the step's end
+    time, whether the factor is formed in the main thread or in the fluid thread."""
+    from magcilia import coupling
+
+    def not_definite(A, blocks, progress=None):
+        if progress is not None:
+            progress[:] = (1, 2)
+        raise np.linalg.LinAlgError("leading minor 3 of the coupled matrix is not positive definite")
+
+    case = Case(name="indefinite", **COARSE, run=dict(beats=0.01))
+    model = CoupledModel(case, threads=threads)
+    monkeypatch.setattr(coupling, "factor_with_blocks", not_definite)
+    state = model.initial_state()
+    with pytest.raises(coupling.DivergenceError, match=r"not positive definite at t = 5\.000000e-06 s.*leading minor 3"):
+        model.step(state)
+    model.close()

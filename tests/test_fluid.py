@@ -3,6 +3,8 @@
 import meshio
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from skfem import Basis, ElementQuad1, ElementQuad2, ElementVector, Functional, asm
 
 from magcilia.analytical import ManufacturedStokes, point_force_flux, poiseuille_velocity
@@ -404,3 +406,26 @@ def test_bad_points_and_forces_are_refused(small_mobility):
         mob.matrix_and_flux_weights([[0.0, 1.5 * L]])
     with pytest.raises(ValueError, match="drive must be 0"):
         ch.solve_point_forces([[0.0, 1e-6]], [[1.0, 0.0]], drive=1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40), st.integers(0, 2**31))
+def test_points_are_wrapped_and_checked_as_numpy_does(xs, seed):
+    """The compiled wrap of :meth:`PeriodicChannel.wrap_points` is ``np.mod`` to the last
+    bit (0 where it rounds up to ``W``), and :func:`first_outside` finds the first point
+    outside ``0 <= y <= H`` as the numpy mask does, NaN included."""
+    from magcilia._validate import first_outside
+
+    ch = PeriodicChannel(1.7e-4, H, 1, MU, (3, 3))
+    rng = np.random.default_rng(seed)
+    x = np.array(xs) * ch.width
+    x[rng.random(x.size) < 0.2] = ch.width * rng.integers(-3, 4)  # whole multiples of W
+    pts = np.column_stack([x, rng.uniform(0.0, H, x.size)])
+    expected = np.mod(pts[:, 0], ch.width)
+    expected[expected >= ch.width] = 0.0
+    wrapped = ch.wrap_points(pts)
+    assert np.array_equal(wrapped[:, 0], expected) and np.array_equal(wrapped[:, 1], pts[:, 1])
+    y = rng.uniform(-0.5 * H, 1.5 * H, x.size)
+    y[rng.random(x.size) < 0.1] = np.nan
+    bad = ~((y >= 0.0) & (y <= H))
+    assert first_outside(y, 0.0, H) == (int(np.flatnonzero(bad)[0]) if bad.any() else -1)

@@ -373,3 +373,33 @@ def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_eval
         worst_compiled = max(worst_compiled, float(np.max(np.abs(compiled[e, :, j, :] - ref)) / np.max(np.abs(ref))))
     assert worst < 2e-14  # the direct evaluation in double precision: 4.5e-14
     assert worst_compiled < 2e-14
+
+
+def test_compiled_couple_field_and_sines_are_their_numpy_forms():
+    """The couple ``(M x B0)_z h`` of one field per cilium (compiled) is the numpy form of
+    a field per element to the last bit; the rotating field is ``B0 (cos, sin)`` of its
+    angle; the strips' compiled sines ``sin, cos (pi z / W)`` of centres and corners agree
+    with numpy's :func:`complex_sin_cos` to an ulp."""
+    from magcilia.magnetics.magnetization import _strip_geometry, complex_sin_cos
+
+    rng = np.random.default_rng(8)
+    nodes = np.cumsum(rng.uniform(0.0, 1.0, (2, 11, 2)) * 5e-6, axis=1)
+    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 10))
+    M = rng.normal(size=(2, 10, 2)) * 1e5
+    field = RotatingField(0.01, 1e-3, (0.0, 0.7))
+    B = field(3.3e-4)
+    a = field.angle(3.3e-4)
+    assert np.array_equal(B, 0.01 * np.column_stack([np.cos(a), np.sin(a)]))
+    per_element = np.repeat(B[:, None, :], 10, axis=1)
+    assert np.array_equal(magnetic_couple(M, B, strips), magnetic_couple(M, per_element, strips))
+    assert np.array_equal(magnetic_couple(M, B, strips),
+                          (M[..., 0] * per_element[..., 1] - M[..., 1] * per_element[..., 0]) * strips.thickness)
+    period = 1.67 * 5e-5
+    points, sines, cosines, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
+                                                 strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, period)
+    s, c = complex_sin_cos((np.pi / period) * points)
+    for compiled, reference in ((sines, s), (cosines, c)):
+        assert np.allclose(compiled, reference, rtol=3e-16, atol=3e-16 * np.abs(reference).max())
+    alone, alone_s, alone_c, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
+                                              strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, 0.0)
+    assert all(np.array_equal(x, points) for x in (alone, alone_s, alone_c))  # alone in space: the points
