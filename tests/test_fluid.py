@@ -198,7 +198,8 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
     pts = cilium_like_points(ch, 9)
     M0, _ = mob.matrix_and_flux_weights(pts)
     cols, _ = mob._region_rows(pts)
-    slots, work = _row_slots(cols, mob._slot_of)
+    slots, work, n_slots, first = _row_slots(cols, mob._slot_of)
+    assert n_slots == slots.max() + 1 and np.array_equal(first, np.minimum.accumulate(slots.min(axis=1)[::-1])[::-1])
     # first touch, row by row: every row's new DOFs take the next slots
     first_seen = list(dict.fromkeys(slots[cols >= 0].tolist()))
     assert first_seen == list(range(len(first_seen)))
@@ -221,7 +222,7 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
     for t in np.linspace(0.0, 1.0, 12):
         p = pts + np.array([t * 0.6 * L, 0.1 * t * L])
         mob.matrix_and_flux_weights(p)
-        _, work = _row_slots(mob._region_rows(p)[0], mob._slot_of)
+        _, work, _, _ = _row_slots(mob._region_rows(p)[0], mob._slot_of)
         assert work <= (1.0 + mob.REGROUP_AFTER) * mob._grouped_work
 
 
@@ -237,7 +238,7 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
     ch, mob = small_mobility
     pts = cilium_like_points(ch, 13)
     rows = mob.prepare(pts)
-    assert np.array_equal(rows.first, _lowest_from(rows.slots))
+    assert np.array_equal(rows.first, _lowest_from(rows.slots)) and rows.n_slots == rows.slots.max() + 1
     M = mob.matrix(rows)
     k = M.shape[0]
     upper = np.triu(np.ones((k, k), dtype=bool))

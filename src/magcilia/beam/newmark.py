@@ -356,7 +356,7 @@ def step_relation(
         f_full, K_full = beams.internal_force_and_tangent(q_star)
         S = M / (scheme.gamma * scheme.dt) + scheme.gain * beams.free_matrix(K_full)
         f_int, Ma = beams.free(f_full), np.einsum("cij,cj->ci", M, acceleration)
-    if np.ndim(drag) == 0 and drag == 0.0:  # no drag (the coupled step): D adds nothing
+    if isinstance(drag, (int, float)) and drag == 0.0:  # no drag (the coupled step): D adds nothing
         return StepRelation(v_star, S, external - Ma - f_int)
     D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
     S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D

@@ -207,9 +207,11 @@ class PointMobility:
         self._top = 0  # slots [0, top) hold a DOF each; the rest are free
         self._grouped_work = 0  # the kernel's first-loop work just after the last regrouping
 
-    def _slots_for(self, cols: NDArray) -> NDArray:
-        """The buffer slots (2k, 9) of the rows ``cols`` (free DOFs, -1 at wall nodes), the
-        Green's function entries between them gathered, only for DOFs new to the buffer.
+    def _slots_for(self, cols: NDArray) -> tuple[NDArray, int, NDArray]:
+        """The buffer slots (2k, 9) of the rows ``cols`` (free DOFs, -1 at wall nodes), one
+        past the highest of them and the lowest of the rows from each row on
+        (:class:`PointRows`), the Green's function entries between them gathered, only for
+        DOFs new to the buffer.
 
         Between time steps the points move by a small fraction of an element, so the set
         of touched DOFs changes by a few entries; only their rows and columns of ``G`` are
@@ -226,17 +228,17 @@ class PointMobility:
         order = _first_touched(cols, self.n_region)
         if not hasattr(self, "_buffer") or order.size > self._slot_dof.size:
             self._reset_slots(capacity=int(1.25 * order.size) + 32)
-        held = self._slot_of[order] >= 0
-        if self._top + np.count_nonzero(~held) > self._slot_dof.size:
-            self._regroup(order[held])
-        self._gather(order[self._slot_of[order] < 0])
-        slots, work = _row_slots(cols, self._slot_of)
+        held, new = _held_and_new(order, self._slot_of)
+        if self._top + new.size > self._slot_dof.size:
+            self._regroup(held)  # the DOFs new to the buffer stay the same
+        self._gather(new)
+        slots, work, n_slots, first = _row_slots(cols, self._slot_of)
         if self._grouped_work == 0:
             self._grouped_work = work
         elif work > (1.0 + self.REGROUP_AFTER) * self._grouped_work:
             self._regroup(order)
-            slots, self._grouped_work = _row_slots(cols, self._slot_of)
-        return slots
+            slots, self._grouped_work, n_slots, first = _row_slots(cols, self._slot_of)
+        return slots, n_slots, first
 
     #: relative growth of the mobility kernel's work (stale and new DOFs out of order) that
     #: makes the buffer regroup: 0.2 regroups about once in 100 steps of a periodic six-cilium beat
@@ -284,9 +286,8 @@ class PointMobility:
         multiplies in the fluid thread; the buffer must not be prepared for other points
         before :meth:`matrix` of these has returned."""
         cols, vals = self._region_rows(points)
-        slots = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
-        w = np.einsum("ij,ij->i", vals, np.where(cols < 0, 0.0, self.g[cols]))
-        return PointRows(slots, vals, int(slots.max()) + 1, w, _lowest_from(slots))
+        slots, n_slots, first = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
+        return PointRows(slots, vals, n_slots, _flux_weights(cols, vals, self.g), first)
 
     def matrix(self, rows: "PointRows") -> NDArray:
         """``M = C G C^T`` (2k x 2k) [m/(N s)] for the rows of :meth:`prepare`: one compiled
@@ -357,12 +358,42 @@ def _first_touched(cols: NDArray, n_dofs: int) -> NDArray:
 
 
 @numba.njit(cache=True)
-def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int]:
+def _held_and_new(order: NDArray, slot_of: NDArray) -> tuple[NDArray, NDArray]:
+    """The DOFs of ``order`` that hold a slot (``slot_of[dof] >= 0``) and those that do not,
+    each in the order given."""
+    held = np.empty(order.size, dtype=np.int64)
+    new = np.empty(order.size, dtype=np.int64)
+    n_held = n_new = 0
+    for d in order:
+        if slot_of[d] >= 0:
+            held[n_held] = d
+            n_held += 1
+        else:
+            new[n_new] = d
+            n_new += 1
+    return held[:n_held], new[:n_new]
+
+
+@numba.njit(cache=True)
+def _flux_weights(cols: NDArray, vals: NDArray, g: NDArray) -> NDArray:
+    """``w = C g`` (2k,) [m/(N s)] from the rows of ``C`` as (2k, 9) DOFs ``cols`` (-1 at a
+    wall node, no term) and weights ``vals``: the flux of unit point forces."""
+    w = np.zeros(cols.shape[0])
+    for i in range(cols.shape[0]):
+        for p in range(cols.shape[1]):
+            if cols[i, p] >= 0:
+                w[i] += vals[i, p] * g[cols[i, p]]
+    return w
+
+
+@numba.njit(cache=True)
+def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int, int, NDArray]:
     """The slots (k, w) of the DOFs ``cols`` (``slot_of[dof]``); a wall entry (-1, weight 0)
     gets the highest slot of its row (0 in a row of wall entries only), so that it lies in
     the range the kernel forms. With it, the work of :func:`congruence`'s first loop: the
     entries of ``h`` it forms, ``sum`` over blocks of four rows of ``(n - lowest slot of
-    the rows from the block on) x rows``, ``n`` one past the highest slot."""
+    the rows from the block on) x rows``; ``n``, one past the highest slot; and the lowest
+    slot of the rows from each row on (:func:`_lowest_from`)."""
     k, width = cols.shape
     slots = np.empty((k, width), dtype=np.int64)
     n = 0
@@ -378,7 +409,7 @@ def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int]:
     work = 0
     for i in range(0, k, 4):
         work += (n - first[i]) * min(4, k - i)
-    return slots, work
+    return slots, work, n, first
 
 
 @numba.njit(cache=True, nogil=True)
