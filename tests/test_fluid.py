@@ -421,11 +421,13 @@ def test_points_are_wrapped_and_checked_as_numpy_does(xs, seed):
     rng = np.random.default_rng(seed)
     x = np.array(xs) * ch.width
     x[rng.random(x.size) < 0.2] = ch.width * rng.integers(-3, 4)  # whole multiples of W
+    x[0] = -1e-30 * ch.width  # its modulo rounds up to W: wrapped to 0
     pts = np.column_stack([x, rng.uniform(0.0, H, x.size)])
     expected = np.mod(pts[:, 0], ch.width)
     expected[expected >= ch.width] = 0.0
     wrapped = ch.wrap_points(pts)
     assert np.array_equal(wrapped[:, 0], expected) and np.array_equal(wrapped[:, 1], pts[:, 1])
+    assert wrapped[0, 0] == 0.0 and (wrapped[:, 0] < ch.width).all()
     y = rng.uniform(-0.5 * H, 1.5 * H, x.size)
     y[rng.random(x.size) < 0.1] = np.nan
     bad = ~((y >= 0.0) & (y <= H))

@@ -68,7 +68,7 @@ class Newmark:
     def _coefficients(self) -> NDArray:
         """The scalars of :meth:`acceleration`, :meth:`increment` and
         :meth:`zero_increment_velocity`, formed as they form them, for :func:`_end_of_step`
-        and :func:`_trial`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta, beta,
+        and :func:`_zero_increment_velocity`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta, beta,
         dt (1 - gamma), gamma / (beta dt), dt^2 (1/2 - beta)``."""
         dt, g, b = self.dt, self.gamma, self.beta
         return np.array([g * dt, (1.0 - g) / g, dt, dt**2, 0.5 - b, b, dt * (1.0 - g), g / (b * dt),
