@@ -208,6 +208,19 @@ def _couple_power(couple: NDArray, v: NDArray) -> float:
     return total
 
 
+@numba.njit(cache=True, nogil=True)
+def _lower_bounds(q_star: NDArray, v_star: NDArray, gap: float, gain: float) -> NDArray:
+    """``v*_y + (gap - y*) / gain`` (n_cilia * n,) for the constrained nodes of the trial
+    configuration ``q_star`` (n_cilia, n + 1, 3) and velocities ``v_star`` (n_cilia, 3 n)
+    (:meth:`FictitiousDomainModel._contact_bounds`), cilium by cilium, node by node."""
+    nc, n = q_star.shape[0], q_star.shape[1] - 1
+    out = np.empty(nc * n)
+    for c in range(nc):
+        for i in range(n):
+            out[c * n + i] = v_star[c, 3 * i + 1] + (gap - q_star[c, i + 1, 1]) / gain
+    return out
+
+
 def triangular_solve(L: NDArray, b: NDArray, transpose: bool = False) -> NDArray:
     """``L^-1 b`` (or ``L^-T b``) for the lower-triangular ``L`` of :func:`cholesky_in_place`
     (Fortran order), ``b`` (m,) or (m, k): LAPACK's ``dtrtrs`` called directly, the same
@@ -478,8 +491,8 @@ class FictitiousDomainModel:
         keep them at least ``gap`` above the wall at the end of the step: ``y_{n+1} = y* +
         gain (v_y - v*_y) >= gap``, ``y*`` the height after the trial velocity ``v*`` of the
         step relation ``rel``. Independent of the fluid, so formed before its factor is ready."""
-        y_star = advance(self.beams, sc, state, rel.v_star).q[:, 1:, 1].reshape(-1)
-        return rel.v_star[:, 1::3].reshape(-1) + (self.gap - y_star) / sc.gain
+        q_star, _ = sc.end_of_step(state.q, state.v, state.a, rel.v_star)
+        return _lower_bounds(q_star, rel.v_star, self.gap, sc.gain)
 
     def _coupled_solve(self, state: BeamState, L: NDArray, Sinv_Pt: NDArray, T_blocks: NDArray,
                        v_prime: NDArray, u_d: NDArray, bounds: NDArray, sc: Newmark) -> tuple[NDArray, NDArray]:
