@@ -178,12 +178,13 @@ def _susceptibility(tangents: NDArray, chi_par: float, chi_perp: float) -> NDArr
 
 
 @numba.njit(cache=True, nogil=True)
-def _times_field(chi: NDArray, field: NDArray, per_row: int) -> NDArray:
-    """``chi_e H0_e`` (2n,) for the tensors ``chi`` (n, 2, 2) and the fields ``field`` (rows, 2)
-    [A/m], one row for each ``per_row`` consecutive strips (one cilium's elements)."""
+def _times_field(chi: NDArray, field: NDArray, mu0: float, per_row: int) -> NDArray:
+    """``chi_e H0_e`` (2n,) for the tensors ``chi`` (n, 2, 2) and the fields ``H0 = B0 / mu0``
+    of ``field`` B0 (rows, 2) [T], one row for each ``per_row`` consecutive strips (one
+    cilium's elements)."""
     out = np.empty(2 * chi.shape[0])
     for e in range(chi.shape[0]):
-        hx, hy = field[e // per_row, 0], field[e // per_row, 1]
+        hx, hy = field[e // per_row, 0] / mu0, field[e // per_row, 1] / mu0
         out[2 * e] = chi[e, 0, 0] * hx + chi[e, 0, 1] * hy
         out[2 * e + 1] = chi[e, 1, 0] * hx + chi[e, 1, 1] * hy
     return out
@@ -417,7 +418,7 @@ class IntegralEquationMagnetization:
         n = nc * ne
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
         A = self.system_matrix(strips, chi)
-        rhs = _times_field(chi, np.ascontiguousarray(field, dtype=float) / MU0, ne)  # chi H0
+        rhs = _times_field(chi, np.ascontiguousarray(field, dtype=float), MU0, ne)  # chi H0
         inverse, start = self._jacobi_start(rhs.size)
         M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
         # keep the block inverses while they converge in few sweeps (they stay good while
@@ -439,10 +440,20 @@ class IntegralEquationMagnetization:
         if not last or last[0].size != size:
             return None, None
         if len(last) == 3:
-            return inverse, 3.0 * (last[0] - last[1]) + last[2]
+            return inverse, _quadratic_start(last[0], last[1], last[2])
         if len(last) == 2:
             return inverse, 2.0 * last[0] - last[1]
         return inverse, last[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _quadratic_start(m1: NDArray, m2: NDArray, m3: NDArray) -> NDArray:
+    """``3 (m1 - m2) + m3``, the quadratic extrapolation of :meth:`_jacobi_start`, entry by
+    entry as numpy forms it."""
+    out = np.empty_like(m1)
+    for i in range(m1.size):
+        out[i] = 3.0 * (m1[i] - m2[i]) + m3[i]
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
