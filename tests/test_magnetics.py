@@ -401,5 +401,5 @@ def test_compiled_couple_field_and_sines_are_their_numpy_forms():
     for compiled, reference in ((sines, s), (cosines, c)):
         assert np.allclose(compiled, reference, rtol=3e-16, atol=3e-16 * np.abs(reference).max())
     alone, alone_s, alone_c, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
-                                              strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, 0.0)
+                                                  strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, 0.0)
     assert all(np.array_equal(x, points) for x in (alone, alone_s, alone_c))  # alone in space: the points
