@@ -195,7 +195,8 @@ def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> N
 
     ``magnetization`` (nc, ne, 2) [A/m]; ``field`` the applied B0, (nc, 2) or (nc, ne, 2) [T].
     """
-    if field.ndim == 2 and magnetization.flags.c_contiguous:  # one field per cilium: one compiled pass
+    if field.ndim == 2 and magnetization.flags.c_contiguous and np.shape(strips.thickness) == magnetization.shape[:2]:
+        # one field per cilium and a thickness per strip: one compiled pass
         return _couple_per_length(magnetization, np.ascontiguousarray(field, dtype=float),
                                   np.ascontiguousarray(strips.thickness, dtype=float))
     B = field[:, None, :] if field.ndim == 2 else field
