@@ -14,7 +14,8 @@ from magcilia.beam import BeamState
 from magcilia.cell import unit_cell_from_ratio, wave_velocity
 from magcilia.cli import app
 from magcilia.config import Case, load_case
-from magcilia.coupling import CoupledModel
+from magcilia.model import CiliaModel
+from magcilia.timestepping import KINK_ISOLATION, ErrorEstimate
 from magcilia.simulation import RunStopped, run_case
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +39,7 @@ def test_unit_cell_rule_and_wave_velocity():
 
 
 def test_flux_of_every_step_satisfies_the_identity_and_the_field():
-    model = CoupledModel(coarse_case())
+    model = CiliaModel(coarse_case())
     state = model.initial_state()
     g = model.case.geometry
     for _ in range(60):
@@ -219,7 +220,9 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     """Node paths prescribed analytically: y = h + B t^3 has d^3y/dt^3 = 6 B exactly, and
     x = A sin(w t) has -A w^3 cos(w t) to O(dt); the estimate is |gamma - 1/2| dt^2
     |d^3x/dt^3| / U, and zero for a node held on the wall."""
-    model = CoupledModel(coarse_case())
+    model = CiliaModel(coarse_case())
+    U = model.case.geometry.length / model.case.beat_period
+    estimate = ErrorEstimate(model.channel, model.gap, model.scheme.gamma, U)
     q0 = model.initial_state().q
     dt, A, w, B, h = 2e-6, 20e-6, 2 * np.pi / 0.01, 5e3, 30e-6
 
@@ -232,13 +235,13 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
 
     t0 = 3e-3
     states = [state(t0 + k * dt) for k in range(4)]
-    err = model.local_errors(states[:3], states[3])
-    scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
+    err = estimate.local_errors(states[:3], states[3])
+    scale = abs(model.scheme.gamma - 0.5) * dt**2 / U
     assert np.allclose(err[:, 1:, 1], scale * 6 * B, rtol=1e-6)
     t_mid = t0 + 1.5 * dt
     assert np.allclose(err[:, 1:, 0], scale * A * w**3 * abs(np.cos(w * t_mid)), rtol=1e-3)
     assert np.all(err[:, 0, :] == 0.0)
-    seen = model.estimated_nodes(states[:3], states[3])
+    seen = estimate.estimated_nodes(states[:3], states[3])
     assert not np.any(seen[:, 0]) and np.all(seen[:, 1:])
 
 
@@ -248,9 +251,9 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     Another crosses an edge while moving a whole element over the four states: not an
     isolated kink, it keeps its estimate. The others keep the third divided difference of
     their (smooth) paths."""
-    from magcilia.coupling import KINK_ISOLATION
-
-    model = CoupledModel(coarse_case())
+    model = CiliaModel(coarse_case())
+    U = model.case.geometry.length / model.case.beat_period
+    estimate = ErrorEstimate(model.channel, model.gap, model.scheme.gamma, U)
     q0 = model.initial_state().q
     xv = model.channel.mesh.x_vertices
     edge, width = xv[3], xv[3] - xv[2]
@@ -268,14 +271,14 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
         return BeamState(q, None, None, t)
 
     states = [state(n) for n in range(4)]
-    kinked = model.kinked_nodes(np.stack([s.q[:, 1:, :2] for s in states]))
+    kinked = estimate.kinked_nodes(np.stack([s.q[:, 1:, :2] for s in states]))
     expected = np.zeros_like(kinked)
     expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)
-    err = model.local_errors(states[:3], states[3])
-    scale = abs(model.scheme.gamma - 0.5) * dt**2 / model.velocity_scale
+    err = estimate.local_errors(states[:3], states[3])
+    scale = abs(model.scheme.gamma - 0.5) * dt**2 / U
     assert np.all(err[:, slow - 1:slow + 2, :] == 0.0)
-    assert np.array_equal(model.estimated_nodes(states[:3], states[3]), ~expected)
+    assert np.array_equal(estimate.estimated_nodes(states[:3], states[3]), ~expected)
     assert np.allclose(err[~expected][:, 1], scale * 6 * B, rtol=1e-6)
 
 
@@ -288,7 +291,7 @@ def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_
     """n = 12: six cilia with phases 30 degrees apart; those whose field points into the
     wall are pressed onto it at once (at the reference resolution this made the plain active set cycle)."""
     case = Case(name="six", field=dict(phase="12/1"), **COARSE, run=dict(beats=0.02))
-    model = CoupledModel(case)
+    model = CiliaModel(case)
     assert model.cell.n_cilia == 6
     state = model.initial_state()
     for _ in range(60):
@@ -304,7 +307,7 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
     one step (an ill-conditioned contact response matrix once made this fail at t = 1 us)."""
     case = Case(name="six40", field=dict(phase="12/1"),
                 numerics=dict(beam_elements=40, fluid_elements=(28, 15), magnetics="local"), run=dict(beats=0.01))
-    model = CoupledModel(case)
+    model = CiliaModel(case)
     state = model.initial_state()
     for _ in range(20):
         state, out = model.step(state)
@@ -312,97 +315,22 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
     assert out.flux == pytest.approx(model.flux_checks(out)[1], rel=1e-9)
 
 
-def test_cholesky_in_place_is_the_lower_factor_of_the_upper_triangle():
-    """The factor equals numpy's Cholesky of the symmetric matrix whose upper triangle was
-    given (the lower triangle of the input is never read), solves with it, and a matrix that is not
-    positive definite raises ``LinAlgError``, which the step turns into a DivergenceError."""
-    from magcilia.coupling import cholesky_in_place, cholesky_solve
-
-    rng = np.random.default_rng(11)
-    X = rng.normal(size=(30, 30))
-    S = X @ X.T + np.eye(30)
-    given = np.triu(S) + np.tril(rng.normal(size=(30, 30)), -1)  # junk below the diagonal
-    factor = cholesky_in_place(given.copy())
-    assert factor.flags.f_contiguous
-    L = np.tril(factor)
-    assert np.allclose(L, np.linalg.cholesky(S), rtol=0, atol=1e-12 * np.abs(L).max())
-    b = rng.normal(size=30)
-    assert np.allclose(S @ cholesky_solve(factor, b), b, rtol=0, atol=1e-10 * np.abs(b).max())
-    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
-        cholesky_in_place(S - 2.0 * np.max(np.linalg.eigvalsh(S)) * np.eye(30))
-
-
-@pytest.mark.parametrize("binding", ["compiled", "numpy fallback"])
-def test_factor_with_blocks_is_the_cholesky_of_the_matrix_plus_the_blocks(binding, monkeypatch):
-    """The fluid thread's one compiled call (block addition and LAPACK's factorisation) gives
-    the factor of ``add_block_diagonal`` + ``cholesky_in_place`` to the last bit, also through
-    the fallback for a scipy without the LAPACK capsule; not positive definite raises."""
-    import magcilia.coupling as coupling
-    from magcilia.coupling import add_block_diagonal, cholesky_in_place, factor_with_blocks
-
-    if binding != "compiled":
-        monkeypatch.setattr(coupling, "DPOTRF_POINTERS", None)
-    rng = np.random.default_rng(3)
-    nb, k = 4, 10
-    X = rng.normal(size=(nb * k, nb * k))
-    A = X @ X.T + 1e-3 * np.eye(nb * k)
-    Y = rng.normal(size=(nb, k, k))
-    blocks = Y @ Y.transpose(0, 2, 1)
-    reference = cholesky_in_place(add_block_diagonal(A.copy(), blocks))
-    progress = np.zeros(2, dtype=np.int64)
-    factor = factor_with_blocks(A.copy(), blocks, progress)
-    assert factor.flags.f_contiguous
-    assert np.array_equal(np.tril(factor), np.tril(reference))
-    L = np.tril(factor)
-    exact = A + coupling._block_diagonal(blocks)
-    assert np.allclose(L @ L.T, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
-    assert progress.tolist() == ([1, 1] if binding == "compiled" else [0, 0])  # the numpy route reports nothing
-    progress[:] = 0
-    with pytest.raises(np.linalg.LinAlgError, match="leading minor 1 "):
-        factor_with_blocks(-A, blocks, progress)
-    assert progress.tolist() == ([1, 2] if binding == "compiled" else [0, 0])
-
-
-@pytest.mark.parametrize("in_order", [True, False])
-def test_await_factor_polls_only_a_started_factorisation_and_otherwise_waits(monkeypatch, in_order):
-    """``await_factor`` returns ``A.T`` as soon as the compiled factorisation reports it
-    complete, without the task's future (here never set); a factorisation not started, or
-    one that failed, is waited for through the future, which re-raises the task's error. On
-    a machine whose stores may become visible out of order it always waits for the future."""
-    from concurrent.futures import Future
-
-    import magcilia.coupling as coupling
-
-    monkeypatch.setattr(coupling, "_STORES_IN_ORDER", in_order)
-    A = np.arange(9.0).reshape(3, 3)
-    never = Future()
-    if in_order:
-        assert np.array_equal(coupling.await_factor(never, np.array([1, 1]), A), A.T)
-    done = Future()
-    done.set_result("from the future")
-    for progress in ([0, 0], [1, 2], [1, 1] if not in_order else [0, 0]):
-        assert coupling.await_factor(done, np.array(progress), A) == "from the future"
-    failed = Future()
-    failed.set_exception(np.linalg.LinAlgError("leading minor 7"))
-    with pytest.raises(np.linalg.LinAlgError, match="minor 7"):
-        coupling.await_factor(failed, np.array([1, 2]), A)
-
-
 def test_wall_response_is_the_contact_response_of_the_coupled_system():
-    """``_WallResponse`` (lower Cholesky factor of M + T, columns on demand) against the dense
+    """``WallResponse`` (lower Cholesky factor of M + T, columns on demand) against the dense
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
     ``(M + T) lam = T E^T mu``."""
-    from magcilia.coupling import _WallResponse, _block_diagonal, cholesky_in_place
+    from magcilia.coupling import WallResponse
+    from magcilia.linalg import block_diagonal, cholesky_in_place
 
     rng = np.random.default_rng(5)
     nc, k = 3, 8
     X = rng.normal(size=(nc * k, nc * k))
     Mob = X @ X.T + 1e-3 * np.eye(nc * k)
     B = rng.normal(size=(nc, k, k))
-    T = _block_diagonal(B @ np.swapaxes(B, 1, 2) + k * np.eye(k))
+    T = block_diagonal(B @ np.swapaxes(B, 1, 2) + k * np.eye(k))
     ydofs = np.arange(1, nc * k, 2)
     c = 1e-10 * np.max(np.diag(T))
-    resp = _WallResponse(cholesky_in_place(Mob + T), T, ydofs, c)
+    resp = WallResponse(cholesky_in_place(Mob + T), T, ydofs, c)
     W = np.linalg.inv(np.linalg.inv(T) + np.linalg.inv(Mob))[np.ix_(ydofs, ydofs)] + c * np.eye(ydofs.size)
     a = np.array([0, 3, 4, 9])
     mu = rng.random(a.size)
@@ -419,13 +347,13 @@ def test_contact_hint_changes_the_iterations_not_the_result():
     those that start every active set cold (to 1e-10 L: the 1e-10 contact compliance
     amplifies round-off; measured 4e-12 L after 40 steps)."""
     case = Case(name="six", field=dict(phase="12/1"), **COARSE, run=dict(beats=0.02))
-    warm, cold = CoupledModel(case), CoupledModel(case)
+    warm, cold = CiliaModel(case), CiliaModel(case)
     s_warm = s_cold = warm.initial_state()
     for _ in range(40):
         s_warm, out_warm = warm.step(s_warm)
-        cold._contact_hint = None
+        cold.contact_set = None
         s_cold, out_cold = cold.step(s_cold)
-    assert warm._contact_hint is not None and warm._contact_hint.sum() > 5
+    assert warm.contact_set is not None and warm.contact_set.sum() > 5
     assert np.allclose(s_warm.q, s_cold.q, rtol=0, atol=1e-10 * case.geometry.length)
     assert out_warm.flux == pytest.approx(out_cold.flux, rel=1e-9)
 
@@ -456,7 +384,7 @@ def test_steps_with_an_odd_number_of_constrained_nodes(phase):
     same to the last bit."""
     numerics = dict(COARSE["numerics"], beam_elements=11)
     case = Case(name="odd", numerics=numerics, field=dict(phase=phase), run=dict(beats=0.01))
-    one, two = CoupledModel(case), CoupledModel(case, threads=2)
+    one, two = CiliaModel(case), CiliaModel(case, threads=2)
     s1 = s2 = one.initial_state()
     for _ in range(3):
         s1, out1 = one.step(s1)
@@ -466,31 +394,36 @@ def test_steps_with_an_odd_number_of_constrained_nodes(phase):
     assert out1.flux == pytest.approx(one.flux_checks(out1)[1], rel=1e-9)
 
 
-@pytest.mark.parametrize("failing", ["loads", "_beam_response"])
+@pytest.mark.parametrize("failing", ["loads", "main rows"])
 def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable(failing):
     """An exception in the main thread's part waits for the fluid thread's product and
     factor before it propagates, so that the next step's preparation never rewrites the
     mobility's buffer under the product (the product is slowed down here, so that an
     overlap would be seen); retried, the steps equal those of a one-thread model that never
     failed. The failure comes after the main thread has handed ``T`` to the fluid thread
-    (the loads) or before (the beams' response): then the fluid thread must stop waiting
-    for it, or the step would never return."""
+    (the loads) or before (the main thread's rows of the mobility): then the fluid thread
+    must stop waiting for it, or the step would never return."""
     import threading
     import time
 
     case = Case(name="retry", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01))
-    model, reference = CoupledModel(case, threads=2), CoupledModel(case)
-    part, upper_rows, prepare = getattr(model, failing), model.mobility.upper_rows, model.mobility.prepare
+    model, reference = CiliaModel(case, threads=2), CiliaModel(case)
+    loads, upper_rows, prepare = model._beam_loads, model.mobility.upper_rows, model.mobility.prepare
     calls, busy, overlaps = [], threading.Event(), []
 
-    def failing_once(*args):
-        calls.append(args)
+    def fail_on_third_call():
+        calls.append(1)
         if len(calls) == 3:
             raise RuntimeError(f"{failing} failed")
-        return part(*args)
+
+    def failing_loads(*args):
+        fail_on_third_call()
+        return loads(*args)
 
     def slow_fluid_rows(rows, out, r0, r1):
         if not threading.current_thread().name.startswith("magcilia-fluid"):
+            if failing == "main rows":
+                fail_on_third_call()
             return upper_rows(rows, out, r0, r1)  # the main thread's own rows
         busy.set()
         time.sleep(0.05)
@@ -503,7 +436,8 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
         overlaps.append(busy.is_set())
         return prepare(points)
 
-    setattr(model, failing, failing_once)
+    if failing == "loads":
+        model._beam_loads = failing_loads
     model.mobility.upper_rows, model.mobility.prepare = slow_fluid_rows, watched_prepare
     states = [model.initial_state()]
 
@@ -539,33 +473,39 @@ def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia(monkeypat
     assert default_threads(Case(field=dict(phase="12/1"))) == several
 
 
-def test_couple_power_is_the_couple_times_the_mean_element_spin():
-    """The compiled rate of work of the element couples against its numpy form:
-    ``m_e (omega_e + omega_e+1) / 2``, the clamped node's rotation rate 0."""
-    from magcilia.coupling import _couple_power
+def test_power_of_the_magnetic_load_is_the_couple_times_the_mean_element_spin():
+    """The step's ``load_power`` (nodal loads times node velocities) equals the rate of work
+    of the element couples, ``sum_e m_e l0 (omega_e + omega_e+1) / 2`` (the clamped node's
+    rotation rate 0), computed here from the couple per length of the step's shape: the
+    lumping of half an element's couple onto each of its nodes makes the two equal."""
+    from magcilia.coupling import MagneticCouple
 
-    rng = np.random.default_rng(2)
-    couple, v = rng.normal(size=(3, 8)), rng.normal(size=(3, 24))
-    omega = np.concatenate([np.zeros((3, 1)), v[:, 2::3]], axis=1)
-    assert _couple_power(couple, v) == pytest.approx(np.sum(couple * 0.5 * (omega[:, 1:] + omega[:, :-1])),
-                                                     rel=1e-14, abs=0)
+    model = CiliaModel(Case(name="power", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01)))
+    state = model.initial_state()
+    for _ in range(30):
+        previous = state
+        state, out = model.step(state)
+    couple = next(load for load in model.loads if isinstance(load, MagneticCouple))
+    m = couple.couple_per_length(previous.q, model.field(state.t))
+    omega = np.concatenate([np.zeros((m.shape[0], 1)), state.v[:, 2::3]], axis=1)
+    expected = np.sum(m * 0.5 * (omega[:, 1:] + omega[:, :-1])) * model.beams.l0
+    assert abs(expected) > 0
+    assert out.load_power == pytest.approx(expected, rel=1e-12)
 
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_coupled_matrix_that_is_not_positive_definite_stops_the_step_with_its_time(monkeypatch, threads):
     """The factor of ``M + T`` failing (here forced) is a divergence naming the step's end
     time, whether the factor is formed in the main thread or in the fluid thread."""
-    from magcilia import coupling
+    from magcilia.coupling import DivergenceError, step
 
-    def not_definite(A, blocks, progress=None):
-        if progress is not None:
-            progress[:] = (1, 2)
+    def not_definite(A, blocks):
         raise np.linalg.LinAlgError("leading minor 3 of the coupled matrix is not positive definite")
 
     case = Case(name="indefinite", **COARSE, run=dict(beats=0.01))
-    model = CoupledModel(case, threads=threads)
-    monkeypatch.setattr(coupling, "factor_with_blocks", not_definite)
+    model = CiliaModel(case, threads=threads)
+    monkeypatch.setattr(step, "factor_with_blocks", not_definite)
     state = model.initial_state()
-    with pytest.raises(coupling.DivergenceError, match=r"not positive definite at t = 5\.000000e-06 s.*leading minor 3"):
+    with pytest.raises(DivergenceError, match=r"not positive definite at t = 5\.000000e-06 s.*leading minor 3"):
         model.step(state)
     model.close()

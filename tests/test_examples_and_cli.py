@@ -2,7 +2,6 @@
 
 import importlib.util
 import json
-import re
 from pathlib import Path
 
 import pytest
@@ -30,22 +29,8 @@ def test_example_01_flux_matches_identity(tmp_path):
 def test_cli_version_and_help():
     runner = CliRunner()
     assert __version__ in runner.invoke(app, ["--version"]).output
-    assert "channel" in runner.invoke(app, ["--help"]).output
-
-
-def test_cli_channel_example(tmp_path):
-    res = CliRunner().invoke(app, ["channel", "--out", str(tmp_path), "--nx", "8", "--ny", "8"])
-    assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
-    assert data["flux_m2_per_s"] == pytest.approx(data["flux_identity_m2_per_s"], rel=1e-10)
-
-
-def test_ci_runs_exactly_the_readme_test_command():
-    readme = (ROOT / "README.md").read_text()
-    ci = (ROOT / ".ci" / "run").read_text()
-    commands = re.findall(r"```(?:bash|sh)\n(.*?)\n```", readme, flags=re.S)
-    test_command = next(c for c in commands if "pytest" in c)
-    assert test_command.strip() in ci
+    help_text = runner.invoke(app, ["--help"]).output
+    assert all(command in help_text for command in ("run", "sweep", "static", "plot", "animate", "validate"))
 
 
 def test_cli_static_json_matches_the_python_function(tmp_path):

@@ -7,7 +7,7 @@ silently clipped.
 
 from __future__ import annotations
 
-import numba
+from .accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -60,7 +60,7 @@ def vectors2d(name: str, value: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def first_outside(values: NDArray, low: float, high: float) -> int:
     """Index of the first entry of ``values`` (1-D) not in ``[low, high]`` (NaN included), or
     -1 if there is none: one compiled pass, for the checks on every step's points, where

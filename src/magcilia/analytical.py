@@ -102,6 +102,6 @@ def cantilever_frequencies(geometry, n_modes: int = 3) -> NDArray:
 def straight_strip_couple(b0: float, chi_par: float, chi_perp: float, psi: ArrayLike) -> NDArray:
     """Couple per unit volume [N/m^2] on a straight strip at angle ``psi`` to the field:
     ``(B0^2 / 2 mu0) (chi'_par - chi'_perp) sin 2 psi`` (chi' the demagnetised values)."""
-    from .magnetics.fields import MU0
+    from .constants import MU0
 
     return b0**2 / (2 * MU0) * (chi_par - chi_perp) * np.sin(2 * np.asarray(psi))

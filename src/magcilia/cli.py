@@ -28,24 +28,6 @@ def main(
 
 
 @app.command()
-def channel(
-    out: Path = typer.Option(Path("out/channel"), help="Output directory."),
-    n_cells: int = typer.Option(2, min=1, help="Identical cells (one cilium each) in the periodic cell."),
-    nx: int = typer.Option(28, min=1, help="Elements per cell along x."),
-    ny: int = typer.Option(30, min=1, help="Elements per cell along y."),
-) -> None:
-    """Fluid alone: the flow driven by point forces along straight, tilted rows in the channel.
-
-    Uses the reference geometry (L = 100 um, H = 2L, a = 1.67L, mu = 1 mPa s), checks the
-    flux against the exact identity, and writes the field for ParaView.
-    """
-    from .examples_fluid import run_point_force_example
-
-    result = run_point_force_example(out, n_cells=n_cells, elements_per_cell=(nx, ny))
-    console.print_json(json.dumps(result))
-
-
-@app.command()
 def static(
     field: float = typer.Option(22.6e-3, help="Field strength B0 [T]."),
     angle: float = typer.Option(45.0, help="Field angle from +x [degrees]."),
@@ -86,7 +68,7 @@ def static(
             f"tip at x = {d['tip_x_m']:.6e} m, y = {d['tip_y_m']:.6e} m, tip angle = {d['tip_angle_rad']:.6f} rad"
         )
     if plot is not None:
-        from .plots import plot_static_shape
+        from .post.run_figures import plot_static_shape
 
         plot_static_shape(shape, field, np.deg2rad(angle), geometry.length, plot)
 
@@ -199,15 +181,15 @@ def plot(
     from .study import STUDY_FILE
 
     if (directory / STUDY_FILE).exists():
-        from .study_plots import plot_study
+        from .post.study_figures import plot_study
 
         paths = plot_study(directory)
     elif (directory / "results.nc").exists():
-        from .plots import plot_run
+        from .post.run_figures import plot_run
 
         paths = plot_run(directory / "results.nc")
         if snapshots and (directory / "fields").is_dir():
-            from .flow import plot_snapshots
+            from .post.flow import plot_snapshots
 
             paths += plot_snapshots(directory)
     else:
@@ -225,7 +207,7 @@ def animate(
     fps: int = typer.Option(12, min=1, help="Frames per second."),
 ) -> None:
     """Animate the cilia and the flow over the saved snapshots (run.snapshot_every)."""
-    from .flow import animate as make_animation
+    from .post.flow import animate as make_animation
 
     try:
         path = make_animation(directory, out, particles=particles, fps=fps)
@@ -236,7 +218,7 @@ def animate(
 
 
 
-validate_app = typer.Typer(help="Validation cases of SPEC section 10 (results: docs/validation.md).",
+validate_app = typer.Typer(help="Validation cases: convergence of the cilia model, the cantilever in pulsating flow.",
                            no_args_is_help=True)
 app.add_typer(validate_app, name="validate")
 
@@ -257,7 +239,7 @@ def validate_cantilever(
     out: Path = typer.Option(Path("out/cantilever"), help="Output directory."),
     levels: list[int] = typer.Option([12, 24, 48], help="Beam elements per level (fluid mesh in proportion)."),
     periods: float = typer.Option(2.0, min=0.1, help="Periods of the pulsating flow."),
-    amplitude: float = typer.Option(10.0, help="Flux amplitude q0 (SPEC: 10)."),
+    amplitude: float = typer.Option(10.0, help="Flux amplitude q0 (10 in Baaijens 2001)."),
     steps_per_period: int = typer.Option(800, min=20, help="Time steps per period of the flow."),
 ) -> None:
     """The flexible cantilever in pulsating flow (after Baaijens 2001), dimensionless units."""

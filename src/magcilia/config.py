@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
-from .magnetics.fields import MU0
+from .constants import MU0
 
 
 

@@ -1,4 +1,5 @@
-"""Time series, cycle metrics, checkpoints and result files (written atomically).
+"""Recording a run: time series, cycle metrics, checkpoints, field snapshots and result
+files, all written atomically (a crash never leaves a half-written file).
 
 Sign convention: the flux ``q(t)`` is reported in the +x convention. The effective
 stroke of the reference set-up (counter-clockwise field, cilium resting along +x) is
@@ -42,7 +43,7 @@ class Recorder:
         self.t.append(t)
         self.flux.append(out.flux)
         self.power.append(out.power)
-        self.field_power.append(out.field_power)
+        self.field_power.append(out.load_power)
         if step % self.shape_every == 0:
             self.record_shape(t, q)
             if checks is not None:
@@ -107,7 +108,7 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
             "flux": ("time", q, {"long_name": "instantaneous flux int u_x dy (+x convention)", "units": "m2 s-1"}),
             "accumulated_flow": ("time", accumulated(t, q), {"long_name": "accumulated flow Q(t)", "units": "m2"}),
             "power": ("time", np.asarray(recorder.power), {"long_name": "mechanical power into the fluid", "units": "W m-1"}),
-            "field_power": ("time", np.asarray(recorder.field_power), {"long_name": "rate of work of the magnetic couple", "units": "W m-1"}),
+            "field_power": ("time", np.asarray(recorder.field_power), {"long_name": "rate of work of the loads on the beams (the magnetic couple)", "units": "W m-1"}),
             "nodes": (("shape_time", "cilium", "node", "xy"), shapes, {"long_name": "beam node positions", "units": "m"}),
             "tip_x": (("shape_time", "cilium"), shapes[:, :, -1, 0], {"units": "m"}),
             "tip_y": (("shape_time", "cilium"), shapes[:, :, -1, 1], {"units": "m"}),
@@ -164,3 +165,47 @@ def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_jso
 
 def load_checkpoint(path: Path):
     return np.load(path, allow_pickle=False)
+
+
+SNAPSHOT_DIR = "fields"
+
+
+def snapshot_stem(t: float) -> str:
+    """The time stamp of a snapshot file: ``<t>`` in ms to 10 ns, e.g. ``0002.50000ms``."""
+    return f"{t * 1e3:010.5f}ms"
+
+
+def snapshot_time(path: Path) -> float:
+    """The time [s] of a snapshot file ``field_<ms>ms.vtu`` / ``beams_<ms>ms.vtu``."""
+    return float(path.stem.split("_", 1)[1].removesuffix("ms")) * 1e-3
+
+
+def write_snapshot(directory: Path, t: float, solution, q: NDArray) -> None:
+    """A snapshot for ParaView at time ``t`` [s]: the velocity and pressure field
+    ``solution`` (a :class:`~magcilia.fluid.ChannelSolution`) as ``field_<t>.vtu`` and the
+    beam shapes ``q`` (n_cilia, n_nodes, 3) as polylines in ``beams_<t>.vtu``."""
+    import meshio
+
+    directory = Path(directory)
+    stamp = snapshot_stem(t)
+    solution.write(directory / f"field_{stamp}.vtu")
+    n_cilia, nn = q.shape[:2]
+    nodes = q[..., :2].reshape(-1, 2)
+    first = (np.arange(n_cilia)[:, None] * nn + np.arange(nn - 1)[None, :]).ravel()
+    beams = meshio.Mesh(np.column_stack([nodes, np.zeros(len(nodes))]), [("line", np.column_stack([first, first + 1]))])
+    with atomic_path(directory / f"beams_{stamp}.vtu") as tmp:
+        meshio.write(tmp, beams, file_format="vtu")
+
+
+def write_collection(directory: Path) -> Path:
+    """A ParaView collection ``fields.pvd`` listing the field snapshots with their times
+    (ParaView opens it as one time series)."""
+    rows = []
+    for path in sorted(directory.glob("field_*.vtu")):
+        rows.append(f'    <DataSet timestep="{snapshot_time(path):.9e}" file="{path.name}"/>')
+    text = "\n".join(['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "  <Collection>",
+                      *rows, "  </Collection>", "</VTKFile>", ""])
+    target = directory / "fields.pvd"
+    with atomic_path(target) as tmp:
+        tmp.write_text(text)
+    return target

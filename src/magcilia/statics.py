@@ -1,9 +1,9 @@
 """Static magneto-elastic equilibrium of cilia in a fixed uniform field (no fluid).
 
-The beam and magnetics models meet here (as in the time stepper, but without time):
-the magnetic couple per unit length on each element, ``(M x B0)_z h``, computed from
-the magnetization in the current shape, is lumped onto the nodes and balanced against
-the co-rotational internal forces by Newton's method (:func:`magcilia.beam.static_equilibrium`).
+The same magnetic load as the dynamic run (:class:`magcilia.coupling.MagneticCouple`):
+the couple per unit length on each element, ``(M x B0)_z h``, computed from the
+magnetization in the current shape, is lumped onto the nodes and balanced against the
+co-rotational internal forces by Newton's method (:func:`magcilia.beam.static_equilibrium`).
 """
 
 from __future__ import annotations
@@ -14,37 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .beam import CiliaBeams, CiliumGeometry, static_equilibrium
-from .magnetics import (
-    IntegralEquationMagnetization,
-    LocalMagnetization,
-    MagneticMaterial,
-    Strips,
-    UniformField,
-    magnetic_couple,
-)
-
-MAGNETIC_MODELS = ("local", "integral")
-
-
-def magnetization_model(material: MagneticMaterial, model: str, period: float | None = None):
-    """The magnetization model named ``model`` ("local" thin strip or "integral" equation)."""
-    if model == "local":
-        return LocalMagnetization(material)
-    if model == "integral":
-        return IntegralEquationMagnetization(material, period=period)
-    raise ValueError(f"magnetic model must be one of {MAGNETIC_MODELS}, got {model!r}")
-
-
-def couple_load(beams: CiliaBeams, magnetics, field: NDArray):
-    """``load(q)``: nodal moments of the magnetic couple in shape ``q`` for the field B0 (nc, 2) [T]."""
-
-    def load(q: NDArray) -> NDArray:
-        strips = Strips.from_nodes(q[..., :2], beams.element_thickness)
-        m = magnetics.magnetization(strips, field)
-        return beams.couple_load(magnetic_couple(m, field, strips))
-
-    return load
-
+from .coupling import MagneticCouple
+from .magnetics import MagneticMaterial, UniformField, magnetization_model
 
 @dataclass(frozen=True)
 class StaticShape:
@@ -74,7 +45,7 @@ def static_shape(
     in a uniform field of ``field_strength`` [T] at ``field_angle`` [rad] from +x."""
     base = [[0.0, 0.0 if gap is None else gap]]
     beams = CiliaBeams(geometry, n_elements, base, clamp_angle)
-    field = UniformField(field_strength, field_angle)(0.0)
-    magnetics = magnetization_model(material, model)
-    q, mu = static_equilibrium(beams, couple_load(beams, magnetics, field), load_steps=load_steps, gap=gap)
+    B = UniformField(field_strength, field_angle)(0.0)
+    couple = MagneticCouple(beams, magnetization_model(material, model), lambda t: B)
+    q, mu = static_equilibrium(beams, lambda q: couple.nodal_moments(q, B), load_steps=load_steps, gap=gap)
     return StaticShape(q[0, :, :2].copy(), q[0, -1, :2].copy(), float(beams.tangent_angles(q)[0, -1]), mu[0])

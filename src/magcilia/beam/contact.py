@@ -12,7 +12,7 @@ routine serves the coupled solve, with the coupled system's matrix.
 
 from __future__ import annotations
 
-import numba
+from ..accel import kernel
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
@@ -188,7 +188,7 @@ def check_separation(nodes: NDArray, width: float, min_distance: float, time: fl
         )
 
 
-@numba.njit(cache=True)
+@kernel
 def _closest_within_boxes(nodes, width, min_distance):
     """``(distance, i, j)``: the closest node approach over the cilium pairs ``i, j`` (and each
     cilium's images one cell away, ``j = i``) whose bounding boxes come closer than

@@ -34,7 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
+from ..accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -356,7 +356,7 @@ def _wrap(angle: NDArray) -> NDArray:
     return np.arctan2(np.sin(angle), np.cos(angle))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _step_system(q, q_star, acc, l0, axial, bending, local_mass, rest1, rest2, alpha, g, S, f, Ma):
     """Compiled core of :meth:`CiliaBeams.step_system`: per element, the consistent mass
     ``T^T m T`` in the chord frame of ``q`` and the co-rotational force and tangent of
@@ -432,7 +432,7 @@ def _step_system(q, q_star, acc, l0, axial, bending, local_mass, rest1, rest2, a
                     Ma[c, gi] += Me[i, j] * acc[c, gj]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _lumped_couple(couple: NDArray, half_length: float, n_dofs: int) -> NDArray:
     """:meth:`CiliaBeams.couple_load`: ``m_e l0 / 2`` (``half_length`` ``l0 / 2``) on the
     rotations of both nodes of element e, node e + 1's share added after node e's (the

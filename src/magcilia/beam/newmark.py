@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numba
+from ..accel import kernel
 import numpy as np
 from numpy.typing import NDArray
 
@@ -93,7 +93,7 @@ class Newmark:
         return v_star, q_star, acceleration
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _end_of_step(q: NDArray, v: NDArray, a: NDArray, v_new: NDArray, c: NDArray) -> tuple[NDArray, NDArray]:
     """:meth:`Newmark.end_of_step` with the scalars ``c`` of :attr:`Newmark._coefficients`,
     each entry formed as the numpy expressions form it."""
@@ -108,7 +108,7 @@ def _end_of_step(q: NDArray, v: NDArray, a: NDArray, v_new: NDArray, c: NDArray)
     return q_new, a_new
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _zero_increment_velocity(v: NDArray, a: NDArray, c: NDArray) -> NDArray:
     """:meth:`Newmark.zero_increment_velocity` with the scalars ``c`` of :attr:`Newmark._coefficients`."""
     out = np.empty_like(v)
@@ -224,7 +224,7 @@ def banded_cholesky_solve(S: NDArray, rhs: NDArray, bandwidth: int) -> tuple[NDA
     return banded_factor_solve(L, rhs), True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def banded_cholesky_factor(S: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
     """Banded Cholesky factors ``L`` (nc, n, b + 1), ``L[c, i, d] = (L_c)_{i, i - d}``, of the
     symmetric band matrices ``S`` (nc, n, n) (upper triangle read, half-bandwidth ``b``),
@@ -249,7 +249,7 @@ def banded_cholesky_factor(S: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
     return L, True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def banded_factor_solve(L: NDArray, rhs: NDArray) -> NDArray:
     """``S_c^-1 rhs_c`` from the factors of :func:`banded_cholesky_factor`, ``rhs`` (nc, n, k).
     Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's banded
@@ -266,7 +266,7 @@ def banded_factor_solve(L: NDArray, rhs: NDArray) -> NDArray:
     return out
 
 
-@numba.njit(cache=True, nogil=True, inline="always")  # inlined: as a call it took 1.2x the time
+@kernel(inline=True)
 def _forward_row(Lc: NDArray, x: NDArray, i: int, k: int) -> None:
     """Row ``i`` of ``x <- L^-1 x`` in place for one band factor ``Lc`` (n, b + 1), the first
     ``k`` columns (rows above ``i`` already solved)."""
@@ -279,7 +279,7 @@ def _forward_row(Lc: NDArray, x: NDArray, i: int, k: int) -> None:
         x[i, r] *= inv
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _back_substitute(Lc: NDArray, x: NDArray, k: int) -> None:
     """``x <- L^-T x`` in place for one band factor ``Lc`` (n, b + 1), the first ``k`` columns."""
     n, b = Lc.shape[0], Lc.shape[1] - 1
@@ -293,7 +293,7 @@ def _back_substitute(Lc: NDArray, x: NDArray, k: int) -> None:
             x[i, r] *= inv
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def banded_factor_unit_columns(L: NDArray, dofs: NDArray) -> tuple[NDArray, bool]:
     """``S_c^-1 E`` (nc, n, m) from the factors of :func:`banded_cholesky_factor`, ``E[:, r] =
     e_{dofs[r]}``, and whether ``dofs`` is increasing within ``0 .. n - 1`` (nothing is

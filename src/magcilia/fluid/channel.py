@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import meshio
-import numba
+from ..accel import kernel
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -375,7 +375,7 @@ def write_grid_fields(path: str | Path, points: NDArray, nx: int, ny: int, field
     return target
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _wrapped_x(points: NDArray, width: float) -> NDArray:
     """A copy of ``points`` (k, 2) with x wrapped into ``[0, width)``: ``x mod W`` (as
     ``np.mod``), and 0 where the modulo rounds up to ``W``."""
@@ -386,7 +386,7 @@ def _wrapped_x(points: NDArray, width: float) -> NDArray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _q2_rows(points: NDArray, xv: NDArray, yv: NDArray, nxp: int, velocity_to_free: NDArray) -> tuple[NDArray, NDArray]:
     """Free DOFs (-1: wall) and weights (2k, 9) of the Q2 interpolation at ``points`` (k, 2),
     wrapped into the cell: the element by binary search on the vertex coordinates ``xv``,

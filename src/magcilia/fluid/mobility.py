@@ -31,7 +31,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import NamedTuple
 
-import numba
+from ..accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -323,7 +323,7 @@ class PointMobility:
         return C @ X, C @ self.g
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _split_row(first: NDArray, n_slots: int, share: float) -> int:
     """:meth:`PointMobility.split_rows`: the lowest block start ``i`` (a multiple of four) whose
     blocks from ``i`` on carry at most ``share`` of all the work, ``size * ((n_slots -
@@ -341,7 +341,7 @@ def _split_row(first: NDArray, n_slots: int, share: float) -> int:
     return split
 
 
-@numba.njit(cache=True)
+@kernel
 def _first_touched(cols: NDArray, n_dofs: int) -> NDArray:
     """The DOFs (>= 0) of ``cols`` (k, w) in the order rows ``0, 1, ...`` first touch them."""
     seen = np.zeros(n_dofs, dtype=np.bool_)
@@ -357,7 +357,7 @@ def _first_touched(cols: NDArray, n_dofs: int) -> NDArray:
     return order[:found]
 
 
-@numba.njit(cache=True)
+@kernel
 def _held_and_new(order: NDArray, slot_of: NDArray) -> tuple[NDArray, NDArray]:
     """The DOFs of ``order`` that hold a slot (``slot_of[dof] >= 0``) and those that do not,
     each in the order given."""
@@ -374,7 +374,7 @@ def _held_and_new(order: NDArray, slot_of: NDArray) -> tuple[NDArray, NDArray]:
     return held[:n_held], new[:n_new]
 
 
-@numba.njit(cache=True)
+@kernel
 def _flux_weights(cols: NDArray, vals: NDArray, g: NDArray) -> NDArray:
     """``w = C g`` (2k,) [m/(N s)] from the rows of ``C`` as (2k, 9) DOFs ``cols`` (-1 at a
     wall node, no term) and weights ``vals``: the flux of unit point forces."""
@@ -386,7 +386,7 @@ def _flux_weights(cols: NDArray, vals: NDArray, g: NDArray) -> NDArray:
     return w
 
 
-@numba.njit(cache=True)
+@kernel
 def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int, int, NDArray]:
     """The slots (k, w) of the DOFs ``cols`` (``slot_of[dof]``); a wall entry (-1, weight 0)
     gets the highest slot of its row (0 in a row of wall entries only), so that it lies in
@@ -412,7 +412,7 @@ def _row_slots(cols: NDArray, slot_of: NDArray) -> tuple[NDArray, int, int, NDAr
     return slots, work, n, first
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _lowest_from(cols: NDArray) -> NDArray:
     """``first[i]``: the lowest entry of the rows ``i, i+1, ...`` of ``cols`` (k, w)."""
     k, width = cols.shape
@@ -425,7 +425,7 @@ def _lowest_from(cols: NDArray) -> NDArray:
     return first
 
 
-@numba.njit(cache=True)
+@kernel
 def _permute_into(B: NDArray, old: NDArray) -> None:
     """``B[:m, :m] = B[old][:, old]`` (m = old.size), through a temporary of the rows."""
     m = old.size
@@ -439,7 +439,7 @@ def _permute_into(B: NDArray, old: NDArray) -> None:
         B[a, :m] = rows[a]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _combine_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int, i: int, h: NDArray) -> None:
     """``h[lo:n] = sum_p vals[i, p] B[cols[i, p], lo:n]``: entries ``lo .. n-1`` of ``B c_i``.
 
@@ -466,7 +466,7 @@ def _combine_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int, i: 
             g[s] += c * row[s]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _combine_two_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int, i: int, j: int,
                       hi: NDArray, hj: NDArray) -> None:
     """:func:`_combine_rows` for two Q2 rows ``i`` and ``j`` with the same nine columns (the
@@ -486,7 +486,7 @@ def _combine_two_rows(cols: NDArray, vals: NDArray, B: NDArray, lo: int, n: int,
         gj[s] = ((b0 * x0 + b1 * x1 + b2 * x2) + (b3 * x3 + b4 * x4 + b5 * x5) + (b6 * x6 + b7 * x7 + b8 * x8))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _same_columns(cols: NDArray, i: int, j: int) -> bool:
     """Whether rows ``i`` and ``j`` of ``cols`` are equal, entry by entry."""
     for p in range(cols.shape[1]):
@@ -495,7 +495,7 @@ def _same_columns(cols: NDArray, i: int, j: int) -> bool:
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     """``C B C^T`` (k x k), exactly symmetric, for a symmetric dense ``B`` and a sparse ``C``
     given by its rows as fixed-width arrays (k, w): ``C[i, cols[i, p]] = vals[i, p]``, with
@@ -519,7 +519,7 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def congruence_rows(cols: NDArray, vals: NDArray, B: NDArray, n: int, first: NDArray, r0: int, r1: int,
                     out: NDArray) -> None:
     """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of ``C B C^T`` into ``out``

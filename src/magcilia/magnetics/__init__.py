@@ -4,18 +4,22 @@
 * :class:`MagneticMaterial` -- susceptibilities and how to read them;
 * :class:`IntegralEquationMagnetization` -- full model (all strips, periodic images);
 * :class:`LocalMagnetization` -- cheap local thin-strip model;
+* :func:`magnetization_model` -- either model by name;
 * :func:`magnetic_couple` -- couple per unit length ``(M x B0)_z h``.
 
 Uses numpy only; knows nothing of the beams or the fluid (strips come as arrays).
 """
 
-from .fields import MU0, FunctionField, RotatingField, UniformField
+from ..constants import MU0
+from .fields import FunctionField, RotatingField, UniformField
 from .magnetization import (
     IntegralEquationMagnetization,
     LocalMagnetization,
     MagneticMaterial,
     Strips,
+    MAGNETIZATION_MODELS,
     magnetic_couple,
+    magnetization_model,
     rectangle_demagnetisation_factors,
     susceptibility_tensors,
 )
@@ -29,7 +33,9 @@ __all__ = [
     "RotatingField",
     "Strips",
     "UniformField",
+    "MAGNETIZATION_MODELS",
     "magnetic_couple",
+    "magnetization_model",
     "rectangle_demagnetisation_factors",
     "susceptibility_tensors",
 ]

@@ -14,7 +14,6 @@ from numpy.typing import NDArray
 
 from .._validate import non_negative, positive, positive_int
 
-MU0 = 4e-7 * np.pi  # vacuum permeability [T m / A]; the 2019 SI value differs by 1e-10 relative
 
 
 @dataclass(frozen=True)

@@ -42,12 +42,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
+from ..accel import kernel
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import choice, non_negative, positive
-from .fields import MU0
+from ..constants import MU0
 
 READINGS = ("intrinsic", "apparent")
 
@@ -135,7 +135,7 @@ def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> N
     return _susceptibility(np.ascontiguousarray(strips.tangents, dtype=float), float(chi_par), float(chi_perp))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray, bool]:
     """Centres (nc, ne, 2), unit tangents (nc, ne, 2) and lengths (nc, ne) of the chords
     between consecutive nodes (nc, ne + 1, 2) (:meth:`Strips.from_nodes`), and whether all
@@ -162,7 +162,7 @@ def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray, bool]:
     return centers, tangents, lengths, positive
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _susceptibility(tangents: NDArray, chi_par: float, chi_perp: float) -> NDArray:
     """:func:`susceptibility_tensors` from the unit tangents (..., 2): (..., 2, 2)."""
     t = tangents.reshape(-1, 2)
@@ -177,7 +177,7 @@ def _susceptibility(tangents: NDArray, chi_par: float, chi_perp: float) -> NDArr
     return out.reshape(tangents.shape + (2,))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _times_field(chi: NDArray, field: NDArray, mu0: float, per_row: int) -> NDArray:
     """``chi_e H0_e`` (2n,) for the tensors ``chi`` (n, 2, 2) and the fields ``H0 = B0 / mu0``
     of ``field`` B0 (rows, 2) [T], one row for each ``per_row`` consecutive strips (one
@@ -204,7 +204,7 @@ def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> N
     return nz * strips.thickness
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _couple_per_length(magnetization: NDArray, field: NDArray, thickness: NDArray) -> NDArray:
     """:func:`magnetic_couple` for one field per cilium (nc, 2): ``(M_x B_y - M_y B_x) h``,
     the same numbers as its numpy form."""
@@ -447,7 +447,7 @@ class IntegralEquationMagnetization:
         return inverse, last[0]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _quadratic_start(m1: NDArray, m2: NDArray, m3: NDArray) -> NDArray:
     """``3 (m1 - m2) + m3``, the quadratic extrapolation of :meth:`_jacobi_start`, entry by
     entry as numpy forms it."""
@@ -457,7 +457,7 @@ def _quadratic_start(m1: NDArray, m2: NDArray, m3: NDArray) -> NDArray:
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _strip_geometry(centers: NDArray, tangents: NDArray, lengths: NDArray, thickness: NDArray,
                     near_factor: float, period: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """What the system matrix needs of the n strips (centres, tangents (n, 2), lengths and
@@ -540,7 +540,7 @@ def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi,
     _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _near_side_ratios(near_e, near_j, zc, offsets, sin_b, cos_b, period):
     """For the near pairs ``p`` and sides ``k`` (:func:`_near_field_into`), ``q = s_k /
     s_{k+1}`` in the pieces its logarithm needs, each (pairs, 4): ``s_k conj(s_{k+1})``
@@ -586,7 +586,7 @@ def _near_side_ratios(near_e, near_j, zc, offsets, sin_b, cos_b, period):
     return wr, wi, d, q2
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs):
     """Write ``delta_ej I - chi_e T_ej`` of the near pairs into ``A`` from ``log q = log_abs +
     i arg`` of their sides (pairs, 4) (:func:`_near_field_into`): the side field
@@ -612,7 +612,7 @@ def _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs):
         A[2 * e + 1, 2 * j + 1] = diagonal - (c10 * t01 + c11 * t11)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     """``I - chi T`` (2n, 2n) with ``T`` the line-dipole kernel of every pair (the far field of
     :meth:`IntegralEquationMagnetization.interaction_matrix`), and the near pairs ``(e, j)``
@@ -735,7 +735,7 @@ def _jacobi_sweeps(A: NDArray, b: NDArray, inverse: NDArray, start: NDArray | No
     return (x, sweeps) if converged else (None, sweeps)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _sweeps(A: NDArray, b: NDArray, inverse: NDArray, x: NDArray, rtol: float, max_iterations: int) -> tuple[bool, int]:
     """``x <- x + D^-1 (b - A x)`` in place until ``max |dx| <= rtol max |x|``: ``(True,
     sweeps)``, or ``(False, sweeps)`` after ``max_iterations`` or at an iterate that is not
@@ -761,3 +761,17 @@ def _sweeps(A: NDArray, b: NDArray, inverse: NDArray, x: NDArray, rtol: float, m
         if update <= rtol * size:
             return True, sweep
     return False, sweep
+
+
+MAGNETIZATION_MODELS = ("local", "integral")
+
+
+def magnetization_model(material: MagneticMaterial, model: str, period: float | None = None):
+    """The magnetization model named ``model``: ``"integral"``, the integral equation over all
+    strips (with the periodic images of a cell of width ``period`` [m]), or ``"local"``, the
+    thin-strip model (:class:`IntegralEquationMagnetization`, :class:`LocalMagnetization`)."""
+    if model == "local":
+        return LocalMagnetization(material)
+    if model == "integral":
+        return IntegralEquationMagnetization(material, period=period)
+    raise ValueError(f"magnetic model must be one of {MAGNETIZATION_MODELS}, got {model!r}")

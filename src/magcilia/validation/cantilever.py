@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..beam import CiliaBeams, CiliumGeometry, Newmark
-from ..coupling import FictitiousDomainModel
+from ..coupling import ChannelDrive, CoupledStep
 from ..fluid import MeshGrading, PeriodicChannel
 from .orders import observed_order, order_from_differences
 
@@ -55,8 +55,9 @@ class CantileverProblem:
         return self.flux_amplitude * np.sin(2 * np.pi * t / self.period)
 
 
-class PulsatingCantilever(FictitiousDomainModel):
-    """The cantilever problem built on the generic coupled step."""
+class PulsatingCantilever(CoupledStep):
+    """The cantilever problem built on the generic coupled step: no load on the beam, the
+    prescribed pulsating flux through the channel (:class:`~magcilia.coupling.ChannelDrive`)."""
 
     def __init__(self, problem: CantileverProblem) -> None:
         self.problem = p = problem
@@ -66,13 +67,8 @@ class PulsatingCantilever(FictitiousDomainModel):
         grading = MeshGrading(x_center=0.5, x_width=0.25, x_strength=3.0, y_width=0.8, y_strength=1.0)
         channel = PeriodicChannel(p.width, p.height, 1, p.viscosity, p.fluid_elements, top="free-slip",
                                   grading=grading, driving="flux")
-        super().__init__(beams, Newmark(p.period / p.steps_per_period), channel, reach=0.9 * p.height)
-        none = np.zeros((0, 2))
-        self.unit_flow = channel.solve_point_forces(none, none, drive=1.0)
-
-    def background(self, points: NDArray, t: float) -> tuple[NDArray, float]:
-        q = self.problem.flux(t)
-        return q * self.unit_flow.velocity(points).ravel(), q
+        super().__init__(beams, Newmark(p.period / p.steps_per_period), channel, [ChannelDrive(channel, p.flux)],
+                         reach=0.9 * p.height)
 
 
 @dataclass(frozen=True)
@@ -112,8 +108,7 @@ def run_cantilever(problem: CantileverProblem) -> CantileverResult:
         times.append(state.t)
         tips.append(state.q[0, -1, :2].copy())
         fluxes.append(out.flux)
-    field = model.channel.solve_point_forces(out.points, out.forces, drive=problem.flux(state.t))
-    grid = field.velocity(probe_grid(problem))
+    grid = model.flow_field(out).velocity(probe_grid(problem))
     return CantileverResult(problem.beam_elements, np.asarray(times), np.asarray(tips), np.asarray(fluxes), grid,
                             time.perf_counter() - wall)
 
@@ -146,7 +141,7 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     import json
 
     from .._atomic import atomic_path
-    from ..plots import _pyplot, _save
+    from ..post.figures import pyplot, save
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -176,7 +171,7 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
         summary["release_time_order"] = observed_order(*release[-3:])
     with atomic_path(out / f"cantilever_q{amplitude:g}.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
     for r in results:
         label = f"{r.beam_elements} beam elements, fluid {CantileverProblem(beam_elements=r.beam_elements).fluid_elements}"
@@ -191,6 +186,6 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     a2.set_ylabel("tip x-displacement [H]")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, out / f"cantilever_tip_q{amplitude:g}.png")
+    save(fig, out / f"cantilever_tip_q{amplitude:g}.png")
     plt.close(fig)
     return summary

@@ -100,9 +100,9 @@ def run_convergence(out: str | Path, beats: float = 3.0, run: bool = True) -> di
 
 
 def _figures(data: dict, out: Path) -> None:
-    from ..plots import _pyplot, _save
+    from ..post.figures import pyplot, save
 
-    plt = _pyplot()
+    plt = pyplot()
     ref = data["dt1"]
     L, tb = ref["L"], ref["t_beat"]
     names = {"dt4": "dt = 4 us", "dt2": "dt = 2 us", "dt1": "dt = 1 us, 40 el., 28x30", "dt0.5": "dt = 0.5 us",
@@ -118,7 +118,7 @@ def _figures(data: dict, out: Path) -> None:
         a2.set_xlabel(r"$t / t_{beat}$")
         a1.legend(fontsize=7)
         fig.tight_layout()
-        _save(fig, out / f"tip_{family}.png")
+        save(fig, out / f"tip_{family}.png")
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for k in ("el30", "dt1", "el60"):
@@ -128,5 +128,5 @@ def _figures(data: dict, out: Path) -> None:
     ax.set_ylabel(r"flux $q\, t_{beat} / L^2$ (+x)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, out / "flux_elements.png")
+    save(fig, out / "flux_elements.png")
     plt.close(fig)

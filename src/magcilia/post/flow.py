@@ -20,27 +20,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._atomic import atomic_path
-
-
-def snapshot_time(path: Path) -> float:
-    """The time [s] of a snapshot file ``field_<ms>ms.vtu`` / ``beams_<ms>ms.vtu``."""
-    return float(path.stem.split("_", 1)[1].removesuffix("ms")) * 1e-3
-
-
-def write_collection(directory: Path) -> Path:
-    """A ParaView collection ``fields.pvd`` listing the field snapshots with their times
-    (ParaView opens it as one time series)."""
-    rows = []
-    for path in sorted(directory.glob("field_*.vtu")):
-        t = snapshot_time(path)
-        rows.append(f'    <DataSet timestep="{t:.9e}" file="{path.name}"/>')
-    text = "\n".join(['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "  <Collection>",
-                      *rows, "  </Collection>", "</VTKFile>", ""])
-    target = directory / "fields.pvd"
-    with atomic_path(target) as tmp:
-        tmp.write_text(text)
-    return target
+from .._atomic import atomic_path
+from ..recording import SNAPSHOT_DIR, snapshot_stem, snapshot_time
 
 
 @dataclass(frozen=True)
@@ -62,9 +43,9 @@ class FieldSeries:
         import xarray as xr
 
         run = Path(run_directory)
-        fields = sorted((run / "fields").glob("field_*.vtu"))
+        fields = sorted((run / SNAPSHOT_DIR).glob("field_*.vtu"))
         if len(fields) == 0:
-            raise FileNotFoundError(f"no field snapshots in {run / 'fields'}: run with run.snapshot_every or run.snapshots")
+            raise FileNotFoundError(f"no field snapshots in {run / SNAPSHOT_DIR}: run with run.snapshot_every or run.snapshots")
         with xr.open_dataset(run / "results.nc") as ds:
             case = json.loads(ds.attrs["config_json"])
             n_cilia, n_nodes = ds.sizes["cilium"], ds.sizes["node"]
@@ -154,7 +135,7 @@ def particle_paths(series: FieldSeries, seeds: ArrayLike, t_start: float | None 
 
 def _field_angles(series: FieldSeries, t: float) -> NDArray:
     """Direction of the applied field at each cilium [rad] (SPEC section 2)."""
-    from .config import Case
+    from ..config import Case
 
     case = Case(**{k: v for k, v in series.case.items()})
     phases = np.asarray(case.unit_cell.phases)
@@ -208,9 +189,9 @@ def draw_snapshot(ax, series: FieldSeries, k: int, paths: tuple[NDArray, NDArray
 def plot_snapshots(run_directory: str | Path, times: list[float] | None = None, particles: bool = True,
                    out: str | Path | None = None) -> list[Path]:
     """One PNG per chosen snapshot time [s] (default: every snapshot of the last beat, at most 8)."""
-    from .plots import _pyplot, _save
+    from .figures import pyplot, save
 
-    plt = _pyplot()
+    plt = pyplot()
     series = FieldSeries.load(run_directory)
     out = Path(run_directory) / "figures" if out is None else Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -226,7 +207,7 @@ def plot_snapshots(run_directory: str | Path, times: list[float] | None = None, 
         fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
         cs = draw_snapshot(ax, series, int(k), paths, vmax)
         fig.colorbar(cs, ax=ax, label=r"$|u| / (L / t_{beat})$", shrink=0.8)
-        files.append(_save(fig, out / f"snapshot_{series.times[k] * 1e3:010.5f}ms.png"))
+        files.append(save(fig, out / f"snapshot_{snapshot_stem(series.times[k])}.png"))
         plt.close(fig)
     return files
 
@@ -236,9 +217,9 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
     GIF (Pillow) or MP4 (ffmpeg from imageio-ffmpeg), by the suffix of ``path``."""
     from matplotlib import animation
 
-    from .plots import _pyplot
+    from .figures import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     series = FieldSeries.load(run_directory)
     if series.times.size < 2:
         raise ValueError("an animation needs at least two snapshots: set run.snapshot_every")

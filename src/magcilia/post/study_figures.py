@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _pyplot, _save
-from .study import CASES_DIR, STUDY_FILE
+from ..study import CASES_DIR, STUDY_FILE
+from .figures import pyplot, save
 
 
 def _save_both(fig, out: Path, stem: str) -> list[Path]:
-    return [_save(fig, out / f"{stem}.png"), _save(fig, out / f"{stem}.pdf")]
+    return [save(fig, out / f"{stem}.png"), save(fig, out / f"{stem}.pdf")]
 
 
 def _by_spacing(ds):
@@ -85,7 +85,7 @@ def study_table(ds) -> str:
 
 
 def _write_table(ds, path: Path) -> Path:
-    from ._atomic import atomic_path
+    from .._atomic import atomic_path
 
     with atomic_path(path) as tmp:
         tmp.write_text(study_table(ds))
@@ -101,7 +101,7 @@ def _first_case_config(directory: Path) -> dict:
 
 
 def _plot_net_flow(ds, out: Path, omega: float, t_beat: float) -> list[Path]:
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
     for label, g in _by_spacing(ds):
         x = g.phase_difference.values / np.pi
@@ -129,7 +129,7 @@ def _plot_net_flow(ds, out: Path, omega: float, t_beat: float) -> list[Path]:
 
 
 def _plot_flows(ds, out: Path) -> list[Path]:
-    plt = _pyplot()
+    plt = pyplot()
     L = float(ds.attrs["base_length_m"])
     area = np.pi * L**2 / 2
     fig, ax = plt.subplots(figsize=(6.4, 4))
@@ -173,7 +173,7 @@ def _plot_flux_in_time(ds, directory: Path, out: Path) -> list[Path]:
     """Flux and accumulated flow versus t/t_beat for in-phase, standing and AM at the first
     spacing whose cases have saved time series; flux versus t/t_1 for AM against SM at
     equal wave speed."""
-    plt = _pyplot()
+    plt = pyplot()
     first = _first_case_config(directory)
     L, t_beat = first["geometry"]["length"], 0.5 * first["field"]["period"]
     label, g = _group_with_series(ds, directory)

@@ -1,4 +1,4 @@
-"""Figures. Plotting reads results (arrays or files); it never runs a simulation."""
+"""Figures of one run (from its ``results.nc``) and of a static shape."""
 
 from __future__ import annotations
 
@@ -6,21 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_path
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from .figures import pyplot, save
 
 
 def plot_static_shape(shape, field_strength: float, field_angle: float, length: float, path: str | Path) -> Path:
     """The equilibrium shape with the field direction, axes in units of the cilium length."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 4))
     x, y = shape.nodes[:, 0] / length, shape.nodes[:, 1] / length
     ax.plot(x, y, "-", lw=2, color="C0", label="cilium")
@@ -35,17 +26,9 @@ def plot_static_shape(shape, field_strength: float, field_angle: float, length: 
     ax.set_ylabel("y / L")
     ax.set_aspect("equal")
     ax.legend(loc="best")
-    target = Path(path)
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, dpi=150, bbox_inches="tight", format=target.suffix.lstrip(".") or "png")
+    target = save(fig, path)
     plt.close(fig)
     return target
-
-
-def _save(fig, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=150, bbox_inches="tight", format=path.suffix.lstrip("."))
-    return path
 
 
 def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
@@ -55,7 +38,7 @@ def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
 
     import xarray as xr
 
-    plt = _pyplot()
+    plt = pyplot()
     results = Path(results)
     out = results.parent if out is None else Path(out)
     with xr.open_dataset(results) as ds:
@@ -77,7 +60,7 @@ def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
     a2.set_ylabel(r"$Q / (\pi L^2 / 2)$")
     a2.set_xlabel(r"$t / t_{beat}$")
     fig.suptitle("flux (+x convention; the effective stroke is towards -x)")
-    paths.append(_save(fig, out / "flux.png"))
+    paths.append(save(fig, out / "flux.png"))
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -89,7 +72,7 @@ def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
     ax.set_title("tip trajectories")
     if nodes.shape[1] <= 8:
         ax.legend(fontsize=7)
-    paths.append(_save(fig, out / "tips.png"))
+    paths.append(save(fig, out / "tips.png"))
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -102,6 +85,6 @@ def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
     ax.set_ylabel("y / L")
     ax.set_aspect("equal")
     ax.set_title("cilium 0 over the last beat (dark: early)")
-    paths.append(_save(fig, out / "shapes.png"))
+    paths.append(save(fig, out / "shapes.png"))
     plt.close(fig)
     return paths
