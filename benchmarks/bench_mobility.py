@@ -59,7 +59,7 @@ def main(cells=6, steps=200, baseline_steps=3):
     ch = PeriodicChannel(cells * 1.67 * L, 2 * L, cells, 1e-3, (28, 30), grading=MeshGrading.uniform())
     t_factor = time.perf_counter() - t0
     t0 = time.perf_counter()
-    mob = ch.mobility(reach_height=1.1 * L)
+    mob = PointMobility(ch, reach_height=1.1 * L)
     t_pre = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     pts0 = cilia_points(ch, 0.0)

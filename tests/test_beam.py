@@ -349,83 +349,9 @@ def test_bad_discretisation_and_scheme_are_refused():
         Newmark(0.0)
 
 
-@settings(max_examples=25, deadline=None)
-@given(n=st.integers(1, 30), bandwidth=st.integers(0, 6), k=st.integers(1, 5), seed=st.integers(0, 2**16))
-def test_banded_cholesky_solve_equals_lapack_banded_solve(n, bandwidth, k, seed):
-    """The compiled banded Cholesky solve against LAPACK's (``scipy.linalg.solveh_banded``)
-    for random symmetric positive definite band matrices, several at once."""
-    from magcilia.beam.newmark import banded_cholesky_solve
-
-    rng = np.random.default_rng(seed)
-    b = min(bandwidth, n - 1)
-    i, j = np.indices((n, n))
-    X = rng.uniform(-1.0, 1.0, size=(3, n, n)) * (np.abs(i - j) <= b)
-    S = X + np.swapaxes(X, 1, 2) + 4.0 * (b + 1) * np.eye(n)  # strictly diagonally dominant
-    rhs = rng.normal(size=(3, n, k))
-    x, definite = banded_cholesky_solve(S, rhs, b)
-    assert definite
-    for c in range(3):
-        ab = np.zeros((b + 1, n))
-        for d in range(b + 1):
-            ab[b - d, d:] = np.diagonal(S[c], d)
-        assert np.allclose(x[c], sla.solveh_banded(ab, rhs[c]), rtol=1e-12, atol=1e-12)
-
-
-@settings(max_examples=20, deadline=None)
-@given(n=st.integers(2, 30), bandwidth=st.integers(1, 5), seed=st.integers(0, 2**16))
-def test_unit_response_is_the_solve_of_the_unit_columns(n, bandwidth, seed):
-    """``StepRelation.unit_response`` (forward sweeps that skip each unit column's leading
-    zeros, from the relation's one band factor) equals ``solve`` of the unit columns to the
-    last bit, and the columns of the dense inverse; unordered columns and a matrix that is
-    not positive definite take the general routes, with the same result. (Band matrices
-    of the half-bandwidth of the beams' ``S``, ``BANDWIDTH`` = 5, or less.)"""
-    from magcilia.beam.newmark import StepRelation
-
-    rng = np.random.default_rng(seed)
-    b = min(bandwidth, n - 1)
-    i, j = np.indices((n, n))
-    X = rng.uniform(-1.0, 1.0, size=(2, n, n)) * (np.abs(i - j) <= b)
-    S = X + np.swapaxes(X, 1, 2) + 4.0 * (b + 1) * np.eye(n)
-    dofs = np.sort(rng.choice(n, size=max(1, n // 2), replace=False))
-    E = np.zeros((2, n, dofs.size))
-    E[:, dofs, np.arange(dofs.size)] = 1.0
-    rel = StepRelation(np.zeros((2, n)), S, np.zeros((2, n)))
-    response = rel.unit_response(dofs)
-    assert np.array_equal(response, rel.solve(E))
-    assert np.allclose(response, np.linalg.inv(S)[:, :, dofs], rtol=0, atol=1e-13)
-    assert np.allclose(rel.unit_response(dofs[::-1]), response[:, :, ::-1], rtol=0, atol=1e-13)
-    with pytest.raises(IndexError):  # a DOF out of range: refused, not read past the band factor
-        rel.unit_response(np.array([0, n]))
-    indefinite = StepRelation(np.zeros((2, n)), S - 8.0 * (b + 1) * np.eye(n), np.zeros((2, n)))
-    assert np.allclose(indefinite.unit_response(dofs), np.linalg.inv(indefinite.S)[:, :, dofs], rtol=1e-10, atol=1e-12)
-
-
 def test_thicker_tip_is_allowed():
     g = CiliumGeometry(h0=1e-6, h1=2e-6)
     assert g.thickness(g.length) == pytest.approx(2e-6)
-
-
-@settings(max_examples=15, deadline=None)
-@given(n_elements=st.integers(1, 14), n_cilia=st.integers(1, 3), seed=st.integers(0, 2**16))
-def test_compiled_step_relation_equals_the_numpy_assembly(n_elements, n_cilia, seed):
-    """The compiled pass over the elements (CiliaBeams.step_system) gives the S and r that
-    the numpy route assembles from the dense mass and tangent: bent, stretched, moving
-    states of tapered beams, with drag and a Newmark step of either kind."""
-    from magcilia.beam.newmark import step_relation
-
-    rng = np.random.default_rng(seed)
-    b = CiliaBeams(TAPERED, n_elements, [[2e-4 * c, 0.0] for c in range(n_cilia)], clamp_angle=0.3)
-    q = b.q_rest.copy()
-    q[:, :, 2] += rng.normal(size=(n_cilia, b.n_nodes)) * 0.5
-    q[:, 1:, :2] += rng.normal(size=(n_cilia, b.n_nodes - 1, 2)) * 0.05 * b.l0
-    state = BeamState(q, rng.normal(size=(n_cilia, b.n_free)) * 1e-3, rng.normal(size=(n_cilia, b.n_free)), 0.0)
-    external = rng.normal(size=(n_cilia, b.n_free)) * 1e-6
-    for scheme in (Newmark(1e-6), Newmark(3e-6, 0.6, 0.3)):
-        fast = step_relation(b, scheme, state, external, drag=2e-3)
-        ref = step_relation(b, scheme, state, external, drag=2e-3, compiled=False)
-        assert np.allclose(fast.S, ref.S, rtol=1e-12, atol=1e-12 * np.abs(ref.S).max())
-        assert np.allclose(fast.r, ref.r, rtol=1e-12, atol=1e-12 * np.abs(ref.r).max())
-        assert np.array_equal(fast.v_star, ref.v_star)
 
 
 def test_step_relation_is_banded_and_its_banded_solve_is_the_dense_solve():
@@ -458,30 +384,6 @@ def test_active_set_started_from_another_set_reaches_the_same_multipliers():
     cold = active_set_multipliers(z0, W, bounds)
     for start in (cold > 0, np.ones(m, bool), rng.random(m) < 0.5):
         assert np.allclose(active_set_multipliers(z0, W, bounds, start=start), cold, atol=1e-12)
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.floats(1e-8, 1e-3), st.floats(0.5, 1.0), st.floats(0.05, 1.0), st.integers(1, 3), st.integers(0, 2**31))
-def test_compiled_newmark_update_is_the_numpy_update(dt, gamma, beta, n_cilia, seed):
-    """:meth:`Newmark.end_of_step` and :meth:`Newmark.trial` (compiled) equal
-    :meth:`~Newmark.increment`, :meth:`~Newmark.acceleration`,
-    :meth:`~Newmark.zero_increment_velocity` and ``configuration_update`` to the last bit,
-    the clamped node left in place; the trial velocity makes no increment."""
-    from magcilia.beam.newmark import configuration_update
-
-    beams = CiliaBeams(UNIFORM, 7, [[float(i), 0.0] for i in range(n_cilia)])
-    sc = Newmark(dt, gamma, beta)
-    rng = np.random.default_rng(seed)
-    q = beams.q_rest + rng.normal(size=beams.q_rest.shape)
-    v, a, v_new = (rng.normal(size=(n_cilia, beams.n_free)) * s for s in (1.0, 1.0 / dt, 1.0))
-    q_new, a_new = sc.end_of_step(q, v, a, v_new)
-    assert np.array_equal(q_new, configuration_update(beams, q, sc.increment(v_new, v, a)))
-    assert np.array_equal(a_new, sc.acceleration(v_new, v, a)) and np.array_equal(q_new[:, 0], q[:, 0])
-    v_star, q_star, a_star = sc.trial(q, v, a)
-    expected = sc.zero_increment_velocity(v, a)
-    assert np.array_equal(v_star, expected) and np.array_equal(a_star, sc.acceleration(expected, v, a))
-    assert np.array_equal(q_star, configuration_update(beams, q, sc.increment(expected, v, a)))
-    assert np.allclose(q_star, q, rtol=0, atol=1e-12 * np.abs(q).max())
 
 
 def test_couple_load_lumps_half_of_each_element_couple_on_its_nodes():

@@ -15,8 +15,8 @@ from magcilia.cell import unit_cell_from_ratio, wave_velocity
 from magcilia.cli import app
 from magcilia.config import Case, load_case
 from magcilia.model import CiliaModel
-from magcilia.timestepping import KINK_ISOLATION, ErrorEstimate
 from magcilia.simulation import RunStopped, run_case
+from magcilia.timestepping import KINK_ISOLATION, ErrorEstimate
 
 ROOT = Path(__file__).resolve().parents[1]
 COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local"))

@@ -3,12 +3,14 @@
 import meshio
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from skfem import Basis, ElementQuad1, ElementQuad2, ElementVector, Functional, asm
 
-from magcilia.analytical import ManufacturedStokes, point_force_flux, poiseuille_velocity
-from magcilia.fluid import MeshGrading, PeriodicChannel
+from magcilia.analytical import (
+    ManufacturedStokes,
+    point_force_flux,
+    poiseuille_velocity,
+)
+from magcilia.fluid import MeshGrading, PeriodicChannel, PointMobility
 
 L = 100e-6
 H, MU = 2 * L, 1e-3
@@ -101,7 +103,7 @@ def test_point_force_flux_identity():
 @pytest.fixture(scope="module")
 def small_mobility():
     ch = PeriodicChannel(2 * 1.67 * L, H, 2, MU, (8, 9))
-    return ch, ch.mobility(reach_height=1.05 * L)
+    return ch, PointMobility(ch, reach_height=1.05 * L)
 
 
 def cilium_like_points(ch, n_per_cell, cell_shift=0):
@@ -131,62 +133,6 @@ def test_mobility_is_spd_and_matches_direct_solve(small_mobility):
     assert w @ F.ravel() == pytest.approx(point_force_flux(pts, F, ch.width, H, MU), rel=1e-10)
 
 
-def test_congruence_kernel_matches_dense_products():
-    """The compiled ``C B C^T`` from the rows of ``C`` (fixed width, repeated columns and
-    zero weights included, as the padded wall nodes of the interpolation; rows ``i`` and
-    ``i + 2`` with the same columns, as two points in one element, which the kernel
-    combines in one pass) equals the dense product, and is exactly symmetric."""
-    from magcilia.fluid.mobility import congruence
-
-    rng = np.random.default_rng(7)
-    n = 60
-    A = rng.normal(size=(n + 15, n + 15))
-    B = A + A.T  # with 15 columns no row of C touches: slots beyond the ones in use
-    # Q2 rows (width 9: the unrolled path) and any other width; row counts that leave a
-    # partial block of four, and one that does not
-    for k, width in ((25, 9), (24, 9), (23, 4), (3, 9)):
-        cols = rng.integers(0, n, size=(k, width))
-        for i in range(0, k - 7, 8):  # points sharing an element: x rows in one block, y rows in the next
-            cols[i + 2] = cols[i]
-            cols[i + 7] = cols[i + 5]
-        vals = rng.normal(size=(k, width)) * (rng.random((k, width)) > 0.3)
-        vals[1] = 0.0  # a row of wall nodes only
-        C = np.zeros((k, n + 15))
-        np.add.at(C, (np.repeat(np.arange(k), width), cols.ravel()), vals.ravel())
-        M = congruence(cols, vals, B, int(cols.max()) + 1)
-        reference = C @ B @ C.T
-        assert np.max(np.abs(M - reference)) <= 1e-13 * np.max(np.abs(reference)), (k, width)
-        assert np.array_equal(M, M.T)
-        assert np.all(M[1] == 0.0)
-    with pytest.raises(ValueError, match="exceeds the columns"):
-        congruence(cols, vals, B, B.shape[1] + 1)
-
-
-def test_congruence_kernel_result_does_not_depend_on_the_slot_layout():
-    """The kernel forms ``h`` for the rows from ``i`` on only from the lowest slot they
-    touch: the same matrix to the last bit for the same buffer entries laid out in any
-    order (a wrong lowest slot would read entries of ``h`` it never formed)."""
-    from magcilia.fluid.mobility import congruence
-
-    rng = np.random.default_rng(11)
-    n, k = 80, 26
-    A = rng.normal(size=(n, n))
-    B = A + A.T
-    # rows of neighbouring "elements": slots that grow with the row, as in the step's layout
-    base = np.sort(rng.integers(0, n - 9, size=k))
-    cols = base[:, None] + rng.integers(0, 9, size=(k, 9))
-    vals = rng.normal(size=(k, 9))
-    reference = congruence(cols, vals, B, n)
-    for _ in range(3):
-        perm = rng.permutation(n)  # slot s of the reference holds what slot perm[s] holds here
-        where = np.argsort(perm)
-        M = congruence(where[cols], vals, B[np.ix_(perm, perm)], n)
-        assert np.array_equal(M, reference)
-    C = np.zeros((k, n))
-    np.add.at(C, (np.repeat(np.arange(k), 9), cols.ravel()), vals.ravel())
-    assert np.max(np.abs(reference - C @ B @ C.T)) <= 1e-13 * np.max(np.abs(reference))
-
-
 def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matrix(small_mobility):
     """The buffer's slots follow the order in which the rows first touch their DOFs; the
     kernel's work that :func:`_row_slots` reports is the count of the ``h`` entries its
@@ -194,7 +140,7 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
     from magcilia.fluid.mobility import _row_slots
 
     ch, _ = small_mobility
-    mob = ch.mobility(reach_height=1.05 * L)  # a buffer of its own
+    mob = PointMobility(ch, reach_height=1.05 * L)  # a buffer of its own
     pts = cilium_like_points(ch, 9)
     M0, _ = mob.matrix_and_flux_weights(pts)
     cols, _ = mob._region_rows(pts)
@@ -297,9 +243,9 @@ def test_green_cache_is_reused_only_for_the_same_channel(tmp_path, small_mobilit
     mobility is exactly half (Stokes flow is linear in 1/mu); a corrupt file is recomputed."""
     ch, reference = small_mobility
     pts = cilium_like_points(ch, 9)
-    first = ch.mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    first = PointMobility(ch, reach_height=1.05 * L, green_cache=tmp_path)
     assert first.source == "computed" and first.cache_path(tmp_path).exists()
-    again = PeriodicChannel(2 * 1.67 * L, H, 2, MU, (8, 9)).mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    again = PointMobility(PeriodicChannel(2 * 1.67 * L, H, 2, MU, (8, 9)), reach_height=1.05 * L, green_cache=tmp_path)
     assert again.source == "loaded" and again.cache_path(tmp_path) == first.cache_path(tmp_path)
     assert np.array_equal(again.gt, first.gt) and np.array_equal(again.g, first.g)
     M, w = again.matrix_and_flux_weights(pts)
@@ -308,15 +254,15 @@ def test_green_cache_is_reused_only_for_the_same_channel(tmp_path, small_mobilit
     M_direct, _ = reference.direct_matrix_and_flux_weights(pts)
     assert np.max(np.abs(M - M_direct)) <= 1e-10 * np.max(np.abs(M_direct))
 
-    thick = PeriodicChannel(2 * 1.67 * L, H, 2, 2 * MU, (8, 9)).mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    thick = PointMobility(PeriodicChannel(2 * 1.67 * L, H, 2, 2 * MU, (8, 9)), reach_height=1.05 * L, green_cache=tmp_path)
     assert thick.source == "computed" and thick.cache_path(tmp_path) != first.cache_path(tmp_path)
     assert np.allclose(thick.matrix_and_flux_weights(pts)[0], 0.5 * M, rtol=1e-12, atol=0)
     assert len(list(tmp_path.glob("green-*.npz"))) == 2
 
     first.cache_path(tmp_path).write_bytes(b"not a zip file")
-    healed = ch.mobility(reach_height=1.05 * L, green_cache=tmp_path)
+    healed = PointMobility(ch, reach_height=1.05 * L, green_cache=tmp_path)
     assert healed.source == "computed" and np.array_equal(healed.matrix_and_flux_weights(pts)[0], M)
-    assert ch.mobility(reach_height=1.05 * L, green_cache=tmp_path).source == "loaded"
+    assert PointMobility(ch, reach_height=1.05 * L, green_cache=tmp_path).source == "loaded"
 
 
 def test_shifting_forces_by_one_cell_shifts_the_solution(small_mobility):
@@ -343,27 +289,6 @@ def test_interpolation_matches_scikit_fem_probes():
     C = ch.interpolation_matrix(pts)
     probes = ch.velocity_basis.probes(pts.T) @ (ch.Pu @ u)
     assert np.allclose(C @ u[ch.free_velocity], probes.reshape(2, -1).T.ravel(), atol=1e-13)
-
-
-def test_compiled_interpolation_rows_equal_the_vectorised_q2_weights():
-    """The compiled rows against :meth:`ChannelMesh.q2_weights` (numpy) with the wall nodes
-    dropped, on a graded mesh, for points on the wall, on vertex lines, and outside
-    ``[0, W)`` in x (wrapped)."""
-    ch = PeriodicChannel(2 * L, H, 2, MU, (5, 6), grading=MeshGrading(x_strength=2.0, y_strength=3.0))
-    rng = np.random.default_rng(9)
-    m = ch.mesh
-    pts = np.vstack([
-        sample_points(ch.width, H, 40, rng),
-        [[0.3 * L, 0.0], [m.x_vertices[3], m.y_vertices[2]], [ch.width, 0.5 * H], [-0.25 * L, 0.1 * H],
-         [ch.width + 0.7 * L, H]],
-    ])
-    cols, vals = ch.interpolation_rows(pts)
-    nodes, weights = m.q2_weights(ch.wrap_points(pts))
-    expected = ch.velocity_to_free[2 * nodes[:, None, :] + np.arange(2)[None, :, None]].reshape(-1, 9)
-    assert np.array_equal(cols, expected)
-    expected_vals = np.where(expected >= 0, np.repeat(weights, 2, axis=0), 0.0)
-    assert np.allclose(vals, expected_vals, rtol=0, atol=1e-14)
-    assert np.any(cols < 0)  # the wall points touch wall nodes
 
 
 def test_write_roundtrip(tmp_path):
@@ -408,27 +333,3 @@ def test_bad_points_and_forces_are_refused(small_mobility):
     with pytest.raises(ValueError, match="drive must be 0"):
         ch.solve_point_forces([[0.0, 1e-6]], [[1.0, 0.0]], drive=1.0)
 
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40), st.integers(0, 2**31))
-def test_points_are_wrapped_and_checked_as_numpy_does(xs, seed):
-    """The compiled wrap of :meth:`PeriodicChannel.wrap_points` is ``np.mod`` to the last
-    bit (0 where it rounds up to ``W``), and :func:`first_outside` finds the first point
-    outside ``0 <= y <= H`` as the numpy mask does, NaN included."""
-    from magcilia._validate import first_outside
-
-    ch = PeriodicChannel(1.7e-4, H, 1, MU, (3, 3))
-    rng = np.random.default_rng(seed)
-    x = np.array(xs) * ch.width
-    x[rng.random(x.size) < 0.2] = ch.width * rng.integers(-3, 4)  # whole multiples of W
-    x[0] = -1e-30 * ch.width  # its modulo rounds up to W: wrapped to 0
-    pts = np.column_stack([x, rng.uniform(0.0, H, x.size)])
-    expected = np.mod(pts[:, 0], ch.width)
-    expected[expected >= ch.width] = 0.0
-    wrapped = ch.wrap_points(pts)
-    assert np.array_equal(wrapped[:, 0], expected) and np.array_equal(wrapped[:, 1], pts[:, 1])
-    assert wrapped[0, 0] == 0.0 and (wrapped[:, 0] < ch.width).all()
-    y = rng.uniform(-0.5 * H, 1.5 * H, x.size)
-    y[rng.random(x.size) < 0.1] = np.nan
-    bad = ~((y >= 0.0) & (y <= H))
-    assert first_outside(y, 0.0, H) == (int(np.flatnonzero(bad)[0]) if bad.any() else -1)

@@ -6,7 +6,14 @@ import pytest
 from scipy.linalg import lapack
 
 from magcilia import linalg
-from magcilia.linalg import add_block_diagonal, block_diagonal, cholesky_in_place, cholesky_solve, dpotrf_lower, factor_with_blocks
+from magcilia.linalg import (
+    add_block_diagonal,
+    block_diagonal,
+    cholesky_in_place,
+    cholesky_solve,
+    dpotrf_lower,
+    factor_with_blocks,
+)
 
 
 def spd(n: int, seed: int) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from reference_forms import exact_pairs, interaction_matrix
 from scipy.integrate import solve_bvp, solve_ivp
 
 from magcilia.analytical import straight_strip_couple
@@ -50,7 +51,7 @@ def test_rectangle_demagnetisation_factors_match_the_averaged_exact_field(aspect
     xg, wg = np.polynomial.legendre.leggauss(200)
     X, Y = np.meshgrid(xg * l / 2, xg * h / 2)
     z = (X + 1j * Y).ravel()
-    blocks = ie._exact_pairs(z, np.ones(1, dtype=complex), np.full(1, l), np.full(1, h), np.zeros(z.size, dtype=int))
+    blocks = exact_pairs(ie, z, np.ones(1, dtype=complex), np.full(1, l), np.full(1, h), np.zeros(z.size, dtype=int))
     average = np.tensordot(np.outer(wg, wg).ravel() / 4, blocks, axes=1)
     n_par, n_perp = rectangle_demagnetisation_factors(aspect)
     assert -average[0, 0] == pytest.approx(n_par, rel=1e-5)
@@ -226,21 +227,6 @@ def test_bad_field_and_model_are_refused():
         static_shape(model="dipolar")
 
 
-def test_complex_sin_cos_and_log_from_real_functions_match_numpy():
-    """The hot-loop kernels: equal to numpy's complex sin/cos/log to round-off, including
-    ratios near 1 (the far sides of a strip, through log1p) and far from it."""
-    from magcilia.magnetics.magnetization import complex_log, complex_sin_cos
-
-    rng = np.random.default_rng(0)
-    z = rng.normal(size=2000) + 1j * rng.normal(size=2000)
-    sin, cos = complex_sin_cos(z)
-    assert np.allclose(sin, np.sin(z), rtol=1e-14, atol=0)
-    assert np.allclose(cos, np.cos(z), rtol=1e-14, atol=0)
-    q = np.concatenate([z, 1.0 + 1e-7 * z, 1e-5 * z, 1e5 * z])
-    ref = np.log(q)
-    assert np.max(np.abs(complex_log(q) - ref) / np.abs(ref)) < 1e-13
-
-
 @pytest.mark.parametrize("nb", [4, 1])
 def test_block_jacobi_solve_is_the_dense_solve_and_falls_back_when_blocks_couple_strongly(nb):
     """Several blocks (cilia) and one: the solution of the dense solve, from fresh, kept
@@ -285,7 +271,7 @@ def test_integral_magnetization_of_several_cilia_solves_the_assembled_system():
     B = np.array([[3e-3, 20e-3], [-10e-3, 15e-3], [12e-3, -5e-3]])
     M = model.magnetization(strips, B).reshape(-1)
     chi = susceptibility_tensors(strips, 4.6, 0.8).reshape(-1, 2, 2)
-    T = model.interaction_matrix(strips)
+    T = interaction_matrix(model, strips)
     lhs = M - np.einsum("eij,ejk->eik", chi, T.reshape(-1, 2, T.shape[1])).reshape(T.shape) @ M
     rhs = np.einsum("eij,ej->ei", chi, np.repeat(B, 20, axis=0) / MU0).reshape(-1)
     assert np.allclose(lhs, rhs, rtol=0, atol=1e-12 * np.abs(rhs).max())
@@ -315,91 +301,3 @@ def test_strips_and_susceptibility_tensors_are_the_chords_and_their_frame():
     with pytest.raises(ValueError, match="positive length"):
         Strips.from_nodes(nodes, np.full(12, 2e-6))
 
-
-@pytest.mark.parametrize("period, near_factor", [(5.01 * L, 8.0), (5.01 * L, 1.5), (5.01 * L, np.inf), (None, 8.0)])
-def test_compiled_system_matrix_is_identity_minus_chi_times_the_interaction_matrix(period, near_factor):
-    """The one-pass ``I - chi T`` (far dipoles in compiled code, near pairs exact) against
-    the same assembled from :meth:`interaction_matrix` by numpy, periodic and alone in
-    space, with few, some and only exact pairs."""
-    from magcilia.magnetics.magnetization import susceptibility_tensors
-
-    s = np.linspace(0.0, L, 21)
-    nodes = np.stack([np.stack([a + 0.6 * s * np.cos(0.8 * s / L), 0.6 * s * np.sin(0.8 * s / L) + 1e-6], -1)
-                      for a in (0.0, 1.67 * L, 3.34 * L)])
-    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 20))
-    model = IntegralEquationMagnetization(MagneticMaterial(4.6, 0.8), period=period, near_factor=near_factor)
-    chi = susceptibility_tensors(strips, 4.6, 0.8).reshape(-1, 2, 2)
-    T = model.interaction_matrix(strips)
-    reference = np.eye(T.shape[0]) - np.matmul(chi, T.reshape(-1, 2, T.shape[1])).reshape(T.shape)
-    A = model.system_matrix(strips, chi)
-    assert np.max(np.abs(A - reference)) <= 1e-14 * np.max(np.abs(reference))
-
-
-def test_exact_near_pairs_keep_full_precision_against_an_extended_precision_evaluation():
-    """The near-pair blocks through the addition formula (sines per strip and per corner
-    offset) against the defining formula ``log(sin(pi (z - c_k)/W) / sin(pi (z - c_k+1)/W))``
-    evaluated in numpy's extended precision (long double), for the numpy route
-    (:meth:`interaction_matrix`) and the compiled one (:meth:`system_matrix`): equal to double round-off,
-    including neighbouring strips, whose corner distances are a small difference of
-    positions 100 strip lengths from the origin."""
-    if np.finfo(np.longdouble).eps > 1e-18:
-        pytest.skip("no extended precision long double on this platform")
-    s = np.linspace(0.0, L, 41)
-    nodes = np.stack([np.stack([x0 + 0.6 * s * np.cos(0.8 * s / L), 0.6 * s * np.sin(0.8 * s / L) + 1e-6], -1)
-                      for x0 in (0.3 * L, 1.97 * L, 3.64 * L)])
-    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 40))
-    W = 5.01 * L
-    model = IntegralEquationMagnetization(MagneticMaterial(), period=W, near_factor=8.0)
-    T = model.interaction_matrix(strips).reshape(120, 2, 120, 2)
-    # the compiled route's blocks: with chi = I the system matrix is I - T
-    compiled = (np.eye(240) - model.system_matrix(strips, np.broadcast_to(np.eye(2), (120, 2, 2)).copy()))
-    compiled = compiled.reshape(120, 2, 120, 2)
-    c = strips.centers.reshape(-1, 2).astype(np.longdouble)
-    t = strips.tangents.reshape(-1, 2).astype(np.longdouble)
-    l = strips.lengths.reshape(-1).astype(np.longdouble)
-    h = strips.thickness.reshape(-1).astype(np.longdouble)
-    pi = np.longdouble(np.pi)  # the double pi: the same function of the same inputs
-    worst = worst_compiled = 0.0
-    for e, j in [(e, j) for e in (0, 5, 39, 45, 80, 119) for j in range(120) if abs(j - e) <= 3 and j // 40 == e // 40]:
-        z = c[e, 0] + 1j * c[e, 1]
-        zc, tau = c[j, 0] + 1j * c[j, 1], t[j, 0] + 1j * t[j, 1]
-        hl, hh = 0.5 * l[j] * tau, 0.5 * h[j] * 1j * tau
-        corners = np.array([zc + hl - hh, zc + hl + hh, zc - hl + hh, zc - hl - hh])
-        normals = np.array([1, 1j, -1, -1j]) * tau
-        sines = np.sin(pi * (z - corners) / np.longdouble(W))
-        g = np.conj(1j * normals) * np.log(sines / np.roll(sines, -1)) / (2 * pi)
-        ref = np.einsum("ik,jk->ij", np.stack([g.real, -g.imag]), np.stack([normals.real, normals.imag]))
-        worst = max(worst, float(np.max(np.abs(T[e, :, j, :] - ref)) / np.max(np.abs(ref))))
-        worst_compiled = max(worst_compiled, float(np.max(np.abs(compiled[e, :, j, :] - ref)) / np.max(np.abs(ref))))
-    assert worst < 2e-14  # the direct evaluation in double precision: 4.5e-14
-    assert worst_compiled < 2e-14
-
-
-def test_compiled_couple_field_and_sines_are_their_numpy_forms():
-    """The couple ``(M x B0)_z h`` of one field per cilium (compiled) is the numpy form of
-    a field per element to the last bit; the rotating field is ``B0 (cos, sin)`` of its
-    angle; the strips' compiled sines ``sin, cos (pi z / W)`` of centres and corners agree
-    with numpy's :func:`complex_sin_cos` to an ulp."""
-    from magcilia.magnetics.magnetization import _strip_geometry, complex_sin_cos
-
-    rng = np.random.default_rng(8)
-    nodes = np.cumsum(rng.uniform(0.0, 1.0, (2, 11, 2)) * 5e-6, axis=1)
-    strips = Strips.from_nodes(nodes, np.linspace(2e-6, 1e-6, 10))
-    M = rng.normal(size=(2, 10, 2)) * 1e5
-    field = RotatingField(0.01, 1e-3, (0.0, 0.7))
-    B = field(3.3e-4)
-    a = field.angle(3.3e-4)
-    assert np.array_equal(B, 0.01 * np.column_stack([np.cos(a), np.sin(a)]))
-    per_element = np.repeat(B[:, None, :], 10, axis=1)
-    assert np.array_equal(magnetic_couple(M, B, strips), magnetic_couple(M, per_element, strips))
-    assert np.array_equal(magnetic_couple(M, B, strips),
-                          (M[..., 0] * per_element[..., 1] - M[..., 1] * per_element[..., 0]) * strips.thickness)
-    period = 1.67 * 5e-5
-    points, sines, cosines, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
-                                                 strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, period)
-    s, c = complex_sin_cos((np.pi / period) * points)
-    for compiled, reference in ((sines, s), (cosines, c)):
-        assert np.allclose(compiled, reference, rtol=3e-16, atol=3e-16 * np.abs(reference).max())
-    alone, alone_s, alone_c, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
-                                                  strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, 0.0)
-    assert all(np.array_equal(x, points) for x in (alone, alone_s, alone_c))  # alone in space: the points

@@ -18,9 +18,9 @@ from PIL import Image
 from magcilia.cell import unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
 from magcilia.config import Case
 from magcilia.post.flow import FieldSeries, animate, particle_paths, plot_snapshots
+from magcilia.post.study_figures import plot_study
 from magcilia.simulation import run_case
 from magcilia.study import Sweep, SweepSpec, run_sweep
-from magcilia.post.study_figures import plot_study
 
 COARSE = {"beam_elements": 10, "fluid_elements": [10, 10], "dt": 5e-6, "magnetics": "local"}
 
@@ -272,8 +272,8 @@ def test_sweeps_submit_the_cases_with_most_cilia_first():
 def test_time_series_figures_take_the_first_spacing_whose_cases_were_saved(tmp_path):
     """A study table may hold a row run elsewhere (no case files here): the flux-in-time
     figures then come from the first spacing whose cases are all on disk."""
-    from magcilia.study import study_dataset
     from magcilia.post.study_figures import _group_with_series
+    from magcilia.study import study_dataset
 
     sweep = Sweep.load(sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"geometry.spacing" = [167e-6, 250e-6]'))
     ds = study_dataset(sweep, {})

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from magcilia.validation.cantilever import CantileverProblem, CantileverResult, release_time, run_cantilever
+from magcilia.validation.cantilever import (
+    CantileverProblem,
+    CantileverResult,
+    release_time,
+    run_cantilever,
+)
 from magcilia.validation.convergence import convergence_case
 from magcilia.validation.orders import observed_order, observed_order_uneven
 

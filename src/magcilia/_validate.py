@@ -7,7 +7,6 @@ silently clipped.
 
 from __future__ import annotations
 
-from .accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -60,12 +59,8 @@ def vectors2d(name: str, value: ArrayLike) -> NDArray[np.float64]:
     return arr
 
 
-@kernel
 def first_outside(values: NDArray, low: float, high: float) -> int:
     """Index of the first entry of ``values`` (1-D) not in ``[low, high]`` (NaN included), or
-    -1 if there is none: one compiled pass, for the checks on every step's points, where
-    the mask, ``any`` and ``flatnonzero`` of numpy cost more than the comparisons."""
-    for i in range(values.size):
-        if not (low <= values[i] <= high):
-            return i
-    return -1
+    -1 if there is none."""
+    outside = ~((values >= low) & (values <= high))
+    return int(np.argmax(outside)) if outside.any() else -1

@@ -304,7 +304,11 @@ class CiliaBeams:
         ``couple_per_length`` (n_cilia, ne) [N m / m per unit depth]: element e carries
         ``m_e l0``, lumped half to each of its nodes. Returns (n_cilia, n_dofs).
         """
-        return _lumped_couple(np.ascontiguousarray(couple_per_length, dtype=float), 0.5 * self.l0, self.n_dofs)
+        share = np.asarray(couple_per_length, dtype=float) * (0.5 * self.l0)
+        out = np.zeros((share.shape[0], self.n_dofs))
+        out[:, 2:-3:3] += share  # the rotation of node e
+        out[:, 5::3] += share  # the rotation of node e + 1
+        return out
 
     def point_force_load(self, forces: NDArray) -> NDArray:
         """Nodal forces (n_cilia, n_nodes, 2) [N/m] as a DOF vector (n_cilia, n_dofs)."""
@@ -430,18 +434,3 @@ def _step_system(q, q_star, acc, l0, axial, bending, local_mass, rest1, rest2, a
                         continue
                     S[c, gi, gj] += alpha * Me[i, j] + g * Ke[i, j]
                     Ma[c, gi] += Me[i, j] * acc[c, gj]
-
-
-@kernel
-def _lumped_couple(couple: NDArray, half_length: float, n_dofs: int) -> NDArray:
-    """:meth:`CiliaBeams.couple_load`: ``m_e l0 / 2`` (``half_length`` ``l0 / 2``) on the
-    rotations of both nodes of element e, node e + 1's share added after node e's (the
-    order of the numpy slices it replaced: the same numbers)."""
-    nc, ne = couple.shape
-    out = np.zeros((nc, n_dofs))
-    for c in range(nc):
-        for e in range(ne):
-            out[c, 3 * e + 2] += couple[c, e] * half_length
-        for e in range(ne):
-            out[c, 3 * e + 5] += couple[c, e] * half_length
-    return out

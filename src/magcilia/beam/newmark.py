@@ -52,24 +52,16 @@ class Newmark:
         """``d(dq)/d(v_{n+1}) = beta dt / gamma`` [s]."""
         return self.beta * self.dt / self.gamma
 
-    def acceleration(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
-        return (v_new - v) / (self.gamma * self.dt) - (1.0 - self.gamma) / self.gamma * a
-
-    def increment(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
-        dt = self.dt
-        return dt * v + dt**2 * ((0.5 - self.beta) * a + self.beta * self.acceleration(v_new, v, a))
-
     def zero_increment_velocity(self, v: NDArray, a: NDArray) -> NDArray:
-        """The ``v_{n+1}`` for which ``dq = 0`` (linearisation about the start of the step)."""
-        dt, g, b = self.dt, self.gamma, self.beta
-        return v + dt * (1.0 - g) * a - (g / (b * dt)) * (dt * v + dt**2 * (0.5 - b) * a)
+        """The ``v_{n+1}`` for which ``dq = 0`` (linearisation about the start of the step):
+        ``v + dt (1 - gamma) a - gamma / (beta dt) (dt v + dt^2 (1/2 - beta) a)``."""
+        return _zero_increment_velocity(v, a, self._coefficients)
 
     @cached_property
     def _coefficients(self) -> NDArray:
-        """The scalars of :meth:`acceleration`, :meth:`increment` and
-        :meth:`zero_increment_velocity`, formed as they form them, for :func:`_end_of_step`
-        and :func:`_zero_increment_velocity`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta, beta,
-        dt (1 - gamma), gamma / (beta dt), dt^2 (1/2 - beta)``."""
+        """The scalars of the update, for :func:`_end_of_step` and
+        :func:`_zero_increment_velocity`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta,
+        beta, dt (1 - gamma), gamma / (beta dt), dt^2 (1/2 - beta)``."""
         dt, g, b = self.dt, self.gamma, self.beta
         return np.array([g * dt, (1.0 - g) / g, dt, dt**2, 0.5 - b, b, dt * (1.0 - g), g / (b * dt),
                          dt**2 * (0.5 - b)])
@@ -77,17 +69,19 @@ class Newmark:
     def end_of_step(self, q: NDArray, v: NDArray, a: NDArray, v_new: NDArray) -> tuple[NDArray, NDArray]:
         """The configuration ``q + dq(v_new)`` (the clamped node left in place, as
         :func:`configuration_update`) and the acceleration ``a(v_new)`` at the end of a step
-        from ``q`` (n_cilia, n_nodes, 3), ``v``, ``a`` (n_cilia, n_free): :meth:`increment`
-        and :meth:`acceleration` in one compiled pass, the same numbers to the last bit
-        (tested); their dozen numpy calls on arrays of a few hundred entries cost more than
-        the arithmetic, twice in every coupled step."""
+        from ``q`` (n_cilia, n_nodes, 3), ``v``, ``a`` (n_cilia, n_free):
+
+            a_{n+1} = (v_{n+1} - v_n) / (gamma dt) - (1 - gamma) / gamma a_n,
+            dq = dt v_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1}).
+
+        One compiled pass: the dozen numpy calls of these formulas on arrays of a few
+        hundred entries cost more than the arithmetic."""
         return _end_of_step(q, v, a, v_new, self._coefficients)
 
     def trial(self, q: NDArray, v: NDArray, a: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """The zero-increment trial of a step (:func:`step_relation`): ``v* =``
         :meth:`zero_increment_velocity`, and ``q* = q + dq(v*)``, ``a(v*)`` as
-        :meth:`end_of_step` forms them, in one compiled pass; the same numbers to the last
-        bit (tested)."""
+        :meth:`end_of_step` forms them."""
         v_star = _zero_increment_velocity(v, a, self._coefficients)
         q_star, acceleration = _end_of_step(q, v, a, v_star, self._coefficients)
         return v_star, q_star, acceleration
@@ -152,18 +146,21 @@ BANDWIDTH = 5  # half-bandwidth of S on the free DOFs: the 6 DOFs of an element'
 class StepRelation:
     """``v_{n+1} = v_star + S^{-1} (r + f)`` on the free DOFs, per cilium.
 
-    Shapes: ``v_star``, ``r`` (n_cilia, n_free); ``S`` (n_cilia, n_free, n_free).
+    Shapes: ``v_star``, ``r`` (n_cilia, n_free); ``S`` (n_cilia, n_free, n_free);
+    ``q_star`` (n_cilia, n_nodes, 3), the configuration of the trial velocity ``v_star``
+    (``None`` where it was not formed).
     """
 
     v_star: NDArray
     S: NDArray
     r: NDArray
+    q_star: NDArray | None = None
 
     def with_load(self, external: NDArray) -> "StepRelation":
         """The same relation with the known load ``external`` (n_cilia, n_free) added to ``r``:
         ``S`` does not depend on the load, so it can be formed (and factorised) before the
         load is known."""
-        loaded = StepRelation(self.v_star, self.S, self.r + external)
+        loaded = StepRelation(self.v_star, self.S, self.r + external, self.q_star)
         if "_band_factor" in self.__dict__:  # the same S: its factor too
             loaded.__dict__["_band_factor"] = self._band_factor
         return loaded
@@ -335,33 +332,25 @@ def step_relation(
     external: NDArray,
     drag: NDArray | float = 0.0,
     v_star: NDArray | None = None,
-    compiled: bool = True,
 ) -> StepRelation:
     """The affine step relation of one Newmark step (module docstring).
 
     ``external`` (n_cilia, n_free) are the known loads at the end of the step (magnetic
-    couple, ...); ``drag`` the diagonal of ``D`` (n_free,) or a scalar. ``compiled``: form
-    ``S`` and ``r`` in one compiled pass over the elements
-    (:meth:`~magcilia.beam.model.CiliaBeams.step_system`); ``False`` assembles the dense
-    mass and tangent with numpy, the reference it is tested against.
+    couple, ...); ``drag`` the diagonal of ``D`` (n_free,) or a scalar. ``S`` and ``r`` are
+    formed in one compiled pass over the elements
+    (:meth:`~magcilia.beam.model.CiliaBeams.step_system`).
     """
     if v_star is None:
         v_star, q_star, acceleration = scheme.trial(state.q, state.v, state.a)
     else:
         q_star, acceleration = scheme.end_of_step(state.q, state.v, state.a, v_star)
-    if compiled:
-        S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
-    else:
-        M = beams.free_matrix(beams.mass_matrix(state.q))
-        f_full, K_full = beams.internal_force_and_tangent(q_star)
-        S = M / (scheme.gamma * scheme.dt) + scheme.gain * beams.free_matrix(K_full)
-        f_int, Ma = beams.free(f_full), np.einsum("cij,cj->ci", M, acceleration)
+    S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
     if isinstance(drag, (int, float)) and drag == 0.0:  # no drag (the coupled step): D adds nothing
-        return StepRelation(v_star, S, external - Ma - f_int)
+        return StepRelation(v_star, S, external - Ma - f_int, q_star)
     D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
     S[:, np.arange(beams.n_free), np.arange(beams.n_free)] += D
     r = external - Ma - f_int - D * v_star
-    return StepRelation(v_star, S, r)
+    return StepRelation(v_star, S, r, q_star)
 
 
 def advance(beams: CiliaBeams, scheme: Newmark, state: BeamState, v_new: NDArray) -> BeamState:

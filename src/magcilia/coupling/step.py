@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from .._validate import first_outside
 from ..beam import BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
-from ..fluid import ChannelSolution, PeriodicChannel
+from ..fluid import ChannelSolution, PeriodicChannel, PointMobility
 from ..linalg import factor_with_blocks
 from .contact import on_wall, velocity_bounds
 from .loads import Load
@@ -103,7 +103,7 @@ class CoupledStep:
         self._pool = (ThreadPoolExecutor(max_workers=1, thread_name_prefix="magcilia-fluid")
                       if check_threads(threads) == 2 else None)
         self.reach, self.gap, self.min_separation = reach, gap, min_separation
-        self.mobility = channel.mobility(reach, green_cache)
+        self.mobility = PointMobility(channel, reach, green_cache=green_cache)
         nodes = np.arange(beams.n_nodes - 1)
         #: the free DOFs of the node translations (x, y of each free node) (2n,)
         self.translations = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)
@@ -178,8 +178,7 @@ class CoupledStep:
             rel = unloaded.with_load(external)
             v_prime = rel.velocities()  # v' = v* + S^-1 r
             u_d, q_d, drive = self._imposed_flow(points, t_new)
-            q_star, _ = sc.end_of_step(state.q, state.v, state.a, rel.v_star)
-            bounds = velocity_bounds(q_star, rel.v_star, self.gap, sc.gain)
+            bounds = velocity_bounds(rel.q_star, rel.v_star, self.gap, sc.gain)
         except BaseException:  # the fluid thread must be done with the mobility's buffer first
             if handoff is not None and not handoff.done():
                 handoff.set_exception(RuntimeError("the coupled step was abandoned"))

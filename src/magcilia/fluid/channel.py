@@ -32,7 +32,6 @@ identity ``q = sum_k F_x,k y_k (H - y_k) / (2 mu W)`` hold to round-off for poin
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import meshio
 from ..accel import kernel
@@ -46,9 +45,6 @@ from skfem.helpers import ddot, div, sym_grad
 from .._atomic import atomic_path
 from .._validate import choice, first_outside, positive, vectors2d
 from .mesh import ChannelMesh, MeshGrading
-
-if TYPE_CHECKING:
-    from .mobility import PointMobility
 
 TOP_CONDITIONS = ("no-slip", "free-slip")
 DRIVINGS = ("none", "pressure_gradient", "flux")
@@ -199,8 +195,7 @@ class PeriodicChannel:
         """The rows of :meth:`interpolation_matrix` as fixed-width arrays (2k, 9): the free
         velocity DOF of each of the 9 Q2 nodes (-1 for a wall node, which carries no DOF)
         and its weight (0 for a wall node). Row ``2p + c`` is component c at point p.
-        Compiled (:func:`_q2_rows`): the same location and weights as the vectorised
-        :meth:`ChannelMesh.q2_weights` (tested), without its two dozen array operations,
+        Compiled (:func:`_q2_rows`): a vectorised form takes two dozen array operations,
         which cost more than the arithmetic for the few hundred points of a step."""
         pts = self.wrap_points(points)
         m = self.mesh
@@ -279,14 +274,6 @@ class PeriodicChannel:
         p -= (self.pressure_weights @ p) / (m.width * m.height)
         return ChannelSolution(self, u, p)
 
-    def mobility(self, reach_height: float, green_cache: str | Path | None = None) -> "PointMobility":
-        """Precompute the point-force mobility for points with ``y <= reach_height`` [m];
-        with ``green_cache`` (a directory) the precomputed Green's function is loaded from
-        there when a case with the same channel stored it (:class:`PointMobility`)."""
-        from .mobility import PointMobility
-
-        return PointMobility(self, reach_height, green_cache=green_cache)
-
 
 class ChannelSolution:
     """A velocity [m/s] and pressure [Pa] field of a :class:`PeriodicChannel`.
@@ -323,10 +310,9 @@ class ChannelSolution:
         """Velocity (k, 2) [m/s] at ``points`` (k, 2) [m]."""
         ch = self.channel
         pts = ch.wrap_points(points)
-        nodes, weights = ch.mesh.q2_weights(pts)
-        ux = np.sum(weights * self.velocity_dofs[2 * nodes], axis=1)
-        uy = np.sum(weights * self.velocity_dofs[2 * nodes + 1], axis=1)
-        return np.column_stack([ux, uy])
+        cols, weights = ch.interpolation_rows(pts)  # wall nodes: weight 0 (their velocity is 0)
+        free = self.velocity_dofs[ch.free_velocity]
+        return np.sum(weights * free[cols], axis=1).reshape(-1, 2)
 
     def pressure(self, points: ArrayLike) -> NDArray:
         """Pressure (k,) [Pa] at ``points`` (bilinear Q1 interpolation)."""
@@ -391,7 +377,7 @@ def _q2_rows(points: NDArray, xv: NDArray, yv: NDArray, nxp: int, velocity_to_fr
     """Free DOFs (-1: wall) and weights (2k, 9) of the Q2 interpolation at ``points`` (k, 2),
     wrapped into the cell: the element by binary search on the vertex coordinates ``xv``,
     ``yv``, the weights ``N_a(eta) N_b(xi)`` with ``N_{-1} = t (t - 1) / 2``, ``N_0 = 1 - t^2``,
-    ``N_{+1} = t (t + 1) / 2`` (:meth:`ChannelMesh.q2_weights`, node ``j * nxp + i``)."""
+    ``N_{+1} = t (t + 1) / 2`` (the structured node ``j * nxp + i`` of row j, column i)."""
     k = points.shape[0]
     cols = np.empty((2 * k, 9), dtype=np.int64)
     vals = np.empty((2 * k, 9))

@@ -176,24 +176,3 @@ class ChannelMesh:
         xi = 2.0 * (points[:, 0] - xv[ex]) / (xv[ex + 1] - xv[ex]) - 1.0
         eta = 2.0 * (points[:, 1] - yv[ey]) / (yv[ey + 1] - yv[ey]) - 1.0
         return ex, ey, xi, eta
-
-    def q2_weights(self, points: NDArray) -> tuple[NDArray, NDArray]:
-        """Q2 interpolation of velocity nodes at ``points`` (wrapped, inside the channel).
-
-        Returns ``(nodes, weights)``, both of shape (k, 9): the structured node indices
-        ``j * NXp + i`` and the tensor-product quadratic Lagrange weights
-        ``N_a(xi) N_b(eta)``, ``N_{-1} = xi(xi-1)/2, N_0 = 1-xi^2, N_{+1} = xi(xi+1)/2``.
-        """
-        ex, ey, xi, eta = self.locate(points)
-        nx_ = _quadratic_lagrange(xi)  # (k, 3)
-        ny_ = _quadratic_lagrange(eta)
-        i = (2 * ex[:, None] + np.arange(3)[None, :]) % self.nxp  # (k, 3)
-        j = 2 * ey[:, None] + np.arange(3)[None, :]
-        nodes = (j[:, :, None] * self.nxp + i[:, None, :]).reshape(-1, 9)
-        weights = (ny_[:, :, None] * nx_[:, None, :]).reshape(-1, 9)
-        return nodes, weights
-
-
-def _quadratic_lagrange(t: NDArray) -> NDArray:
-    """1-D quadratic Lagrange basis on nodes -1, 0, 1 evaluated at ``t``; shape (k, 3)."""
-    return np.stack([0.5 * t * (t - 1.0), 1.0 - t * t, 0.5 * t * (t + 1.0)], axis=1)

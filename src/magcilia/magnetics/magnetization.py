@@ -115,10 +115,14 @@ class Strips:
     def from_nodes(cls, nodes: NDArray, thickness: NDArray) -> "Strips":
         """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or
         (nc, ne). Centres ``(x_e + x_{e+1}) / 2``, lengths ``|x_{e+1} - x_e|``, tangents
-        ``(x_{e+1} - x_e) / l_e``, in one compiled pass (:func:`_chords`)."""
-        centers, tangents, length, positive = _chords(np.asarray(nodes, dtype=float))
-        if not positive:
+        ``(x_{e+1} - x_e) / l_e``."""
+        nodes = np.asarray(nodes, dtype=float)
+        chord = nodes[:, 1:] - nodes[:, :-1]
+        length = np.hypot(chord[..., 0], chord[..., 1])
+        if not np.all(length > 0):
             raise ValueError("strips must have positive length (coincident nodes)")
+        centers = 0.5 * (nodes[:, 1:] + nodes[:, :-1])
+        tangents = chord / length[..., None]
         h = np.empty_like(length)
         h[...] = thickness  # (ne,) or (nc, ne)
         return cls(centers, tangents, length, h)
@@ -130,64 +134,10 @@ class Strips:
 
 
 def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> NDArray:
-    """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2), ``n = (-t_y, t_x)``
-    (compiled, :func:`_susceptibility`)."""
-    return _susceptibility(np.ascontiguousarray(strips.tangents, dtype=float), float(chi_par), float(chi_perp))
-
-
-@kernel
-def _chords(nodes: NDArray) -> tuple[NDArray, NDArray, NDArray, bool]:
-    """Centres (nc, ne, 2), unit tangents (nc, ne, 2) and lengths (nc, ne) of the chords
-    between consecutive nodes (nc, ne + 1, 2) (:meth:`Strips.from_nodes`), and whether all
-    lengths are positive; a chord of zero length (or NaN) gets a zero tangent (the caller
-    refuses it)."""
-    nc, ne = nodes.shape[0], nodes.shape[1] - 1
-    centers = np.empty((nc, ne, 2))
-    tangents = np.zeros((nc, ne, 2))
-    lengths = np.empty((nc, ne))
-    positive = True
-    for c in range(nc):
-        for e in range(ne):
-            dx = nodes[c, e + 1, 0] - nodes[c, e, 0]
-            dy = nodes[c, e + 1, 1] - nodes[c, e, 1]
-            length = np.hypot(dx, dy)
-            lengths[c, e] = length
-            if length > 0:
-                tangents[c, e, 0] = dx / length
-                tangents[c, e, 1] = dy / length
-            else:
-                positive = False
-            centers[c, e, 0] = 0.5 * (nodes[c, e + 1, 0] + nodes[c, e, 0])
-            centers[c, e, 1] = 0.5 * (nodes[c, e + 1, 1] + nodes[c, e, 1])
-    return centers, tangents, lengths, positive
-
-
-@kernel
-def _susceptibility(tangents: NDArray, chi_par: float, chi_perp: float) -> NDArray:
-    """:func:`susceptibility_tensors` from the unit tangents (..., 2): (..., 2, 2)."""
-    t = tangents.reshape(-1, 2)
-    out = np.empty((t.shape[0], 2, 2))
-    for e in range(t.shape[0]):
-        tx, ty = t[e, 0], t[e, 1]
-        nx, ny = -ty, tx
-        out[e, 0, 0] = chi_par * tx * tx + chi_perp * nx * nx
-        out[e, 0, 1] = chi_par * tx * ty + chi_perp * nx * ny
-        out[e, 1, 0] = chi_par * ty * tx + chi_perp * ny * nx
-        out[e, 1, 1] = chi_par * ty * ty + chi_perp * ny * ny
-    return out.reshape(tangents.shape + (2,))
-
-
-@kernel
-def _times_field(chi: NDArray, field: NDArray, mu0: float, per_row: int) -> NDArray:
-    """``chi_e H0_e`` (2n,) for the tensors ``chi`` (n, 2, 2) and the fields ``H0 = B0 / mu0``
-    of ``field`` B0 (rows, 2) [T], one row for each ``per_row`` consecutive strips (one
-    cilium's elements)."""
-    out = np.empty(2 * chi.shape[0])
-    for e in range(chi.shape[0]):
-        hx, hy = field[e // per_row, 0] / mu0, field[e // per_row, 1] / mu0
-        out[2 * e] = chi[e, 0, 0] * hx + chi[e, 0, 1] * hy
-        out[2 * e + 1] = chi[e, 1, 0] * hx + chi[e, 1, 1] * hy
-    return out
+    """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2), ``n = (-t_y, t_x)``."""
+    t = strips.tangents
+    n = strips.normals
+    return chi_par * t[..., :, None] * t[..., None, :] + chi_perp * n[..., :, None] * n[..., None, :]
 
 
 def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> NDArray:
@@ -195,26 +145,9 @@ def magnetic_couple(magnetization: NDArray, field: NDArray, strips: Strips) -> N
 
     ``magnetization`` (nc, ne, 2) [A/m]; ``field`` the applied B0, (nc, 2) or (nc, ne, 2) [T].
     """
-    if field.ndim == 2 and magnetization.flags.c_contiguous and np.shape(strips.thickness) == magnetization.shape[:2]:
-        # one field per cilium and a thickness per strip: one compiled pass
-        return _couple_per_length(magnetization, np.ascontiguousarray(field, dtype=float),
-                                  np.ascontiguousarray(strips.thickness, dtype=float))
     B = field[:, None, :] if field.ndim == 2 else field
     nz = magnetization[..., 0] * B[..., 1] - magnetization[..., 1] * B[..., 0]
     return nz * strips.thickness
-
-
-@kernel
-def _couple_per_length(magnetization: NDArray, field: NDArray, thickness: NDArray) -> NDArray:
-    """:func:`magnetic_couple` for one field per cilium (nc, 2): ``(M_x B_y - M_y B_x) h``,
-    the same numbers as its numpy form."""
-    nc, ne, _ = magnetization.shape
-    out = np.empty((nc, ne))
-    for c in range(nc):
-        bx, by = field[c, 0], field[c, 1]
-        for e in range(ne):
-            out[c, e] = (magnetization[c, e, 0] * by - magnetization[c, e, 1] * bx) * thickness[c, e]
-    return out
 
 
 class LocalMagnetization:
@@ -292,85 +225,17 @@ class IntegralEquationMagnetization:
         # saves the inversion, not the result.
         self._jacobi_hint: tuple[NDArray | None, tuple[NDArray, ...]] = (None, ())
 
-    # --- kernels (complex notation z = x + i y, fields as H_x - i H_y) -------------------
-    def _sines(self, z: NDArray) -> tuple[NDArray, NDArray]:
-        """``sin(pi z / W)`` and ``cos(pi z / W)`` (periodic cell of width W)."""
-        return complex_sin_cos((np.pi / self.period) * z)
-
-    def _dipole_kernels(self, zc: NDArray, sin_c: NDArray | None, cos_c: NDArray | None) -> NDArray:
-        """The line-dipole kernel ``K(z_e - z_j)`` for all pairs (n, n) of centres ``zc``
-        (the diagonal is left finite, for the self terms to replace).
-
-        Periodic: ``(pi/W)^2 / (2 pi sin^2(u_e - u_j))`` with ``u = pi z / W``, the pair sines
-        from the centres' own (``sin_c``, ``cos_c``) by ``sin(u_e - u_j) = sin u_e cos u_j -
-        cos u_e sin u_j``: 2n transcendental evaluations instead of n^2, and ``sin^2`` needs
-        no nearest image. Far pairs have ``|u_e - u_j| >= pi near_factor l / W``, so the
-        cancellation in the difference costs at most a factor ``W / (near_factor l)`` of
-        round-off (about 1e-14). Alone in space: ``1 / (2 pi (z_e - z_j)^2)``.
-        """
-        n = zc.size
-        if self.period is None:
-            pair = np.subtract.outer(zc, zc)
-            pair *= pair
-            pair[np.diag_indices(n)] = 1.0
-            return 1.0 / (2.0 * np.pi) / pair
-        pair = np.multiply.outer(sin_c, cos_c)
-        pair -= np.multiply.outer(cos_c, sin_c)
-        pair *= pair
-        pair[np.diag_indices(n)] = 1.0
-        return (np.pi / self.period) ** 2 / (2.0 * np.pi) / pair
-
-    def _near_pairs(self, centers: NDArray, reach: NDArray) -> tuple[NDArray, NDArray]:
-        """Pairs ``(e, j)`` (targets, sources) whose centres lie closer than ``reach[j]``
-        (nearest image when periodic), self pairs included."""
-        dx = np.subtract.outer(centers[:, 0], centers[:, 0])
-        if self.period is not None:
-            dx -= self.period * np.rint(dx / self.period)
-        dy = np.subtract.outer(centers[:, 1], centers[:, 1])
-        dx *= dx
-        dy *= dy
-        dx += dy
-        return np.nonzero(dx < (reach * reach)[None, :])
-
-    def interaction_matrix(self, strips: Strips) -> NDArray:
-        """``T`` as a (2n, 2n) matrix, rows (target e, component i), columns (source j, component l),
-        for the n = nc * ne strips, flattened cilium-major."""
-        c = strips.centers.reshape(-1, 2)
-        t = strips.tangents.reshape(-1, 2)
-        l = strips.lengths.reshape(-1)
-        h = strips.thickness.reshape(-1)
-        n = c.shape[0]
-        zc = c[:, 0] + 1j * c[:, 1]
-        tau = t[:, 0] + 1j * t[:, 1]
-        sin_c, cos_c = (None, None) if self.period is None else self._sines(zc)
-        # far field: line dipoles, H_x - i H_y = K(z_e - z_j) l_j h_j (M_x + i M_y)_j
-        K = self._dipole_kernels(zc, sin_c, cos_c)
-        K *= (l * h)[None, :]
-        T = np.empty((n, 2, n, 2))  # [target, i, source, l]
-        T[:, 0, :, 0] = K.real
-        T[:, 0, :, 1] = -K.imag
-        T[:, 1, :, 0] = -K.imag
-        T[:, 1, :, 1] = -K.real
-        # near pairs and self terms: exact side charges (all images when periodic). The
-        # self term is the strip's own field at its centre, consistent with the point
-        # collocation of the neighbours, so that the end charges of neighbouring strips
-        # with equal magnetization cancel exactly.
-        ie, ij = self._near_pairs(c, self.near_factor * np.maximum(l, h))
-        T[ie, :, ij, :] = self._exact_pairs(zc[ie] - zc[ij], tau, l, h, ij)
-        return T.reshape(2 * n, 2 * n)
-
     def system_matrix(self, strips: Strips, chi: NDArray) -> NDArray:
         """``A = I - chi T`` (2n, 2n) of the integral equation, for the susceptibility tensors
-        ``chi`` (n, 2, 2) of the n strips (rows and columns as in :meth:`interaction_matrix`).
+        ``chi`` (n, 2, 2) of the n strips: rows (target e, component i), columns (source j,
+        component l), the n = nc * ne strips flattened cilium-major.
 
         Compiled (numba): one pass over the strips forms their complex geometry and its
         sines (:func:`_strip_geometry`), one pass over all pairs
         forms the far pairs' dipole blocks times ``chi`` and finds the near pairs
         (:func:`_far_field_system`), a third writes the near pairs' exact blocks times
-        ``chi`` (:func:`_near_field_into`). The same
-        formulas as :meth:`interaction_matrix`, which stays as the numpy reference: the
-        two agree to round-off (tested), and this one needs none of its n x n temporaries
-        (docs/performance.md).
+        ``chi`` (:func:`_near_field_into`), with no n x n temporaries. (A numpy form of
+        ``T`` from the same formulas is the tests' reference.)
         """
         period = 0.0 if self.period is None else self.period
         points, sines, cosines, normals, moment, reach2 = _strip_geometry(
@@ -383,43 +248,14 @@ class IntegralEquationMagnetization:
         _near_field_into(A, ie, ij, zc, offsets, sines[1:], cosines[1:], normals, chi, period)
         return A
 
-    def _exact_pairs(self, dz: NDArray, tau: NDArray, l: NDArray, h: NDArray, source: NDArray) -> NDArray:
-        """Exact 2x2 blocks (pairs, 2, 2) of the source strips ``source`` (indices into the
-        strips' directions ``tau``, lengths ``l`` and thicknesses ``h``) at targets ``dz``
-        from their centres (pairs,).
-
-        Side k runs from corner k to corner k+1 with unit direction ``d_k``; the field
-        (``H_x - i H_y``) of a unit-charge side at ``z`` (all images when periodic) is
-        ``conj(d_k) log(s(z - c_k) / s(z - c_{k+1})) / (2 pi)`` with ``s(u) = sin(pi u / W)``
-        (``u`` alone without a period). With the corners ``c_k = z_j + o_k`` at the offsets
-        ``o_k = (+-l tau +- i h tau) / 2`` from the source centre and ``a = pi dz / W``,
-        ``b_k = pi o_k / W``: ``s(z - c_k) = sin a cos b_k - cos a sin b_k``, so that the pairs
-        need two transcendental functions each (not four corners' worth) and the small
-        differences ``a - b_k`` of neighbouring strips keep full relative precision (the
-        offsets are formed exactly, not as differences of positions). Each ``s(z - c_k)``
-        is shared by the two sides meeting at corner k; all sides and pairs in one array.
-        """
-        offsets, normals = _side_geometry(tau, l, h)
-        normals = normals[:, source]
-        if self.period is None:
-            s = dz - offsets[:, source]  # (4, pairs)
-        else:
-            sin_a, cos_a = self._sines(dz)
-            sin_b, cos_b = self._sines(offsets)
-            s = sin_a * cos_b[:, source]
-            s -= cos_a * sin_b[:, source]
-        g = np.conj(1j * normals) * complex_log(s / np.roll(s, -1, axis=0)) / (2.0 * np.pi)
-        h_xy = np.stack([g.real, -g.imag])  # (2, 4, pairs): field components of each side
-        nu = np.stack([normals.real, normals.imag])  # (2, 4, pairs)
-        return np.einsum("iks,jks->sij", h_xy, nu)
-
     def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
         """Solve ``(I - chi T) M = chi H0`` for M (nc, ne, 2) [A/m]; ``field`` B0 (nc, 2) [T]."""
         nc, ne = strips.lengths.shape
         n = nc * ne
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
         A = self.system_matrix(strips, chi)
-        rhs = _times_field(chi, np.ascontiguousarray(field, dtype=float), MU0, ne)  # chi H0
+        H0 = np.repeat(field / MU0, ne, axis=0)  # (n, 2), one field per cilium
+        rhs = (chi[:, :, 0] * H0[:, 0:1] + chi[:, :, 1] * H0[:, 1:2]).ravel()  # chi H0
         inverse, start = self._jacobi_start(rhs.size)
         M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
         # keep the block inverses while they converge in few sweeps (they stay good while
@@ -441,20 +277,10 @@ class IntegralEquationMagnetization:
         if not last or last[0].size != size:
             return None, None
         if len(last) == 3:
-            return inverse, _quadratic_start(last[0], last[1], last[2])
+            return inverse, 3.0 * (last[0] - last[1]) + last[2]
         if len(last) == 2:
             return inverse, 2.0 * last[0] - last[1]
         return inverse, last[0]
-
-
-@kernel
-def _quadratic_start(m1: NDArray, m2: NDArray, m3: NDArray) -> NDArray:
-    """``3 (m1 - m2) + m3``, the quadratic extrapolation of :meth:`_jacobi_start`, entry by
-    entry as numpy forms it."""
-    out = np.empty_like(m1)
-    for i in range(m1.size):
-        out[i] = 3.0 * (m1[i] - m2[i]) + m3[i]
-    return out
 
 
 @kernel
@@ -520,7 +346,7 @@ def _side_geometry(tau: NDArray, l: NDArray, h: NDArray) -> tuple[NDArray, NDArr
 def _near_field_into(A, near_e, near_j, zc, offsets, sin_b, cos_b, normals, chi, period):
     """Write the blocks ``delta_ej I - chi_e T_ej`` of the near pairs ``(near_e, near_j)`` into
     ``A`` (2n, 2n), ``T_ej`` from the exact side charges of source strip j (the formulas of
-    :meth:`IntegralEquationMagnetization._exact_pairs`): the side k -> k+1 gives the field
+    :func:`_side_geometry`): the side k -> k+1 gives the field
     ``conj(i nu_k) log(s_k / s_{k+1}) / (2 pi)`` with ``s_k = sin a cos b_k - cos a sin b_k``,
     ``a = pi (z_e - z_j) / W``, ``b_k = pi o_k / W`` (``s_k = z_e - z_j - o_k`` alone in space,
     ``period = 0``). ``offsets``, ``normals`` (4, n) from :func:`_side_geometry`, ``sin_b``,
