@@ -115,24 +115,7 @@ def exact_pairs(model, dz: NDArray, tau: NDArray, l: NDArray, h: NDArray, source
     return np.einsum("iks,jks->sij", h_xy, nu)
 
 
-# --- beams: the Newmark update and the step relation assembled from the dense matrices
-
-
-def newmark_acceleration(scheme, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
-    """``a_{n+1} = (v_{n+1} - v_n) / (gamma dt) - (1 - gamma) / gamma a_n``."""
-    return (v_new - v) / (scheme.gamma * scheme.dt) - (1.0 - scheme.gamma) / scheme.gamma * a
-
-
-def newmark_increment(scheme, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
-    """``dq = dt v_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1})``."""
-    dt = scheme.dt
-    return dt * v + dt**2 * ((0.5 - scheme.beta) * a + scheme.beta * newmark_acceleration(scheme, v_new, v, a))
-
-
-def newmark_zero_increment_velocity(scheme, v: NDArray, a: NDArray) -> NDArray:
-    """The ``v_{n+1}`` with ``dq = 0``."""
-    dt, g, b = scheme.dt, scheme.gamma, scheme.beta
-    return v + dt * (1.0 - g) * a - (g / (b * dt)) * (dt * v + dt**2 * (0.5 - b) * a)
+# --- beams: the step relation assembled from the dense matrices
 
 
 def step_relation_dense(beams, scheme, state, external, drag=0.0):
@@ -141,9 +124,9 @@ def step_relation_dense(beams, scheme, state, external, drag=0.0):
     ``r = f_ext - M a* - f_int(q*) - D v*``, at the zero-increment trial ``v*``."""
     from magcilia.beam.newmark import configuration_update
 
-    v_star = newmark_zero_increment_velocity(scheme, state.v, state.a)
-    q_star = configuration_update(beams, state.q, newmark_increment(scheme, v_star, state.v, state.a))
-    acceleration = newmark_acceleration(scheme, v_star, state.v, state.a)
+    v_star = scheme.zero_increment_velocity(state.v, state.a)
+    q_star = configuration_update(beams, state.q, scheme.increment(v_star, state.v, state.a))
+    acceleration = scheme.acceleration(v_star, state.v, state.a)
     M = beams.free_matrix(beams.mass_matrix(state.q))
     f_full, K_full = beams.internal_force_and_tangent(q_star)
     S = M / (scheme.gamma * scheme.dt) + scheme.gain * beams.free_matrix(K_full)

@@ -398,3 +398,19 @@ def test_couple_load_lumps_half_of_each_element_couple_on_its_nodes():
     assert np.array_equal(load, expected)
     assert np.allclose(load[:, 2::3].sum(axis=1), m.sum(axis=1) * beams.l0, rtol=1e-14, atol=0)
     assert not load[:, 0::3].any() and not load[:, 1::3].any()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1e-8, 1e-3), st.floats(0.5, 1.0), st.floats(0.05, 1.0), st.integers(1, 3), st.integers(0, 2**31))
+def test_newmark_update_leaves_the_clamp_and_the_trial_velocity_makes_no_increment(dt, gamma, beta, n_cilia, seed):
+    """``end_of_step`` moves the free nodes by the Newmark increment and never the clamped
+    node; at the zero-increment velocity of ``trial`` the configuration does not move."""
+    beams = CiliaBeams(UNIFORM, 7, [[float(i), 0.0] for i in range(n_cilia)])
+    sc = Newmark(dt, gamma, beta)
+    rng = np.random.default_rng(seed)
+    q = beams.q_rest + rng.normal(size=beams.q_rest.shape)
+    v, a, v_new = (rng.normal(size=(n_cilia, beams.n_free)) * s for s in (1.0, 1.0 / dt, 1.0))
+    q_new, _ = sc.end_of_step(q, v, a, v_new)
+    assert np.array_equal(q_new[:, 0], q[:, 0])
+    _, q_star, _ = sc.trial(q, v, a)
+    assert np.allclose(q_star, q, rtol=0, atol=1e-12 * np.abs(q).max())

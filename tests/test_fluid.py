@@ -3,6 +3,8 @@
 import meshio
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from skfem import Basis, ElementQuad1, ElementQuad2, ElementVector, Functional, asm
 
 from magcilia.analytical import (
@@ -333,3 +335,21 @@ def test_bad_points_and_forces_are_refused(small_mobility):
     with pytest.raises(ValueError, match="drive must be 0"):
         ch.solve_point_forces([[0.0, 1e-6]], [[1.0, 0.0]], drive=1.0)
 
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=40), st.integers(0, 2**31))
+def test_points_are_wrapped_into_the_cell(xs, seed):
+    """The channel is periodic in x: every point is wrapped into ``[0, W)`` by a whole
+    number of cells (whole multiples of W and a point just left of 0 included), y unchanged."""
+    ch = PeriodicChannel(1.7e-4, H, 1, MU, (3, 3))
+    rng = np.random.default_rng(seed)
+    x = np.array(xs) * ch.width
+    x[rng.random(x.size) < 0.2] = ch.width * rng.integers(-3, 4)  # whole multiples of W
+    x[0] = -1e-30 * ch.width  # its modulo rounds up to W
+    pts = np.column_stack([x, rng.uniform(0.0, H, x.size)])
+    wrapped = ch.wrap_points(pts)
+    assert np.all((wrapped[:, 0] >= 0.0) & (wrapped[:, 0] < ch.width))
+    cells = (pts[:, 0] - wrapped[:, 0]) / ch.width
+    assert np.allclose(cells, np.round(cells), rtol=0, atol=1e-9)
+    assert np.array_equal(wrapped[:, 1], pts[:, 1])

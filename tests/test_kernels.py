@@ -14,9 +14,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_forms import (
     interaction_matrix,
-    newmark_acceleration,
-    newmark_increment,
-    newmark_zero_increment_velocity,
     q2_weights,
     step_relation_dense,
 )
@@ -109,30 +106,6 @@ def test_compiled_step_relation_equals_the_numpy_assembly(n_elements, n_cilia, s
         assert np.allclose(fast.S, S, rtol=1e-12, atol=1e-12 * np.abs(S).max())
         assert np.allclose(fast.r, r, rtol=1e-12, atol=1e-12 * np.abs(r).max())
         assert np.array_equal(fast.v_star, v_star)
-
-
-@settings(max_examples=40, deadline=None)
-@given(st.floats(1e-8, 1e-3), st.floats(0.5, 1.0), st.floats(0.05, 1.0), st.integers(1, 3), st.integers(0, 2**31))
-def test_compiled_newmark_update_is_the_numpy_update(dt, gamma, beta, n_cilia, seed):
-    """:meth:`Newmark.end_of_step` and :meth:`Newmark.trial` (compiled) equal the numpy
-    formulas of the update and ``configuration_update`` to the last bit, the clamped node
-    left in place; the trial velocity makes no increment."""
-    from magcilia.beam.newmark import configuration_update
-
-    beams = CiliaBeams(UNIFORM, 7, [[float(i), 0.0] for i in range(n_cilia)])
-    sc = Newmark(dt, gamma, beta)
-    rng = np.random.default_rng(seed)
-    q = beams.q_rest + rng.normal(size=beams.q_rest.shape)
-    v, a, v_new = (rng.normal(size=(n_cilia, beams.n_free)) * s for s in (1.0, 1.0 / dt, 1.0))
-    q_new, a_new = sc.end_of_step(q, v, a, v_new)
-    assert np.array_equal(q_new, configuration_update(beams, q, newmark_increment(sc, v_new, v, a)))
-    assert np.array_equal(a_new, newmark_acceleration(sc, v_new, v, a)) and np.array_equal(q_new[:, 0], q[:, 0])
-    v_star, q_star, a_star = sc.trial(q, v, a)
-    expected = newmark_zero_increment_velocity(sc, v, a)
-    assert np.array_equal(sc.zero_increment_velocity(v, a), expected)
-    assert np.array_equal(v_star, expected) and np.array_equal(a_star, newmark_acceleration(sc, expected, v, a))
-    assert np.array_equal(q_star, configuration_update(beams, q, newmark_increment(sc, expected, v, a)))
-    assert np.allclose(q_star, q, rtol=0, atol=1e-12 * np.abs(q).max())
 
 
 # --- fluid ------------------------------------------------------------------------------

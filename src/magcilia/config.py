@@ -1,8 +1,10 @@
 """A case is data: a frozen, validated description of one simulation, loaded from TOML.
 
 All values in SI units. Every section and key is optional; the defaults are the
-reference in-phase case of SPEC section 5 at ``a / L = 1.67``. Unknown keys and values
-out of range are refused before any work starts, with the key and the allowed range.
+reference in-phase case of Khaderi et al. (2011) at ``a / L = 1.67``. Unknown keys,
+non-finite numbers and values out of range are refused before any work starts, with the
+key and the allowed range. :func:`case_keys` lists every key with its unit, default and
+range (the documentation's reference of the case file is generated from it).
 
 ```toml
 [geometry]   length = 100e-6, h0 = 2e-6, h1 = 1e-6, spacing = 167e-6, height = 200e-6
@@ -30,35 +32,56 @@ from .constants import MU0
 
 
 
+def key(default, unit: str, description: str, **constraints):
+    """A case key: its default, its SI unit (``"1"`` for a dimensionless number, ``""`` for
+    a name or a switch), a one-line description, and the range (pydantic's ``gt``, ``ge``,
+    ``lt``, ``le``). The reference of the case file is generated from these."""
+    return Field(default, description=description, json_schema_extra={"unit": unit}, **constraints)
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # frozen: a case is data; extra="forbid": a misspelt key is refused, not ignored;
+    # allow_inf_nan=False: NaN and infinity are refused for every number, naming the key.
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 class Geometry(_Section):
-    length: float = Field(100e-6, gt=0, le=1e-2, description="cilium length L [m]")
-    h0: float = Field(2e-6, gt=0, description="thickness at the clamp [m]")
-    h1: float = Field(1e-6, gt=0, description="thickness at the tip [m]")
-    spacing: float = Field(167e-6, gt=0, description="pitch a between cilia [m]")
-    height: float = Field(200e-6, gt=0, description="channel height H [m]")
+    """The cilium and the channel."""
+
+    length: float = key(100e-6, "m", "cilium length L", gt=0, le=1e-2)
+    h0: float = key(2e-6, "m", "thickness at the clamped end", gt=0)
+    h1: float = key(1e-6, "m", "thickness at the free end (linear taper from h0)", gt=0)
+    spacing: float = key(167e-6, "m", "pitch a between neighbouring cilia (more than 1.02 L)", gt=0)
+    height: float = key(200e-6, "m", "channel height H (more than 1.05 L)", gt=0)
 
 
 class Material(_Section):
-    youngs_modulus: float = Field(1e6, gt=0, description="E [Pa]")
-    density: float = Field(1600.0, ge=0, description="rho [kg/m^3]")
-    chi_parallel: float = Field(4.6, ge=0)
-    chi_perpendicular: float = Field(0.8, ge=0)
-    chi_reading: Literal["intrinsic", "apparent"] = "intrinsic"
+    """The cilia's material."""
+
+    youngs_modulus: float = key(1e6, "Pa", "Young's modulus E", gt=0)
+    density: float = key(1600.0, "kg/m^3", "density of the cilia", ge=0)
+    chi_parallel: float = key(4.6, "1", "magnetic susceptibility along the cilium", ge=0)
+    chi_perpendicular: float = key(0.8, "1", "magnetic susceptibility across the cilium", ge=0)
+    chi_reading: Literal["intrinsic", "apparent"] = key(
+        "intrinsic", "", "the susceptibilities as material values (the magnetostatics adds "
+        "demagnetisation) or as apparent values of the thin film")
 
 
 class Fluid(_Section):
-    viscosity: float = Field(1e-3, gt=0, description="mu [Pa s]")
-    pressure_gradient: float = Field(0.0, description="imposed mean -dp/dx [Pa/m] (back pressure when < 0)")
+    """The fluid."""
+
+    viscosity: float = key(1e-3, "Pa s", "dynamic viscosity mu", gt=0)
+    pressure_gradient: float = key(0.0, "Pa/m", "imposed mean pressure gradient G = -d<p>/dx, which drives "
+                                   "flow towards +x; the cilia pump towards -x, so G > 0 is a back pressure")
 
 
 class FieldSpec(_Section):
-    amplitude: float = Field(22.6e-3, ge=0, description="B0 [T]")
-    period: float = Field(20e-3, gt=0, description="t_ref [s], one field revolution")
-    phase: str | float = Field("in-phase", description="'in-phase', 'p/q' (n = p/q > 2) or dphi [rad]")
+    """The rotating magnetic field."""
+
+    amplitude: float = key(22.6e-3, "T", "field strength B0", ge=0)
+    period: float = key(20e-3, "s", "t_ref, one revolution of the field (two beats)", gt=0)
+    phase: str | float = key("in-phase", "rad", "phase lag between neighbours: 'in-phase', 'p/q' "
+                             "(n = p/q > 2, dphi = 2 pi / n), or dphi in radians")
 
     @field_validator("phase")
     @classmethod
@@ -69,25 +92,28 @@ class FieldSpec(_Section):
 
 
 class Numerics(_Section):
-    beam_elements: int = Field(40, ge=2, le=400)
-    fluid_elements: tuple[int, int] = (28, 30)
-    dt: float = Field(1e-6, gt=0, le=1e-3, description="time step [s]")
-    gamma: float = Field(1.0, ge=0.5, le=2.0)
-    beta: float = Field(0.5, gt=0, le=2.0)
-    magnetics: Literal["integral", "local"] = "integral"
-    adaptive: bool = Field(False, description="adapt dt to the local error estimate (dt is the first step)")
-    tolerance: float = Field(5e-3, gt=0, le=1.0, description="adaptive: local velocity error per step, in units of L / t_beat")
-    dt_min: float = Field(1e-8, gt=0, description="adaptive: smallest step [s]")
-    dt_max: float = Field(5e-5, gt=0, description="adaptive: largest step [s]")
-    contact_gap: float = Field(1e-6, gt=0, description="lowest height of the beam axis above the wall [m] "
-                               "(default h0/2: the axis of a cilium lying on the wall)")
-    min_separation: float = Field(0.5e-6, gt=0, description="closest allowed approach of two cilia [m]")
-    mesh_x_width: float | None = Field(None, gt=0, description="half-width of the refined zone around each base, "
-                                       "in units of L (default 1.2: the sweep with a margin)")
-    mesh_x_strength: float = Field(20.0, ge=0, description="element density in the refined zone minus 1 "
-                                   "(20: at a / L = 5 the 28 elements of a cell put <= 4 beam spacings per element "
-                                   "where the cilium moves)")
-    mesh_y_strength: float = Field(1.5, ge=0)
+    """Discretisation and solver settings."""
+
+    beam_elements: int = key(40, "1", "beam elements per cilium", ge=2, le=400)
+    fluid_elements: tuple[int, int] = key((28, 30), "1", "fluid elements (x, y) per a x H strip of the "
+                                          "cell, each at least 4")
+    dt: float = key(1e-6, "s", "time step (adaptive: the first step)", gt=0, le=1e-3)
+    gamma: float = key(1.0, "1", "Newmark gamma", ge=0.5, le=2.0)
+    beta: float = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
+    magnetics: Literal["integral", "local"] = key("integral", "", "magnetization model: the integral "
+                                                  "equation over all cilia, or the local thin strip")
+    adaptive: bool = key(False, "", "adapt dt to the local error estimate")
+    tolerance: float = key(5e-3, "1", "adaptive: local velocity error per step, in units of L / t_beat",
+                           gt=0, le=1.0)
+    dt_min: float = key(1e-8, "s", "adaptive: smallest step", gt=0)
+    dt_max: float = key(5e-5, "s", "adaptive: largest step", gt=0)
+    contact_gap: float = key(1e-6, "m", "lowest height of the beam axis above the wall (h0 / 2: the "
+                             "axis of a cilium lying on the wall; at most h0)", gt=0)
+    min_separation: float = key(0.5e-6, "m", "closest allowed approach of two cilia", gt=0)
+    mesh_x_width: float | None = key(None, "1", "half-width of the refined zone around each base, in "
+                                     "units of L (default 1.2: the sweep with a margin)", gt=0)
+    mesh_x_strength: float = key(20.0, "1", "element density in the refined zone minus 1", ge=0)
+    mesh_y_strength: float = key(1.5, "1", "element density at the bottom wall minus 1", ge=0)
 
     @field_validator("fluid_elements")
     @classmethod
@@ -98,19 +124,21 @@ class Numerics(_Section):
 
 
 class Run(_Section):
-    beats: float = Field(3.0, gt=0, le=1000, description="beat cycles to run (t_beat = t_ref / 2)")
-    output_every: int = Field(100, ge=1, description="steps between recorded shapes")
-    checkpoint_every: int = Field(2000, ge=1, description="steps between checkpoints")
-    snapshots: tuple[float, ...] = Field((), description="times [s] of field snapshots (VTU, for ParaView)")
-    snapshot_every: int = Field(0, ge=0, description="steps between field snapshots, for animations and "
-                                "particle paths (0: none)")
-    figures: bool = Field(True, description="write flux.png, tips.png, shapes.png at the end")
+    """What a run does and writes."""
+
+    beats: float = key(3.0, "1", "beat cycles to run (t_beat = t_ref / 2)", gt=0, le=1000)
+    output_every: int = key(100, "1", "steps between recorded shapes and flux checks", ge=1)
+    checkpoint_every: int = key(2000, "1", "steps between checkpoints", ge=1)
+    snapshots: tuple[float, ...] = key((), "s", "times of flow field snapshots (VTU, for ParaView)")
+    snapshot_every: int = key(0, "1", "steps between flow field snapshots, for animations and particle "
+                              "paths (0: none)", ge=0)
+    figures: bool = key(True, "", "write flux.png, tips.png, shapes.png at the end")
 
 
 class Case(_Section):
     """One simulation case (see the module docstring for the TOML layout)."""
 
-    name: str = "reference-in-phase"
+    name: str = key("reference-in-phase", "", "a name for the case, written into its results")
     geometry: Geometry = Geometry()
     material: Material = Material()
     fluid: Fluid = Fluid()
@@ -169,7 +197,9 @@ class Case(_Section):
         return int(round(self.run.beats * self.beat_period / self.numerics.dt))
 
     def dimensionless_groups(self) -> dict[str, float]:
-        """Mn, Fn, In of SPEC section 5 (with h = h0)."""
+        """The magneto-elastic number ``Mn = 12 B0^2 L^2 / (mu0 E h0^2)``, the fluid number
+        ``Fn = 12 mu L^3 / (E h0^3 t_beat)`` and the inertia number
+        ``In = 12 rho L^4 / (E h0^2 t_beat^2)``."""
         g, m = self.geometry, self.material
         tb = self.beat_period
         return {
@@ -222,3 +252,34 @@ def describe_validation_error(err: ValidationError) -> str:
         loc = ".".join(str(x) for x in e["loc"]) or "case"
         lines.append(f"{loc}: {e['msg']}")
     return "\n".join(lines)
+
+
+SECTIONS = ("geometry", "material", "fluid", "field", "numerics", "run")
+
+
+def _allowed(info) -> str:
+    """The allowed range of a field, from its pydantic constraints and type."""
+    import typing
+
+    bounds = []
+    for meta in info.metadata:
+        for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
+            value = getattr(meta, attr, None)
+            if value is not None:
+                bounds.append(f"{sign} {value:g}")
+    if typing.get_origin(info.annotation) is Literal:
+        return " or ".join(f'"{a}"' for a in typing.get_args(info.annotation))
+    return ", ".join(bounds)
+
+
+def case_keys() -> list[dict]:
+    """Every key of a case file: ``section``, ``key``, ``unit``, ``default``, ``allowed``
+    (the range, or the choices), ``description``; in the order of the sections."""
+    rows = [{"section": "", "key": "name", "unit": "", "default": Case().name, "allowed": "",
+             "description": Case.model_fields["name"].description}]
+    for section in SECTIONS:
+        model = Case.model_fields[section].annotation
+        for name, info in model.model_fields.items():
+            rows.append({"section": section, "key": name, "unit": (info.json_schema_extra or {}).get("unit", ""),
+                         "default": info.default, "allowed": _allowed(info), "description": info.description})
+    return rows

@@ -52,65 +52,37 @@ class Newmark:
         """``d(dq)/d(v_{n+1}) = beta dt / gamma`` [s]."""
         return self.beta * self.dt / self.gamma
 
-    def zero_increment_velocity(self, v: NDArray, a: NDArray) -> NDArray:
-        """The ``v_{n+1}`` for which ``dq = 0`` (linearisation about the start of the step):
-        ``v + dt (1 - gamma) a - gamma / (beta dt) (dt v + dt^2 (1/2 - beta) a)``."""
-        return _zero_increment_velocity(v, a, self._coefficients)
+    def acceleration(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
+        """``a_{n+1} = (v_{n+1} - v_n) / (gamma dt) - (1 - gamma) / gamma a_n``."""
+        return (v_new - v) / (self.gamma * self.dt) - (1.0 - self.gamma) / self.gamma * a
 
-    @cached_property
-    def _coefficients(self) -> NDArray:
-        """The scalars of the update, for :func:`_end_of_step` and
-        :func:`_zero_increment_velocity`: ``gamma dt, (1 - gamma) / gamma, dt, dt^2, 1/2 - beta,
-        beta, dt (1 - gamma), gamma / (beta dt), dt^2 (1/2 - beta)``."""
+    def increment(self, v_new: NDArray, v: NDArray, a: NDArray) -> NDArray:
+        """``dq = dt v_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1})`` on the free DOFs."""
+        dt = self.dt
+        return dt * v + dt**2 * ((0.5 - self.beta) * a + self.beta * self.acceleration(v_new, v, a))
+
+    def zero_increment_velocity(self, v: NDArray, a: NDArray) -> NDArray:
+        """The ``v_{n+1}`` for which ``dq = 0`` (linearisation about the start of the step)."""
         dt, g, b = self.dt, self.gamma, self.beta
-        return np.array([g * dt, (1.0 - g) / g, dt, dt**2, 0.5 - b, b, dt * (1.0 - g), g / (b * dt),
-                         dt**2 * (0.5 - b)])
+        return v + dt * (1.0 - g) * a - (g / (b * dt)) * (dt * v + dt**2 * (0.5 - b) * a)
 
     def end_of_step(self, q: NDArray, v: NDArray, a: NDArray, v_new: NDArray) -> tuple[NDArray, NDArray]:
         """The configuration ``q + dq(v_new)`` (the clamped node left in place, as
         :func:`configuration_update`) and the acceleration ``a(v_new)`` at the end of a step
-        from ``q`` (n_cilia, n_nodes, 3), ``v``, ``a`` (n_cilia, n_free):
-
-            a_{n+1} = (v_{n+1} - v_n) / (gamma dt) - (1 - gamma) / gamma a_n,
-            dq = dt v_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1}).
-
-        One compiled pass: the dozen numpy calls of these formulas on arrays of a few
-        hundred entries cost more than the arithmetic."""
-        return _end_of_step(q, v, a, v_new, self._coefficients)
+        from ``q`` (n_cilia, n_nodes, 3), ``v``, ``a`` (n_cilia, n_free)."""
+        acceleration = self.acceleration(v_new, v, a)
+        dt = self.dt
+        dq = dt * v + dt**2 * ((0.5 - self.beta) * a + self.beta * acceleration)
+        q_new = q.copy()
+        q_new[:, 1:, :] += dq.reshape(q.shape[0], -1, 3)
+        return q_new, acceleration
 
     def trial(self, q: NDArray, v: NDArray, a: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """The zero-increment trial of a step (:func:`step_relation`): ``v* =``
-        :meth:`zero_increment_velocity`, and ``q* = q + dq(v*)``, ``a(v*)`` as
-        :meth:`end_of_step` forms them."""
-        v_star = _zero_increment_velocity(v, a, self._coefficients)
-        q_star, acceleration = _end_of_step(q, v, a, v_star, self._coefficients)
+        :meth:`zero_increment_velocity`, and ``q* = q + dq(v*)``, ``a(v*)``."""
+        v_star = self.zero_increment_velocity(v, a)
+        q_star, acceleration = self.end_of_step(q, v, a, v_star)
         return v_star, q_star, acceleration
-
-
-@kernel
-def _end_of_step(q: NDArray, v: NDArray, a: NDArray, v_new: NDArray, c: NDArray) -> tuple[NDArray, NDArray]:
-    """:meth:`Newmark.end_of_step` with the scalars ``c`` of :attr:`Newmark._coefficients`,
-    each entry formed as the numpy expressions form it."""
-    nc, n = v.shape
-    q_new = q.copy()
-    a_new = np.empty_like(v)
-    for k in range(nc):
-        for i in range(n):
-            acc = (v_new[k, i] - v[k, i]) / c[0] - c[1] * a[k, i]
-            a_new[k, i] = acc
-            q_new[k, 1 + i // 3, i % 3] += c[2] * v[k, i] + c[3] * (c[4] * a[k, i] + c[5] * acc)
-    return q_new, a_new
-
-
-@kernel
-def _zero_increment_velocity(v: NDArray, a: NDArray, c: NDArray) -> NDArray:
-    """:meth:`Newmark.zero_increment_velocity` with the scalars ``c`` of :attr:`Newmark._coefficients`."""
-    out = np.empty_like(v)
-    nc, n = v.shape
-    for k in range(nc):
-        for i in range(n):
-            out[k, i] = (v[k, i] + c[6] * a[k, i]) - c[7] * (c[2] * v[k, i] + c[8] * a[k, i])
-    return out
 
 
 @dataclass

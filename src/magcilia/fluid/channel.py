@@ -34,7 +34,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import meshio
-from ..accel import kernel
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -44,6 +43,7 @@ from skfem.helpers import ddot, div, sym_grad
 
 from .._atomic import atomic_path
 from .._validate import choice, first_outside, positive, vectors2d
+from ..accel import kernel
 from .mesh import ChannelMesh, MeshGrading
 
 TOP_CONDITIONS = ("no-slip", "free-slip")
