@@ -61,7 +61,8 @@ def main() -> None:
         runs += [run(f"adaptive, tolerance {tol:g}", out, args.beats, dt=1e-6, adaptive=True, tolerance=tol)
                  for tol in args.tolerances]
     ref = runs[0]
-    print("| run | steps | solves | wall [s] | steps vs 1 us | wall vs 1 us | net flow per cycle | last cycle vs 1 us |")
+    print("| run | steps | solves | wall [s] | steps vs 1 us | wall vs 1 us | net flow per cycle "
+          "| last cycle vs 1 us |")
     print("|---|---|---|---|---|---|---|---|")
     for r in runs:
         nets = ", ".join(f"{x:.5f}" for x in r["net_flow"])

@@ -22,14 +22,14 @@ import numpy as np
 import scipy.linalg as sla
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from reference_forms import interaction_matrix, q2_weights, step_relation_dense  # noqa: E402
-
 from magcilia.beam import check_separation, closest_approach, step_relation  # noqa: E402
 from magcilia.beam.newmark import BANDWIDTH, banded_cholesky_factor, banded_factor_unit_columns  # noqa: E402
 from magcilia.config import Case  # noqa: E402
 from magcilia.coupling import MagneticCouple  # noqa: E402
 from magcilia.magnetics import Strips, susceptibility_tensors  # noqa: E402
 from magcilia.model import CiliaModel  # noqa: E402
+
+from reference_forms import interaction_matrix, q2_weights, step_relation_dense  # noqa: E402
 
 
 def best(f, number: int = 20, repeat: int = 5) -> float:

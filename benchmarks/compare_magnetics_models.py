@@ -1,6 +1,6 @@
 """How far apart the magnetization models and susceptibility readings are for the reference cilium.
 
-Static equilibrium of the SPEC cilium (L = 100 um, h 2 -> 1 um, E = 1 MPa) in a uniform
+Static equilibrium of the reference cilium (L = 100 um, h 2 -> 1 um, E = 1 MPa) in a uniform
 22.6 mT field at several angles, for each (model, reading). Prints tip positions in
 units of L and the difference to the integral-equation/intrinsic reference.
 

@@ -9,11 +9,14 @@ to the same state.
 
 Run:
     python benchmarks/compare_step.py --baseline OTHER_VENV/bin/python [--cilia 1 6]
-           [--blocks 12] [--steps 300] [--warm 3000]
+           [--blocks 12] [--steps 300] [--warm 3000] [--json FILE]
+    python benchmarks/compare_step.py --cilia 6 --threads 2 --baseline-threads 1
+           (this installation against itself: the fluid thread against one thread)
 
-Cases: the in-phase reference case (one cilium, one thread) and n = 12 (six cilia, the
-fluid thread on, as ``magcilia run`` chooses), at the reference resolution, from the state
-``--warm`` steps after rest (the cilia lifted off the wall).
+Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), at the reference
+resolution, from the state ``--warm`` steps after rest. Threads: as ``magcilia run``
+chooses (one for one cilium, two for several) unless ``--threads`` and
+``--baseline-threads`` say otherwise.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import json
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -73,9 +77,12 @@ def ask(p: subprocess.Popen, what: str) -> str:
     return p.stdout.readline().strip()
 
 
-def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int) -> dict:
-    phase, threads = ("in-phase", 1) if n_cilia == 1 else (f"{2 * n_cilia}/1", 2)
-    this, base = start(sys.executable, phase, threads, warm), start(baseline, phase, threads, warm)
+def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int, threads: int | None = None,
+            baseline_threads: int | None = None) -> dict:
+    phase, default = ("in-phase", 1) if n_cilia == 1 else (f"{2 * n_cilia}/1", 2)
+    threads = default if threads is None else threads
+    baseline_threads = threads if baseline_threads is None else baseline_threads
+    this, base = start(sys.executable, phase, threads, warm), start(baseline, phase, baseline_threads, warm)
     ratios, times = [], []
     for k in range(blocks):
         order = (this, base) if k % 2 == 0 else (base, this)
@@ -87,7 +94,8 @@ def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int) -> 
         p.stdin.close()
         p.wait()
     r = np.array(ratios)
-    return {"cilia": n_cilia, "threads": threads, "blocks": blocks, "steps_per_block": steps,
+    return {"cilia": n_cilia, "threads": threads, "baseline_threads": baseline_threads, "baseline": baseline,
+            "blocks": blocks, "steps_per_block": steps,
             "ratio_median": float(np.median(r)), "ratio_min": float(r.min()), "ratio_max": float(r.max()),
             "ms_per_step_this_median": 1e3 * float(np.median([a for a, _ in times])),
             "ms_per_step_baseline_median": 1e3 * float(np.median([b for _, b in times])),
@@ -96,11 +104,20 @@ def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int) -> 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", required=True, help="the Python of the other installation")
+    ap.add_argument("--baseline", default=sys.executable, help="the Python of the other installation "
+                    "(default: this one)")
+    ap.add_argument("--threads", type=int, default=None, choices=(1, 2))
+    ap.add_argument("--baseline-threads", type=int, default=None, choices=(1, 2))
+    ap.add_argument("--json", type=Path, default=None, help="write the results to this file")
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--blocks", type=int, default=12)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--warm", type=int, default=3000)
     a = ap.parse_args()
+    results = []
     for n in a.cilia:
-        print(json.dumps(compare(a.baseline, n, a.blocks, a.steps, a.warm)), flush=True)
+        results.append(compare(a.baseline, n, a.blocks, a.steps, a.warm, a.threads, a.baseline_threads))
+        print(json.dumps(results[-1]), flush=True)
+    if a.json is not None:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(results, indent=2))

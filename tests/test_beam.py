@@ -119,7 +119,7 @@ def test_tip_force_large_deflection_matches_elastica(force_factor):
     for n in (20, 40):
         b = CiliaBeams(g, n, [[0.0, 0.0]])
 
-        def load(q):
+        def load(q, b=b):
             f = np.zeros((1, b.n_dofs))
             f[0, -2] = F
             return f

@@ -29,7 +29,7 @@ def coarse_case(beats=0.02, **run):
 def test_unit_cell_rule_and_wave_velocity():
     from fractions import Fraction
 
-    cell = unit_cell_from_ratio(Fraction(10, 3), 1.0)  # SPEC example: dphi = 3 pi / 5, W = 5 a
+    cell = unit_cell_from_ratio(Fraction(10, 3), 1.0)  # dphi = 3 pi / 5, W = 5 a
     assert cell.n_cilia == 5 and cell.phase_difference == pytest.approx(3 * np.pi / 5)
     assert unit_cell_from_ratio(Fraction(7, 2), 1.0).n_cilia == 7  # odd p: W = p a
     w = 2 * np.pi / 0.02
@@ -155,12 +155,10 @@ def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance, **setup):
 
 
 def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
-    """Coarse case from rest, 0.3 beats. Measured here: tolerance 1e-3 takes 942 steps
-    against 3000 at dt = 1 us, with the nodes within 0.24 % of L at the end and the flux
-    curve within 4.1 % of its maximum (801 steps, 0.28 % and 4.8 % before a contact switch
-    halved the step; a fixed 4 us step does about as well in 750 steps on this start from
-    rest: the adaptive step pays off over the beats that follow, see the slow tests below
-    and docs/validation.md)."""
+    """Coarse case from rest, 0.3 beats: tolerance 1e-3 against dt = 1 us, with fewer than
+    a third of the steps, the nodes within 0.5 % of L at the end and the flux curve within
+    6 % of its maximum (a fixed step of 4 us does about as well on this start from rest:
+    the adaptive step pays off over the beats that follow, see the slow tests below)."""
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, COARSE["numerics"], 0.3, 1e-3)
     assert n_adapt < 0.35 * n_fixed
     assert fixed.shape_time.values[-1] == pytest.approx(adapt.shape_time.values[-1])  # both end at 0.3 beats
@@ -171,15 +169,12 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 
 @pytest.mark.slow
 def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
-    """20 elements, 15 x 15, two beats (about 90 s). The second cycle's net flow against
-    0.21802 at dt = 1 us (dt = 1 us is itself 0.37 % off dt -> 0 at the reference
-    resolution), in 2 860-2 930 steps against 20 000 (2 687 since the estimate leaves out
-    nodes at an isolated crossing of a fluid element edge: 0.21857, +0.25 %, 2026-12-16). The accepted steps
-    depend on round-off (accept/reject and contact-switch decisions), so arithmetic that is
-    equal to round-off moves the result: measured 0.21871 (+0.32 %, the 2026-12-14 code),
-    0.21918, 0.21941, 0.21928, 0.21703 (+0.53, +0.64, +0.58, -0.45 %: the 2026-12-15 code,
-    without the contact hint, without either it or the banded solve, with the dense beam
-    solve)."""
+    """20 elements, 15 x 15, two beats (about 90 s): tolerance 1e-2 gives the second
+    cycle's net flow and effectiveness within 1 % of dt = 1 us (itself within half a
+    percent of dt -> 0) in fewer than a quarter of the steps. The accepted steps depend on
+    round-off (accept/reject and contact-switch decisions), so arithmetic that is equal to
+    round-off moves the result by a few tenths of a percent; the bound of 1 % holds for
+    all such variants measured."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15))
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
     assert n_adapt < 0.25 * n_fixed
@@ -191,11 +186,10 @@ def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_
 def test_adaptive_first_beat_from_rest_follows_the_fixed_step_through_the_wall_contact(tmp_path):
     """Four cilia (n = 8) start from rest on the wall and land on it and leave it over the
     first beat, a contact switch every few steps, where the estimate sees nothing (20
-    elements, 15 x 15, about 90 s). Measured: dt = 1 us 0.67096 in 10 000 steps; tolerance
-    2e-2 0.65828 (-1.9 %) in 2 025 steps, and -4.2 % (0.64287, 1 140 steps) with the
-    controller before (the step kept its size through the switches, and grew over an
-    estimate that missed a cilium; at the reference resolution that was -21 %:
-    docs/validation.md)."""
+    elements, 15 x 15, about 90 s): at tolerance 2e-2 the first beat's net flow within 3 %
+    of dt = 1 us. A controller that keeps the step through the contact switches, or grows
+    it over an estimate that misses a cilium, is 4 % off here and 20 % at the reference
+    resolution."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local")
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 2e-2, field=dict(phase="8/1"))
     assert n_adapt < 0.25 * n_fixed
@@ -509,3 +503,26 @@ def test_a_coupled_matrix_that_is_not_positive_definite_stops_the_step_with_its_
     with pytest.raises(DivergenceError, match=r"not positive definite at t = 5\.000000e-06 s.*leading minor 3"):
         model.step(state)
     model.close()
+
+
+@pytest.mark.parametrize("gamma, beta", [(1.0, 0.5), pytest.param(0.5, 0.25, marks=pytest.mark.slow)])
+def test_the_coupled_step_converges_at_first_order_in_time(gamma, beta):
+    """The tip position after 2 ms from rest (the cilium lifting off the wall) at dt = 8,
+    4, 2, 1 us: the differences between successive steps halve, an observed order of 1.
+    First order for the reference Newmark parameters (gamma = 1), and also for the
+    trapezoidal ones (gamma = 1/2, second order alone): the constraint geometry and the
+    magnetization are taken at the start of the step, a first-order splitting."""
+    case = Case(name="order", numerics=dict(COARSE["numerics"], gamma=gamma, beta=beta))
+    model = CiliaModel(case)
+    T, tips = 2e-3, []
+    for dt in (8e-6, 4e-6, 2e-6, 1e-6):
+        state = model.initial_state()
+        model.contact_set = None
+        for _ in range(int(round(T / dt))):
+            state, _ = model.step(state, dt)
+        assert state.t == pytest.approx(T)
+        tips.append(state.q[0, -1, :2])
+    d = [np.linalg.norm(a - b) for a, b in zip(tips, tips[1:])]
+    orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
+    assert np.all(np.abs(orders - 1.0) < 0.15), orders
+    assert d[-1] < 1e-4 * case.geometry.length  # converging, not drifting

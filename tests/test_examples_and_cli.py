@@ -57,3 +57,11 @@ def test_cli_static_refuses_bad_input_naming_the_field():
     res = CliRunner().invoke(app, ["static", "--h0", "-1e-6"])
     assert res.exit_code == 2
     assert "h0" in res.output
+
+
+def test_cli_help_keeps_the_units_in_brackets():
+    """Units written as ``[m]``, ``[degrees]``, ``[T]`` reach the user as written (not read
+    as markup and dropped)."""
+    text = CliRunner().invoke(app, ["static", "--help"], env={"COLUMNS": "120"}).output
+    for fragment in ("Cilium length L [m]", "Field angle from +x [degrees]", "Field strength B0 [T]"):
+        assert fragment in text

@@ -256,7 +256,8 @@ def test_green_cache_is_reused_only_for_the_same_channel(tmp_path, small_mobilit
     M_direct, _ = reference.direct_matrix_and_flux_weights(pts)
     assert np.max(np.abs(M - M_direct)) <= 1e-10 * np.max(np.abs(M_direct))
 
-    thick = PointMobility(PeriodicChannel(2 * 1.67 * L, H, 2, 2 * MU, (8, 9)), reach_height=1.05 * L, green_cache=tmp_path)
+    thicker = PeriodicChannel(2 * 1.67 * L, H, 2, 2 * MU, (8, 9))
+    thick = PointMobility(thicker, reach_height=1.05 * L, green_cache=tmp_path)
     assert thick.source == "computed" and thick.cache_path(tmp_path) != first.cache_path(tmp_path)
     assert np.allclose(thick.matrix_and_flux_weights(pts)[0], 0.5 * M, rtol=1e-12, atol=0)
     assert len(list(tmp_path.glob("green-*.npz"))) == 2

@@ -12,15 +12,16 @@ import pytest
 import scipy.linalg as sla
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from magcilia.beam import BeamState, CiliaBeams, CiliumGeometry, Newmark
+from magcilia.fluid import MeshGrading, PeriodicChannel
+from magcilia.magnetics import IntegralEquationMagnetization, MagneticMaterial, Strips
+
 from reference_forms import (
     interaction_matrix,
     q2_weights,
     step_relation_dense,
 )
-
-from magcilia.beam import BeamState, CiliaBeams, CiliumGeometry, Newmark
-from magcilia.fluid import MeshGrading, PeriodicChannel
-from magcilia.magnetics import IntegralEquationMagnetization, MagneticMaterial, Strips
 
 L = 100e-6
 H, MU = 2 * L, 1e-3

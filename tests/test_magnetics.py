@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from reference_forms import exact_pairs, interaction_matrix
 from scipy.integrate import solve_bvp, solve_ivp
 
 from magcilia.analytical import straight_strip_couple
@@ -20,6 +19,8 @@ from magcilia.magnetics import (
     rectangle_demagnetisation_factors,
 )
 from magcilia.statics import static_shape
+
+from reference_forms import exact_pairs, interaction_matrix
 
 L = 100e-6
 
@@ -147,7 +148,7 @@ def shooting_tip(geometry, c0, alpha, continuation_steps=12):
     m0 = 0.0
     for c_amp in np.linspace(0.0, c0 * Lc**2 / EI0, continuation_steps + 1)[1:]:
         first = c_amp * np.sin(2 * alpha) if m0 == 0.0 else m0
-        m0 = newton(lambda m: tip_state(m, c_amp)[1], first, tol=1e-12, maxiter=100)
+        m0 = newton(lambda m, c=c_amp: tip_state(m, c)[1], first, tol=1e-12, maxiter=100)
     return tip_state(m0, c0 * Lc**2 / EI0)[2:] * Lc
 
 

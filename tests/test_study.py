@@ -47,7 +47,7 @@ figures = false
 
 
 @pytest.mark.parametrize("p, q, cilia, dphi", [
-    (10, 3, 5, 3 * np.pi / 5),   # SPEC example: W = 5 a
+    (10, 3, 5, 3 * np.pi / 5),   # W = 5 a
     (12, 5, 6, 5 * np.pi / 6),   # even p: W = p a / 2
     (8, 3, 4, 3 * np.pi / 4),
     (7, 2, 7, 4 * np.pi / 7),    # odd p: W = p a
@@ -100,7 +100,7 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     assert list(ds.phase.values) == ["in-phase", "4/1"]
     status = ds.status.values
     assert np.all(status[:, 0] == "ok") and all(s.startswith("failed") for s in status[:, 1])
-    for i, phase in enumerate(["in-phase", "4/1"]):
+    for i in range(2):  # in phase, 4/1
         case_dir = out / "cases" / str(ds.case_id.values[i, 0])
         summary = json.loads((case_dir / "summary.json").read_text())
         with xr.open_dataset(case_dir / "results.nc") as r:
@@ -141,7 +141,7 @@ def test_a_killed_sweep_resumes_skips_finished_cases_and_matches_an_uninterrupte
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "magcilia.cli", "sweep", str(path), "--out", str(out), "--workers", "1",
            "--no-progress"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd, process_group=0, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cases = out / "cases"
     deadline = time.time() + 120
     try:  # kill the sweep (client and worker) once one case finished and the other has a checkpoint
@@ -275,7 +275,8 @@ def test_time_series_figures_take_the_first_spacing_whose_cases_were_saved(tmp_p
     from magcilia.post.study_figures import _group_with_series
     from magcilia.study import study_dataset
 
-    sweep = Sweep.load(sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"geometry.spacing" = [167e-6, 250e-6]'))
+    axes = '"field.phase" = ["in-phase", "4/1"]\n"geometry.spacing" = [167e-6, 250e-6]'
+    sweep = Sweep.load(sweep_file(tmp_path, axes))
     ds = study_dataset(sweep, {})
     assert _group_with_series(ds, tmp_path)[0] == "a/L = 1.67"  # none saved: the first
     for cid in ds.case_id.values[:, 1]:
@@ -285,9 +286,26 @@ def test_time_series_figures_take_the_first_spacing_whose_cases_were_saved(tmp_p
     assert label == "a/L = 2.5" and list(g.case_id.values) == list(ds.case_id.values[:, 1])
 
 
-def test_local_cluster_workers_keep_the_default_memory_allocator():
-    """dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which made a 6-cilium case
-    1.6x slower (docs/performance.md); the sweep's local cluster unsets it."""
+def _page_faults_of_temporaries() -> int:
+    """Minor page faults of 100 temporaries of 1 MiB (the size of a step's arrays), each
+    written and freed, after one to warm glibc's allocator."""
+    import resource
+
+    a = np.ones(2**17)
+    del a
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(100):
+        a = np.ones(2**17)
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator")
+def test_local_cluster_workers_reuse_memory_for_temporaries():
+    """A worker of the sweep's local cluster reuses freed memory for the next temporary:
+    100 temporaries of 1 MiB fault in far fewer pages than 100 fresh mappings would (256
+    pages each). dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_, which makes
+    glibc map every such array afresh, also when this process inherited it."""
     import os
 
     from distributed import Client
@@ -297,7 +315,7 @@ def test_local_cluster_workers_keep_the_default_memory_allocator():
     os.environ["MALLOC_TRIM_THRESHOLD_"] = "65536"  # as an earlier nanny of this process leaves it
     try:
         with local_cluster(1) as cluster, Client(cluster) as client:
-            env = client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+            faults = list(client.run(_page_faults_of_temporaries).values())
     finally:
         os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-    assert list(env.values()) == [None]
+    assert faults[0] < 0.1 * 100 * 256

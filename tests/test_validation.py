@@ -21,7 +21,7 @@ def test_order_estimates_recover_a_known_power_law():
     assert observed_order(1.0 + 2**-2, 1.0 + 4**-2, 1.0 + 8**-2) == pytest.approx(2.0)
 
 
-def test_convergence_levels_are_the_spec_resolutions():
+def test_convergence_levels_are_the_reference_resolutions():
     assert convergence_case("el30").numerics.fluid_elements == (21, 23)
     assert convergence_case("el60").numerics.beam_elements == 60
     assert convergence_case("dt0.5").numerics.dt == 0.5e-6

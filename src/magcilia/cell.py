@@ -1,4 +1,4 @@
-"""The periodic unit cell from the phase difference, and the metachronal wave (SPEC section 6).
+"""The periodic unit cell from the phase difference, and the metachronal wave.
 
 The field at cilium i lags by ``phi_i = i dphi`` with ``dphi = 2 pi / n``, ``n = p / q``.
 The magnetic couple goes like ``sin(2 w t - 2 phi_i)``, so the cell must hold a whole
@@ -40,7 +40,9 @@ def parse_phase_ratio(text: str) -> Fraction:
     try:
         n = Fraction(text.strip())
     except (ValueError, ZeroDivisionError) as err:
-        raise ValueError(f"field.phase must be 'in-phase', an angle in radians or 'p/q' with integers, got {text!r}") from err
+        raise ValueError(
+            f"field.phase must be 'in-phase', an angle in radians or 'p/q' with integers, got {text!r}"
+        ) from err
     if n <= 2:
         raise ValueError(f"field.phase n = p/q must be > 2 (0 < dphi < pi), got n = {n}")
     return n

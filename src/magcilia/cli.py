@@ -10,7 +10,9 @@ from rich.console import Console
 
 from . import __version__
 
-app = typer.Typer(help="Magnetic artificial cilia pumping fluid in a periodic microchannel.", no_args_is_help=True)
+# rich_markup_mode=None: the units in brackets ([m], [T], [degrees]) are text, not rich markup
+app = typer.Typer(help="Magnetic artificial cilia pumping fluid in a periodic microchannel.", no_args_is_help=True,
+                  rich_markup_mode=None)
 console = Console()
 
 
@@ -219,7 +221,7 @@ def animate(
 
 
 validate_app = typer.Typer(help="Validation cases: convergence of the cilia model, the cantilever in pulsating flow.",
-                           no_args_is_help=True)
+                           no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(validate_app, name="validate")
 
 

@@ -4,18 +4,17 @@ All values in SI units. Every section and key is optional; the defaults are the
 reference in-phase case of Khaderi et al. (2011) at ``a / L = 1.67``. Unknown keys,
 non-finite numbers and values out of range are refused before any work starts, with the
 key and the allowed range. :func:`case_keys` lists every key with its unit, default and
-range (the documentation's reference of the case file is generated from it).
+range (the documentation's reference of the case file is generated from it). The
+sections and their keys::
 
-```toml
-[geometry]   length = 100e-6, h0 = 2e-6, h1 = 1e-6, spacing = 167e-6, height = 200e-6
-[material]   youngs_modulus = 1e6, density = 1600, chi_parallel = 4.6, chi_perpendicular = 0.8,
-             chi_reading = "intrinsic"
-[fluid]      viscosity = 1e-3, pressure_gradient = 0.0
-[field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
-[numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
-             magnetics = "integral", contact_gap = 1e-6, min_separation = 0.5e-6
-[run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = [], snapshot_every = 0
-```
+    [geometry]   length = 100e-6, h0 = 2e-6, h1 = 1e-6, spacing = 167e-6, height = 200e-6
+    [material]   youngs_modulus = 1e6, density = 1600, chi_parallel = 4.6, chi_perpendicular = 0.8,
+                 chi_reading = "intrinsic"
+    [fluid]      viscosity = 1e-3, pressure_gradient = 0.0
+    [field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
+    [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
+                 magnetics = "integral", adaptive = false, contact_gap = 1e-6, ...
+    [run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = [], ...
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
 from .constants import MU0
-
 
 
 def key(default, unit: str, description: str, **constraints):

@@ -64,7 +64,7 @@ class Recorder:
         }
 
     @classmethod
-    def from_arrays(cls, shape_every: int, data) -> "Recorder":
+    def from_arrays(cls, shape_every: int, data) -> Recorder:
         r = cls(shape_every)
         r.t, r.flux = list(data["rec_t"]), list(data["rec_flux"])
         r.power, r.field_power = list(data["rec_power"]), list(data["rec_field_power"])
@@ -107,19 +107,26 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
         {
             "flux": ("time", q, {"long_name": "instantaneous flux int u_x dy (+x convention)", "units": "m2 s-1"}),
             "accumulated_flow": ("time", accumulated(t, q), {"long_name": "accumulated flow Q(t)", "units": "m2"}),
-            "power": ("time", np.asarray(recorder.power), {"long_name": "mechanical power into the fluid", "units": "W m-1"}),
-            "field_power": ("time", np.asarray(recorder.field_power), {"long_name": "rate of work of the loads on the beams (the magnetic couple)", "units": "W m-1"}),
-            "nodes": (("shape_time", "cilium", "node", "xy"), shapes, {"long_name": "beam node positions", "units": "m"}),
+            "power": ("time", np.asarray(recorder.power),
+                      {"long_name": "mechanical power into the fluid", "units": "W m-1"}),
+            "field_power": ("time", np.asarray(recorder.field_power),
+                            {"long_name": "rate of work of the loads on the beams (the magnetic couple)",
+                             "units": "W m-1"}),
+            "nodes": (("shape_time", "cilium", "node", "xy"), shapes,
+                      {"long_name": "beam node positions", "units": "m"}),
             "tip_x": (("shape_time", "cilium"), shapes[:, :, -1, 0], {"units": "m"}),
             "tip_y": (("shape_time", "cilium"), shapes[:, :, -1, 1], {"units": "m"}),
-            "Q_p": ("cycle", metrics["Q_p"], {"long_name": "flow along the effective stroke per cycle", "units": "m2"}),
-            "Q_n": ("cycle", metrics["Q_n"], {"long_name": "flow against the effective stroke per cycle", "units": "m2"}),
+            "Q_p": ("cycle", metrics["Q_p"],
+                    {"long_name": "flow along the effective stroke per cycle", "units": "m2"}),
+            "Q_n": ("cycle", metrics["Q_n"],
+                    {"long_name": "flow against the effective stroke per cycle", "units": "m2"}),
             "net_flow": ("cycle", metrics["net_flow"], {"long_name": "(Q_p - Q_n) / (pi L^2 / 2)", "units": "1"}),
             "effectiveness": ("cycle", metrics["effectiveness"], {"units": "1"}),
             "flux_check": (("check_time", "method"), np.asarray(recorder.check_flux).reshape(-1, 3),
                            {"long_name": "flux at output times from the multipliers, the reconstructed field, "
                             "and the exact identity", "units": "m2 s-1"}),
-            "net_flow_change": ("cycle", metrics["net_flow_change"], {"long_name": "change of net_flow from the previous cycle", "units": "1"}),
+            "net_flow_change": ("cycle", metrics["net_flow_change"],
+                                {"long_name": "change of net_flow from the previous cycle", "units": "1"}),
         },
         coords={
             "time": ("time", t, {"units": "s"}),

@@ -17,6 +17,7 @@ from .beam import CiliaBeams, CiliumGeometry, static_equilibrium
 from .coupling import MagneticCouple
 from .magnetics import MagneticMaterial, UniformField, magnetization_model
 
+
 @dataclass(frozen=True)
 class StaticShape:
     """An equilibrium shape: nodes (n_nodes, 2) [m], tip position [m] and tip angle [rad]."""

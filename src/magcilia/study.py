@@ -18,7 +18,7 @@ so a re-run skips finished cases and resumes interrupted ones; a failing case is
 recorded with its error and does not stop the others. The cases run as tasks of a
 ``dask.distributed`` cluster: a local cluster of one single-threaded worker process per
 core by default, or any running scheduler (``address``), e.g. a Slurm or PBS cluster
-started with dask-jobqueue (docs/study.md).
+started with dask-jobqueue (see the sweep tutorial of the documentation).
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ class Sweep:
             self.cases.append(SweepCase(cid, index, values, case))
 
     @classmethod
-    def load(cls, path: str | Path) -> "Sweep":
+    def load(cls, path: str | Path) -> Sweep:
         path = Path(path)
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
@@ -377,11 +377,10 @@ def local_cluster(workers: int | None = None):
 
     dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also freezes
     glibc's mmap threshold at 128 KiB: every temporary array above that (a step makes many)
-    is then mapped and unmapped afresh. Measured (2026-12-15): a 6-cilium case that takes
-    90 s in a plain process took 147 s with that variable set (46 s of system time) and
-    145-148 s in a dask worker. The workers here start without it: it is left out of the
-    nanny's environment and, while they spawn, out of this process's (where an earlier
-    nanny of the same process leaves it behind).
+    is then mapped and unmapped afresh, which made a six-cilium case 1.6 times slower. The
+    workers here start without it: it is left out of the nanny's environment and, while
+    they spawn, out of this process's (where an earlier nanny of the same process leaves
+    it behind). The dashboard listens on the loopback interface only.
     """
     import os
 
@@ -392,7 +391,7 @@ def local_cluster(workers: int | None = None):
     inherited = os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     try:
         with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                                 silence_logs=logging.WARNING)
     finally:
         if inherited is not None:

@@ -45,7 +45,7 @@ KINK_ISOLATION = 0.25
 
 class ErrorEstimate:
     """The leading local error of the Newmark velocity update, per translational DOF of the
-    free nodes, relative to ``velocity_scale`` ``U`` [m/s]:
+    free nodes, relative to ``velocity_scale`` ``U`` [m/s]::
 
         err = |gamma - 1/2| dt^2 |d^3 x / dt^3| / U,
 

@@ -1,15 +1,22 @@
-"""Cilium mechanics (SPEC section 3): co-rotational tapered beams, Newmark stepping, wall contact.
+"""Cilium mechanics: co-rotational tapered beams, Newmark stepping, wall contact.
 
 * :class:`CiliumGeometry`, :class:`CiliaBeams` -- sections, element forces, tangent, mass;
 * :class:`Newmark`, :func:`step_relation`, :func:`advance` -- the velocity-form time step;
 * :func:`solve_with_lower_bounds`, :func:`check_separation` -- wall contact, proximity;
 * :class:`BeamStepper`, :func:`static_equilibrium` -- standalone dynamics and statics.
 
-Uses numpy, scipy and numba (two compiled kernels: the step relation's element pass and
-the banded solves); knows nothing of the fluid or the magnetics.
+Uses numpy and scipy (and compiled kernels for the step relation's element pass and the
+banded solves, :mod:`magcilia.accel`); knows nothing of the fluid or the magnetics.
 """
 
-from .contact import ContactError, ResponseColumns, active_set_multipliers, check_separation, closest_approach, solve_with_lower_bounds
+from .contact import (
+    ContactError,
+    ResponseColumns,
+    active_set_multipliers,
+    check_separation,
+    closest_approach,
+    solve_with_lower_bounds,
+)
 from .model import CiliaBeams, CiliumGeometry
 from .newmark import BeamState, Newmark, StepRelation, advance, nodal_drag_matrix, step_relation
 from .stepper import BeamStepper, static_equilibrium, wall_dofs

@@ -12,11 +12,12 @@ routine serves the coupled solve, with the coupled system's matrix.
 
 from __future__ import annotations
 
-from ..accel import kernel
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.optimize import nnls
+
+from ..accel import kernel
 
 
 class ContactError(RuntimeError):
@@ -43,7 +44,7 @@ class ResponseColumns:
         self._have = np.zeros(m, dtype=bool)
 
     @classmethod
-    def dense(cls, W: NDArray) -> "ResponseColumns":
+    def dense(cls, W: NDArray) -> ResponseColumns:
         return cls(W.shape[0], lambda idx: W[:, idx])
 
     def __call__(self, idx: NDArray) -> NDArray:
@@ -179,8 +180,8 @@ def check_separation(nodes: NDArray, width: float, min_distance: float, time: fl
     ``min_distance`` [m]: crossed beams are never simulated silently. Only the pairs (and
     images) whose bounding boxes come closer than ``min_distance`` have their node
     distances computed: any closer approach lies among them. One compiled pass
-    (:func:`_closest_within_boxes`): in numpy the same took 0.09-0.26 ms of each coupled
-    step, in the part that no second thread shortens."""
+    (:func:`_closest_within_boxes`), in the part of the step that no second thread
+    shortens."""
     d, i, j = _closest_within_boxes(np.ascontiguousarray(nodes, dtype=float), float(width), float(min_distance))
     if d < min_distance:
         raise ContactError(

@@ -34,11 +34,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-from ..accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import non_negative, positive, positive_int
+from ..accel import kernel
 
 _GAUSS3 = np.polynomial.legendre.leggauss(3)
 _GAUSS4 = np.polynomial.legendre.leggauss(4)

@@ -25,11 +25,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-from ..accel import kernel
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import non_negative, positive
+from ..accel import kernel
 from .model import CiliaBeams
 
 
@@ -96,7 +96,7 @@ class BeamState:
     t: float = 0.0
 
     @classmethod
-    def at_rest(cls, beams: CiliaBeams, q: NDArray | None = None) -> "BeamState":
+    def at_rest(cls, beams: CiliaBeams, q: NDArray | None = None) -> BeamState:
         z = np.zeros((beams.n_cilia, beams.n_free))
         return cls(beams.q_rest.copy() if q is None else q.copy(), z, z.copy(), 0.0)
 
@@ -128,7 +128,7 @@ class StepRelation:
     r: NDArray
     q_star: NDArray | None = None
 
-    def with_load(self, external: NDArray) -> "StepRelation":
+    def with_load(self, external: NDArray) -> StepRelation:
         """The same relation with the known load ``external`` (n_cilia, n_free) added to ``r``:
         ``S`` does not depend on the load, so it can be formed (and factorised) before the
         load is known."""
@@ -221,9 +221,9 @@ def banded_cholesky_factor(S: NDArray, bandwidth: int) -> tuple[NDArray, bool]:
 @kernel
 def banded_factor_solve(L: NDArray, rhs: NDArray) -> NDArray:
     """``S_c^-1 rhs_c`` from the factors of :func:`banded_cholesky_factor`, ``rhs`` (nc, n, k).
-    Compiled (numba): the right-hand sides are swept together, row by row (LAPACK's banded
-    ``pbtrs`` takes one pass per right-hand side: 3.6 ms for the 81 of each of six cilia,
-    against 0.6 ms for this, docs/performance.md)."""
+    Compiled: the right-hand sides are swept together, row by row (LAPACK's banded
+    ``pbtrs`` takes one pass per right-hand side; what this gains on the coupled step is
+    measured by ``benchmarks/bench_kernels.py``)."""
     nc, n = L.shape[0], L.shape[1]
     k = rhs.shape[2]
     out = rhs.copy()

@@ -1,4 +1,4 @@
-"""Stokes flow in the periodic microchannel (SPEC sections 1, 4 and 7).
+"""Stokes flow in the periodic microchannel.
 
 * :class:`PeriodicChannel` -- Taylor-Hood Q2/Q1 Stokes solver, factorised once;
 * :class:`ChannelSolution` -- a solved field: flux, point values, ParaView output;

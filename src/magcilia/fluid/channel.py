@@ -237,7 +237,7 @@ class PeriodicChannel:
         """Solve the factorised system for one or more right-hand sides (columns)."""
         return self.lu.solve(np.asarray(rhs, dtype=float))
 
-    def solve_point_forces(self, points: ArrayLike, forces: ArrayLike, drive: float = 0.0) -> "ChannelSolution":
+    def solve_point_forces(self, points: ArrayLike, forces: ArrayLike, drive: float = 0.0) -> ChannelSolution:
         """Stokes flow driven by point forces ``forces`` (k, 2) [N/m] on the fluid at ``points`` (k, 2) [m].
 
         ``drive`` is the mean pressure gradient ``G`` [Pa/m] or the bulk flux [m^2/s] when
@@ -251,7 +251,7 @@ class PeriodicChannel:
         rhs[: self.n_free_velocity] += self.interpolation_matrix(pts).T @ f.ravel()
         return self.solution(self.solve_rhs(rhs))
 
-    def solve_body_force(self, force, drive: float = 0.0, intorder: int = 8) -> "ChannelSolution":
+    def solve_body_force(self, force, drive: float = 0.0, intorder: int = 8) -> ChannelSolution:
         """Stokes flow driven by a body force ``force(x, y) -> (fx, fy)`` [N/m^3] (vectorised)."""
         basis = Basis(self.skmesh, ElementVector(ElementQuad2()), intorder=intorder)
 
@@ -264,7 +264,7 @@ class PeriodicChannel:
         rhs[: self.n_free_velocity] += (self.Pu.T @ asm(load, basis))[self.free_velocity]
         return self.solution(self.solve_rhs(rhs))
 
-    def solution(self, z: NDArray) -> "ChannelSolution":
+    def solution(self, z: NDArray) -> ChannelSolution:
         """Wrap a solution vector of the factorised system."""
         m = self.mesh
         u = np.zeros(m.n_velocity)

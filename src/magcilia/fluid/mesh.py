@@ -54,7 +54,7 @@ class MeshGrading:
         non_negative("grading.y_strength", self.y_strength)
 
     @classmethod
-    def uniform(cls) -> "MeshGrading":
+    def uniform(cls) -> MeshGrading:
         """A uniform mesh (no concentration anywhere)."""
         return cls(x_strength=0.0, y_strength=0.0)
 

@@ -31,12 +31,12 @@ from functools import cached_property
 from pathlib import Path
 from typing import NamedTuple
 
-from ..accel import kernel
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._atomic import atomic_path
 from .._validate import first_outside, positive
+from ..accel import kernel
 from .channel import PeriodicChannel
 
 GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
@@ -278,7 +278,7 @@ class PointMobility:
         rows = self.prepare(points)
         return self.matrix(rows), rows.flux_weights
 
-    def prepare(self, points: ArrayLike) -> "PointRows":
+    def prepare(self, points: ArrayLike) -> PointRows:
         """The interpolation rows of ``points`` in the buffer's slots, the Green's function
         entries they touch gathered into the buffer, and the flux weights ``w`` (2k,): all
         of :meth:`matrix_and_flux_weights` but the compiled product :meth:`matrix`. The
@@ -289,12 +289,12 @@ class PointMobility:
         slots, n_slots, first = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
         return PointRows(slots, vals, n_slots, _flux_weights(cols, vals, self.g), first)
 
-    def matrix(self, rows: "PointRows") -> NDArray:
+    def matrix(self, rows: PointRows) -> NDArray:
         """``M = C G C^T`` (2k x 2k) [m/(N s)] for the rows of :meth:`prepare`: one compiled
         pass (:func:`congruence`) that releases the interpreter lock."""
         return congruence(rows.slots, rows.weights, self._buffer, rows.n_slots)
 
-    def upper_rows(self, rows: "PointRows", out: NDArray, r0: int, r1: int) -> NDArray:
+    def upper_rows(self, rows: PointRows, out: NDArray, r0: int, r1: int) -> NDArray:
         """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of :meth:`matrix` into
         ``out`` (2k, 2k), nothing else of it written; returns ``out``. ``r0`` and ``r1`` are
         multiples of four, or 2k. Two threads may form disjoint row ranges of one
@@ -304,7 +304,7 @@ class PointMobility:
         return out
 
     @staticmethod
-    def split_rows(rows: "PointRows", share: float) -> int:
+    def split_rows(rows: PointRows, share: float) -> int:
         """The row ``r`` (a multiple of four) from which the rows carry about ``share`` (0..1)
         of the work of :meth:`upper_rows` for all rows: its block of four rows from ``i``
         forms ``n_slots - first[i]`` entries of ``h`` and ``2k - i`` sums a row, nine products
@@ -502,10 +502,10 @@ def congruence(cols: NDArray, vals: NDArray, B: NDArray, n: int) -> NDArray:
     every ``cols < n`` (only the leading ``n`` columns of ``B`` are read).
 
     The upper triangle by :func:`congruence_rows` (all rows), the lower one mirrored in
-    tiles. Compiled (numba), releasing the interpreter lock (for the fluid thread): through
+    tiles. Compiled, releasing the interpreter lock (for the fluid thread): through
     scipy's sparse-dense products the same needs the (k x slots) intermediate, a
-    transposed copy of it and a symmetrising pass, 2.6x the time of the first compiled
-    form (docs/performance.md).
+    transposed copy of it and a symmetrising pass (``benchmarks/bench_kernels.py`` measures
+    the dense-product route against it).
     """
     k = cols.shape[0]
     out = np.empty((k, k))

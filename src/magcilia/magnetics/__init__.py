@@ -1,4 +1,4 @@
-"""Magnetics (SPEC section 2): field protocols, magnetization of the deformed cilia, couple.
+"""Magnetics: field protocols, magnetization of the deformed cilia, couple.
 
 * :class:`RotatingField`, :class:`UniformField`, :class:`FunctionField` -- applied fields;
 * :class:`MagneticMaterial` -- susceptibilities and how to read them;
@@ -7,17 +7,17 @@
 * :func:`magnetization_model` -- either model by name;
 * :func:`magnetic_couple` -- couple per unit length ``(M x B0)_z h``.
 
-Uses numpy only; knows nothing of the beams or the fluid (strips come as arrays).
+Uses numpy and scipy; knows nothing of the beams or the fluid (strips come as arrays).
 """
 
 from ..constants import MU0
 from .fields import FunctionField, RotatingField, UniformField
 from .magnetization import (
+    MAGNETIZATION_MODELS,
     IntegralEquationMagnetization,
     LocalMagnetization,
     MagneticMaterial,
     Strips,
-    MAGNETIZATION_MODELS,
     magnetic_couple,
     magnetization_model,
     rectangle_demagnetisation_factors,

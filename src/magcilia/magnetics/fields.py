@@ -1,7 +1,7 @@
 """Applied magnetic field protocols: the field B [T] at time t [s] at each cilium.
 
 Each protocol is a frozen object with ``n_cilia`` and ``__call__(t) -> (n_cilia, 2)``.
-The field is uniform over each cilium (SPEC section 2), so there are no gradient forces.
+The field is uniform over each cilium, so there are no gradient forces.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import non_negative, positive, positive_int
-
 
 
 @dataclass(frozen=True)
@@ -34,8 +33,8 @@ class RotatingField:
             raise ValueError("phases must hold one phase per cilium (at least one)")
 
     @classmethod
-    def metachronal(cls, amplitude: float, period: float, n_cilia: int, phase_difference: float) -> "RotatingField":
-        """Phases ``phi_i = i * phase_difference``, i = 0 .. n_cilia - 1 (SPEC section 2)."""
+    def metachronal(cls, amplitude: float, period: float, n_cilia: int, phase_difference: float) -> RotatingField:
+        """Phases ``phi_i = i * phase_difference``, i = 0 .. n_cilia - 1."""
         positive_int("n_cilia", n_cilia)
         return cls(amplitude, period, tuple(float(i * phase_difference) for i in range(n_cilia)))
 

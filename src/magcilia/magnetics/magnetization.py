@@ -42,11 +42,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..accel import kernel
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import choice, non_negative, positive
+from ..accel import kernel
 from ..constants import MU0
 
 READINGS = ("intrinsic", "apparent")
@@ -112,7 +112,7 @@ class Strips:
     thickness: NDArray
 
     @classmethod
-    def from_nodes(cls, nodes: NDArray, thickness: NDArray) -> "Strips":
+    def from_nodes(cls, nodes: NDArray, thickness: NDArray) -> Strips:
         """Strips along the chords between consecutive nodes (nc, nn, 2); ``thickness`` (ne,) or
         (nc, ne). Centres ``(x_e + x_{e+1}) / 2``, lengths ``|x_{e+1} - x_e|``, tangents
         ``(x_{e+1} - x_e) / l_e``."""
@@ -176,7 +176,7 @@ class LocalMagnetization:
 def complex_sin_cos(u: NDArray) -> tuple[NDArray, NDArray]:
     """``sin u`` and ``cos u`` for complex ``u = a + ib`` from the four real functions they
     share: ``sin u = sin a cosh b + i cos a sinh b``, ``cos u = cos a cosh b - i sin a sinh b``
-    (numpy's complex ``sin`` alone takes 1.7x as long as both; the kernels of the integral
+    (numpy's complex ``sin`` alone takes longer than both; the kernels of the integral
     equation need both, by the addition formula)."""
     a, b = np.real(u), np.imag(u)
     sa, ca, chb, shb = np.sin(a), np.cos(a), np.cosh(b), np.sinh(b)
@@ -188,8 +188,8 @@ def complex_sin_cos(u: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def complex_log(q: NDArray) -> NDArray:
-    """Principal ``log q = ln|q| + i arg q`` from real functions, 6x faster than numpy's
-    complex ``log``; ``ln|q|`` through ``log1p`` where ``|q|`` is near 1 (the ratios of
+    """Principal ``log q = ln|q| + i arg q`` from real functions, several times faster than
+    numpy's complex ``log``; ``ln|q|`` through ``log1p`` where ``|q|`` is near 1 (the ratios of
     nearby corner sines), so that it keeps full relative precision there."""
     x, y = q.real, q.imag
     r2 = x * x + y * y
@@ -270,9 +270,9 @@ class IntegralEquationMagnetization:
         (quadratic), ``2 M1 - M2`` from two, ``M1`` from one. In a run the solves follow
         the beat one time step apart, so the quadratic start is off by ``O(dt^3)``: 3e-7 of
         ``M`` for six cilia at dt = 1 us, against 1.6e-3 for the last magnetization alone,
-        and the solve takes 6.5 block-Jacobi sweeps on average instead of 8.6
-        (docs/performance.md). Unequal steps (the adaptive step) or unrelated shapes only
-        make the start less good: the sweeps converge from any start."""
+        and the solve takes about two block-Jacobi sweeps fewer. Unequal steps (the adaptive
+        step) or unrelated shapes only make the start less good: the sweeps converge from any
+        start."""
         inverse, last = self._jacobi_hint
         if not last or last[0].size != size:
             return None, None
@@ -456,8 +456,8 @@ def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     :func:`_near_field_into` reuses the sines in), then the dipole blocks of row ``e``
     for every source, near ones included (the near pass writes over them; the self block
     is 0): a branch-free loop that writes along the row and vectorises. Visiting each
-    pair once for both its blocks took 1.4-1.9x the time, for its writes down a column
-    of ``A`` (docs/performance.md); the blocks are the same to the last bit (``s`` of
+    pair once for both its blocks takes longer, for its writes down a column of ``A``;
+    the blocks are the same to the last bit (``s`` of
     ``(j, e)`` is ``-s`` of ``(e, j)``, exactly, and ``s^2`` is even).
     """
     n = zc.size
@@ -509,8 +509,10 @@ def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     return A, near_e[:found], near_j[:found]
 
 
-def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
-                       inverse: NDArray | None = None, start: NDArray | None = None) -> tuple[NDArray, NDArray | None, int]:
+def block_jacobi_solve(
+    A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-14, max_iterations: int = 50,
+    inverse: NDArray | None = None, start: NDArray | None = None,
+) -> tuple[NDArray, NDArray | None, int]:
     """Solve ``A x = b`` by block Jacobi iteration, ``x <- x + D^-1 (b - A x)`` with ``D`` the
     ``n_blocks`` equal diagonal blocks of ``A`` (one cilium each).
 
@@ -529,8 +531,7 @@ def block_jacobi_solve(A: NDArray, b: NDArray, n_blocks: int, rtol: float = 1e-1
 
     One block (one cilium) is solved the same way: with a fresh inverse the first sweep is
     the direct solve, and with the last step's inverse about seven sweeps of two
-    matrix-vector products take 0.9 of the time of the dense LU in a one-cilium step
-    (docs/performance.md).
+    matrix-vector products take less time than the dense LU in a one-cilium step.
 
     Returns ``(x, inverse, sweeps)``: the inverse iterated with last (``None`` after the
     dense fallback) and the number of sweeps it took.

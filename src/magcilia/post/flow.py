@@ -38,14 +38,16 @@ class FieldSeries:
     case: dict
 
     @classmethod
-    def load(cls, run_directory: str | Path) -> "FieldSeries":
+    def load(cls, run_directory: str | Path) -> FieldSeries:
         import meshio
         import xarray as xr
 
         run = Path(run_directory)
         fields = sorted((run / SNAPSHOT_DIR).glob("field_*.vtu"))
         if len(fields) == 0:
-            raise FileNotFoundError(f"no field snapshots in {run / SNAPSHOT_DIR}: run with run.snapshot_every or run.snapshots")
+            raise FileNotFoundError(
+                f"no field snapshots in {run / SNAPSHOT_DIR}: run with run.snapshot_every or run.snapshots"
+            )
         with xr.open_dataset(run / "results.nc") as ds:
             case = json.loads(ds.attrs["config_json"])
             n_cilia, n_nodes = ds.sizes["cilium"], ds.sizes["node"]
@@ -75,7 +77,7 @@ class FieldSeries:
         return 0.5 * float(self.case["field"]["period"])
 
     def max_speed(self) -> float:
-        """Largest |u| over all snapshots, in units of L / t_beat (one colour scale for all frames)."""
+        """Largest ``|u|`` over all snapshots, in units of L / t_beat (one colour scale for all frames)."""
         return float(np.max(np.hypot(self.velocity[..., 0], self.velocity[..., 1]))) / (self.length / self.beat_period)
 
     def velocity_at(self, t: float, points: ArrayLike) -> NDArray:
@@ -134,7 +136,7 @@ def particle_paths(series: FieldSeries, seeds: ArrayLike, t_start: float | None 
 
 
 def _field_angles(series: FieldSeries, t: float) -> NDArray:
-    """Direction of the applied field at each cilium [rad] (SPEC section 2)."""
+    """Direction of the applied field at each cilium [rad] ."""
     from ..config import Case
 
     case = Case(**{k: v for k, v in series.case.items()})
@@ -158,7 +160,7 @@ def draw_snapshot(ax, series: FieldSeries, k: int, paths: tuple[NDArray, NDArray
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     ug = series._bilinear(u, grid).reshape(ys.size, xs.size, 2)
     ax.streamplot(xs / L, ys / L, ug[..., 0], ug[..., 1], color="w", linewidth=0.5, density=1.2, arrowsize=0.6)
-    for c, nodes in enumerate(series.beams[k]):
+    for nodes in series.beams[k]:
         ax.plot(nodes[:, 0] / L, nodes[:, 1] / L, color="tab:orange", lw=2.0)
     angles = _field_angles(series, series.times[k])
     bases = series.beams[k][:, 0, :] / L

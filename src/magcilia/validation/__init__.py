@@ -1,2 +1,2 @@
-"""Validation cases (SPEC section 10): the flexible cantilever in pulsating flow, and the
+"""Validation cases: the flexible cantilever in pulsating flow, and the
 convergence of the cilia model in the time step and the resolution."""

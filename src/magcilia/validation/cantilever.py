@@ -1,4 +1,4 @@
-"""The flexible cantilever in a pulsating channel flow (SPEC section 10, after Baaijens 2001).
+"""The flexible cantilever in a pulsating channel flow (after Baaijens 2001).
 
 Dimensionless units. The periodic cell is ``W = 4 H`` wide and ``H = 1`` high, no slip
 on the bottom wall and zero normal velocity (free slip) on the top; a cantilever of
@@ -8,8 +8,8 @@ bottom wall at mid-width; the fluid (``mu = 10``) is driven by the prescribed fl
 inertia (``rho = 1``: the first dry natural period is about 0.06 against ``T = 1``), so
 the motion is a balance of elasticity and viscous drag.
 
-The same fictitious-domain step as the cilia (:class:`magcilia.coupling.FictitiousDomainModel`)
-with the pulsating flow as the background: ``u_d(t) = q(t) u_1``, ``u_1`` the flow of unit
+The same fictitious-domain step as the cilia (:class:`magcilia.coupling.CoupledStep`)
+with the pulsating flow as the channel's drive: ``u_d(t) = q(t) u_1``, ``u_1`` the flow of unit
 flux without the beam; the mobility is that of the channel with its flux held fixed, so
 the beam's point forces redistribute the flow without changing ``q``.
 """
@@ -135,7 +135,7 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     ``cantilever_q<amplitude>.json`` and the figures, return the summary dict.
 
     The default, 800 steps a period, holds the time-step error of the release time to
-    about 0.003 T at 12 and 24 elements (docs/validation.md), well below the differences
+    about 0.003 T at 12 and 24 elements, well below the differences
     between the levels; 200 steps a period does not (0.02 T).
     """
     import json
@@ -174,8 +174,8 @@ def cantilever_study(out: str | Path, levels: tuple[int, ...] = (12, 24, 48), pe
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
     for r in results:
-        label = f"{r.beam_elements} beam elements, fluid {CantileverProblem(beam_elements=r.beam_elements).fluid_elements}"
-        label += f", {steps_per_period} steps/T"
+        fluid = CantileverProblem(beam_elements=r.beam_elements).fluid_elements
+        label = f"{r.beam_elements} beam elements, fluid {fluid}, {steps_per_period} steps/T"
         a1.plot(r.tip[:, 0] - 0.5 * p.width, r.tip[:, 1], lw=1, label=label)
         a2.plot(r.times / p.period, r.tip[:, 0] - 0.5 * p.width, lw=1, label=label)
     a1.set_xlabel("tip x - x_clamp [H]")

@@ -1,4 +1,4 @@
-"""Convergence of the cilia model (SPEC section 10): the in-phase case at ``a / L = 1.67``.
+"""Convergence of the cilia model: the in-phase case at ``a / L = 1.67``.
 
 Two families, each run as ordinary cases (``cases/<label>``, resumable, skipped when
 finished):
@@ -32,9 +32,10 @@ def convergence_case(label: str, beats: float = 3.0) -> Case:
     elif label in RESOLUTIONS:
         (elements, mesh), dt = RESOLUTIONS[label], 1e-6
     else:
-        raise ValueError(f"convergence level must be one of {sorted(set(TIME_STEPS) | set(RESOLUTIONS))}, got {label!r}")
+        levels = sorted(set(TIME_STEPS) | set(RESOLUTIONS))
+        raise ValueError(f"convergence level must be one of {levels}, got {label!r}")
     # mesh_x_strength has no effect here (at a / L = 1.67 the cell is uniform in x); it is
-    # kept at the value the runs in docs/validation.md were made with, so they are reused
+    # kept at the value of the documented runs, so that their case files are reused
     return Case(name=f"convergence-{label}",
                 numerics={"beam_elements": elements, "fluid_elements": mesh, "dt": dt, "mesh_x_strength": 10.0},
                 run={"beats": beats, "output_every": max(1, int(round(1e-4 / dt))), "figures": False})
