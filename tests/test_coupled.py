@@ -60,8 +60,8 @@ def test_resume_gives_the_uninterrupted_result(tmp_path):
     a = xr.open_dataset(tmp_path / "full" / "results.nc")
     b = xr.open_dataset(tmp_path / "cut" / "results.nc")
     assert resumed["steps"] == full["steps"] == case.n_steps
-    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
-    assert np.allclose(a.nodes.values, b.nodes.values, rtol=0, atol=1e-12 * case.geometry.length)
+    # the checkpoint holds all a step reads (the contact set included): the same bits
+    assert np.array_equal(a.flux.values, b.flux.values) and np.array_equal(a.nodes.values, b.nodes.values)
 
 
 def test_cli_resume_reads_the_case_from_the_checkpoint(tmp_path):
@@ -79,7 +79,9 @@ def test_cli_resume_reads_the_case_from_the_checkpoint(tmp_path):
 
 
 def test_a_diverging_run_stops_cleanly_and_keeps_its_data(tmp_path):
-    case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=1e-3), run=dict(beats=2.0, output_every=1))
+    # a field of 0.3 T bends the cilium faster than steps of a hundredth of a beat follow
+    case = Case(name="diverge", numerics=dict(COARSE["numerics"], dt=1e-4), field=dict(amplitude=0.3),
+                run=dict(beats=2.0, output_every=1))
     with pytest.raises(RunStopped, match="left the region|NaN|contact|not positive definite"):
         run_case(case, tmp_path, progress=False)
     ds = xr.open_dataset(tmp_path / "results.nc")
@@ -207,7 +209,7 @@ def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
     a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("full", "cut"))
     assert resumed["steps"] == full["steps"] > 25
     assert np.array_equal(a.time.values, b.time.values)
-    assert np.allclose(a.flux.values, b.flux.values, rtol=1e-9, atol=1e-9 * np.abs(a.flux.values).max())
+    assert np.array_equal(a.flux.values, b.flux.values) and np.array_equal(a.nodes.values, b.nodes.values)
 
 
 def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():

@@ -299,3 +299,37 @@ def test_compiled_strip_sines_are_their_numpy_forms():
     alone, alone_s, alone_c, *_ = _strip_geometry(strips.centers.reshape(-1, 2), strips.tangents.reshape(-1, 2),
                                                   strips.lengths.reshape(-1), strips.thickness.reshape(-1), 8.0, 0.0)
     assert all(np.array_equal(x, points) for x in (alone, alone_s, alone_c))  # alone in space: the points
+
+
+# --- the switch ---------------------------------------------------------------------------
+
+_FIVE_STEPS = """
+import json
+from magcilia.config import Case
+from magcilia.model import CiliaModel
+case = Case(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6), field=dict(phase="6/1"))
+model = CiliaModel(case, threads=2)
+state = model.initial_state()
+for _ in range(5):
+    state, out = model.step(state)
+model.close()
+print(json.dumps([state.q.ravel().tolist(), state.v.ravel().tolist(), out.flux]))
+"""
+
+
+def test_the_kernels_interpreted_give_the_steps_of_the_compiled_ones():
+    """With ``MAGCILIA_JIT=0`` every kernel runs as plain Python: five coupled steps of
+    three cilia (integral magnetics, the fluid thread on) give the compiled run's shapes,
+    velocities and flux to round-off."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    runs = {}
+    for jit in ("0", "1"):
+        env = dict(os.environ, MAGCILIA_JIT=jit)
+        done = subprocess.run([sys.executable, "-c", _FIVE_STEPS], env=env, capture_output=True, text=True, check=True)
+        runs[jit] = [np.asarray(x) for x in json.loads(done.stdout)]
+    for interpreted, compiled in zip(runs["0"], runs["1"]):
+        assert np.allclose(interpreted, compiled, rtol=1e-10, atol=1e-12 * np.max(np.abs(compiled)))

@@ -75,6 +75,19 @@ def static(
         plot_static_shape(shape, field, np.deg2rad(angle), geometry.length, plot)
 
 
+def _check_output_directory(out: Path) -> None:
+    """Refuse, before any work, an output directory that cannot be created or written."""
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".magcilia-write-test-"):
+            pass
+    except OSError as err:
+        console.print(f"[red]error:[/red] --out {out} cannot be written: {err.strerror or err}")
+        raise typer.Exit(2) from err
+
+
 def _load(config: Path | None):
     from pydantic import ValidationError
 
@@ -84,6 +97,9 @@ def _load(config: Path | None):
         return load_case(config)
     except ValidationError as err:
         console.print(f"[red]invalid case[/red] {config or '(defaults)'}:\n{describe_validation_error(err)}")
+        raise typer.Exit(2) from err
+    except RecursionError as err:
+        console.print(f"[red]invalid case[/red] {config}: its tables or arrays are nested too deeply to read")
         raise typer.Exit(2) from err
     except (ValueError, OSError) as err:
         console.print(f"[red]invalid case[/red] {config}: {err}")
@@ -110,11 +126,21 @@ def run(
                                        "cilia where two CPUs are free to this process, else 1."),
     green_cache: Path | None = typer.Option(None, help="Directory to keep the fluid's precomputed Green's "
                                             "function in, and load it from for a case with the same channel."),
+    max_memory: float | None = typer.Option(None, min=0.0, help="Memory [GiB] the run may take (default: what "
+                                            "is available now); a case estimated to need more is refused."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from .config import Case
     from .recording import load_checkpoint
-    from .simulation import CHECKPOINT, RunStopped, case_info, default_threads, format_info, run_case
+    from .simulation import (
+        CHECKPOINT,
+        RunStopped,
+        Terminated,
+        case_info,
+        default_threads,
+        format_info,
+        run_case,
+    )
 
     if resume is not None:
         out = resume
@@ -128,6 +154,7 @@ def run(
             case = _load(config)
     else:
         case = _load(config)
+    _check_output_directory(out)
     console.print(format_info(case_info(case)))
     if threads is None:
         threads = default_threads(case)
@@ -135,10 +162,13 @@ def run(
                                            if threads == 2 else ""))
     try:
         summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads,
-                           green_cache=green_cache)
+                           green_cache=green_cache, max_memory_gib=max_memory)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err
+    except Terminated as err:
+        console.print(f"[red]terminated:[/red] a checkpoint is in {out}; continue with magcilia run --resume {out}")
+        raise typer.Exit(143) from err
     except ValueError as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err
@@ -170,8 +200,17 @@ def sweep(
     console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}; "
                   f"estimated {cost / 3600:.2f} core-hours in total"
                   + (" at the first dt (the adaptive step takes fewer steps)" if adaptive else ""))
+    _check_output_directory(out)
     path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress, green_cache=green_cache)
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
+    from .study import collect_results
+
+    failed = [cid for cid, r in collect_results(study, out).items() if r.get("status") != "ok"]
+    missing = len(study.cases) - len(collect_results(study, out))
+    if failed or missing:
+        console.print(f"[red]{len(failed) + missing} of {len(study.cases)} cases did not finish ok[/red]"
+                      + (f": {', '.join(failed[:10])}" if failed else "") + "; run the sweep again to retry them")
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
 from .constants import MU0
@@ -33,8 +33,15 @@ from .constants import MU0
 def key(default, unit: str, description: str, **constraints):
     """A case key: its default, its SI unit (``"1"`` for a dimensionless number, ``""`` for
     a name or a switch), a one-line description, and the range (pydantic's ``gt``, ``ge``,
-    ``lt``, ``le``). The reference of the case file is generated from these."""
+    ``lt``, ``le``, ``max_length``). The reference of the case file is generated from these."""
     return Field(default, description=description, json_schema_extra={"unit": unit}, **constraints)
+
+
+# Numbers and switches of a case are strict: a number is not read from a string or from
+# true/false, a switch not from a number (an int is a float).
+StrictInt = Annotated[int, Strict()]
+StrictFloat = Annotated[float, Strict()]
+StrictBool = Annotated[bool, Strict()]
 
 
 class _Section(BaseModel):
@@ -46,20 +53,20 @@ class _Section(BaseModel):
 class Geometry(_Section):
     """The cilium and the channel."""
 
-    length: float = key(100e-6, "m", "cilium length L", gt=0, le=1e-2)
-    h0: float = key(2e-6, "m", "thickness at the clamped end", gt=0)
-    h1: float = key(1e-6, "m", "thickness at the free end (linear taper from h0)", gt=0)
-    spacing: float = key(167e-6, "m", "pitch a between neighbouring cilia (more than 1.02 L)", gt=0)
-    height: float = key(200e-6, "m", "channel height H (more than 1.05 L)", gt=0)
+    length: StrictFloat = key(100e-6, "m", "cilium length L", gt=0, le=1e-2)
+    h0: StrictFloat = key(2e-6, "m", "thickness at the clamped end", gt=0)
+    h1: StrictFloat = key(1e-6, "m", "thickness at the free end (linear taper from h0)", gt=0)
+    spacing: StrictFloat = key(167e-6, "m", "pitch a between neighbouring cilia (more than 1.02 L)", gt=0)
+    height: StrictFloat = key(200e-6, "m", "channel height H (more than 1.05 L)", gt=0)
 
 
 class Material(_Section):
     """The cilia's material."""
 
-    youngs_modulus: float = key(1e6, "Pa", "Young's modulus E", gt=0)
-    density: float = key(1600.0, "kg/m^3", "density of the cilia", ge=0)
-    chi_parallel: float = key(4.6, "1", "magnetic susceptibility along the cilium", ge=0)
-    chi_perpendicular: float = key(0.8, "1", "magnetic susceptibility across the cilium", ge=0)
+    youngs_modulus: StrictFloat = key(1e6, "Pa", "Young's modulus E", gt=0)
+    density: StrictFloat = key(1600.0, "kg/m^3", "density of the cilia", ge=0)
+    chi_parallel: StrictFloat = key(4.6, "1", "magnetic susceptibility along the cilium", ge=0)
+    chi_perpendicular: StrictFloat = key(0.8, "1", "magnetic susceptibility across the cilium", ge=0)
     chi_reading: Literal["intrinsic", "apparent"] = key(
         "intrinsic", "", "the susceptibilities as material values (the magnetostatics adds "
         "demagnetisation) or as apparent values of the thin film")
@@ -68,17 +75,17 @@ class Material(_Section):
 class Fluid(_Section):
     """The fluid."""
 
-    viscosity: float = key(1e-3, "Pa s", "dynamic viscosity mu", gt=0)
-    pressure_gradient: float = key(0.0, "Pa/m", "imposed mean pressure gradient G = -d<p>/dx, which drives "
+    viscosity: StrictFloat = key(1e-3, "Pa s", "dynamic viscosity mu", gt=0)
+    pressure_gradient: StrictFloat = key(0.0, "Pa/m", "imposed mean pressure gradient G = -d<p>/dx, which drives "
                                    "flow towards +x; the cilia pump towards -x, so G > 0 is a back pressure")
 
 
 class FieldSpec(_Section):
     """The rotating magnetic field."""
 
-    amplitude: float = key(22.6e-3, "T", "field strength B0", ge=0)
-    period: float = key(20e-3, "s", "t_ref, one revolution of the field (two beats)", gt=0)
-    phase: str | float = key("in-phase", "rad", "phase lag between neighbours: 'in-phase', 'p/q' "
+    amplitude: StrictFloat = key(22.6e-3, "T", "field strength B0", ge=0)
+    period: StrictFloat = key(20e-3, "s", "t_ref, one revolution of the field (two beats)", gt=0)
+    phase: str | StrictFloat = key("in-phase", "rad", "phase lag between neighbours: 'in-phase', 'p/q' "
                              "(n = p/q > 2, dphi = 2 pi / n), or dphi in radians")
 
     @field_validator("phase")
@@ -92,45 +99,46 @@ class FieldSpec(_Section):
 class Numerics(_Section):
     """Discretisation and solver settings."""
 
-    beam_elements: int = key(40, "1", "beam elements per cilium", ge=2, le=400)
-    fluid_elements: tuple[int, int] = key((28, 30), "1", "fluid elements (x, y) per a x H strip of the "
-                                          "cell, each at least 4")
-    dt: float = key(1e-6, "s", "time step (adaptive: the first step)", gt=0, le=1e-3)
-    gamma: float = key(1.0, "1", "Newmark gamma", ge=0.5, le=2.0)
-    beta: float = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
+    beam_elements: StrictInt = key(40, "1", "beam elements per cilium", ge=2, le=400)
+    fluid_elements: tuple[StrictInt, StrictInt] = key((28, 30), "1", "fluid elements (x, y) per a x H strip of the "
+                                                      "cell, each in [4, 2000]")
+    dt: StrictFloat = key(1e-6, "s", "time step (adaptive: the first step)", gt=0, le=1e-3)
+    gamma: StrictFloat = key(1.0, "1", "Newmark gamma", ge=0.5, le=2.0)
+    beta: StrictFloat = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = key("integral", "", "magnetization model: the integral "
                                                   "equation over all cilia, or the local thin strip")
-    adaptive: bool = key(False, "", "adapt dt to the local error estimate")
-    tolerance: float = key(5e-3, "1", "adaptive: local velocity error per step, in units of L / t_beat",
+    adaptive: StrictBool = key(False, "", "adapt dt to the local error estimate")
+    tolerance: StrictFloat = key(5e-3, "1", "adaptive: local velocity error per step, in units of L / t_beat",
                            gt=0, le=1.0)
-    dt_min: float = key(1e-8, "s", "adaptive: smallest step", gt=0)
-    dt_max: float = key(5e-5, "s", "adaptive: largest step", gt=0)
-    contact_gap: float = key(1e-6, "m", "lowest height of the beam axis above the wall (h0 / 2: the "
+    dt_min: StrictFloat = key(1e-8, "s", "adaptive: smallest step", gt=0)
+    dt_max: StrictFloat = key(5e-5, "s", "adaptive: largest step", gt=0)
+    contact_gap: StrictFloat = key(1e-6, "m", "lowest height of the beam axis above the wall (h0 / 2: the "
                              "axis of a cilium lying on the wall; at most h0)", gt=0)
-    min_separation: float = key(0.5e-6, "m", "closest allowed approach of two cilia", gt=0)
-    mesh_x_width: float | None = key(None, "1", "half-width of the refined zone around each base, in "
+    min_separation: StrictFloat = key(0.5e-6, "m", "closest allowed approach of two cilia", gt=0)
+    mesh_x_width: StrictFloat | None = key(None, "1", "half-width of the refined zone around each base, in "
                                      "units of L (default 1.2: the sweep with a margin)", gt=0)
-    mesh_x_strength: float = key(20.0, "1", "element density in the refined zone minus 1", ge=0)
-    mesh_y_strength: float = key(1.5, "1", "element density at the bottom wall minus 1", ge=0)
+    mesh_x_strength: StrictFloat = key(20.0, "1", "element density in the refined zone minus 1", ge=0)
+    mesh_y_strength: StrictFloat = key(1.5, "1", "element density at the bottom wall minus 1", ge=0)
 
     @field_validator("fluid_elements")
     @classmethod
     def _elements(cls, v):
-        if v[0] < 4 or v[1] < 4:
-            raise ValueError(f"fluid_elements must be at least (4, 4), got {v}")
+        if not (4 <= v[0] <= 2000 and 4 <= v[1] <= 2000):
+            raise ValueError(f"fluid_elements must be two integers in [4, 2000], got {v}")
         return v
 
 
 class Run(_Section):
     """What a run does and writes."""
 
-    beats: float = key(3.0, "1", "beat cycles to run (t_beat = t_ref / 2)", gt=0, le=1000)
-    output_every: int = key(100, "1", "steps between recorded shapes and flux checks", ge=1)
-    checkpoint_every: int = key(2000, "1", "steps between checkpoints", ge=1)
-    snapshots: tuple[float, ...] = key((), "s", "times of flow field snapshots (VTU, for ParaView)")
-    snapshot_every: int = key(0, "1", "steps between flow field snapshots, for animations and particle "
+    beats: StrictFloat = key(3.0, "1", "beat cycles to run (t_beat = t_ref / 2)", gt=0, le=1000)
+    output_every: StrictInt = key(100, "1", "steps between recorded shapes and flux checks", ge=1)
+    checkpoint_every: StrictInt = key(2000, "1", "steps between checkpoints", ge=1)
+    snapshots: tuple[StrictFloat, ...] = key((), "s", "times of flow field snapshots (VTU, for ParaView), "
+                                              "within the run", max_length=100_000)
+    snapshot_every: StrictInt = key(0, "1", "steps between flow field snapshots, for animations and particle "
                               "paths (0: none)", ge=0)
-    figures: bool = key(True, "", "write flux.png, tips.png, shapes.png at the end")
+    figures: StrictBool = key(True, "", "write flux.png, tips.png, shapes.png at the end")
 
 
 class Case(_Section):
@@ -147,6 +155,7 @@ class Case(_Section):
     @model_validator(mode="after")
     def _consistent(self):
         g, nm = self.geometry, self.numerics
+        self.unit_cell  # noqa: B018 - field.phase must give a unit cell (raises naming the key)
         if g.height <= 1.05 * g.length:
             raise ValueError(
                 f"geometry.height = {g.height} must exceed the cilium's reach: > 1.05 * length = {1.05 * g.length}"
@@ -163,8 +172,28 @@ class Case(_Section):
             )
         if nm.adaptive and nm.dt_min >= nm.dt_max:
             raise ValueError(f"numerics.dt_min = {nm.dt_min} must be < numerics.dt_max = {nm.dt_max}")
-        if nm.contact_gap > g.h0:
-            raise ValueError(f"numerics.contact_gap must be <= h0 = {g.h0}, got {nm.contact_gap}")
+        if not (0.25 * g.h0 <= nm.contact_gap <= g.h0):
+            raise ValueError(
+                f"numerics.contact_gap = {nm.contact_gap} must lie in [h0 / 4, h0] = [{0.25 * g.h0}, {g.h0}]: the "
+                "beam axis of a cilium lying on the wall is h0 / 2 above it, and nodes held much closer lie in the "
+                "discrete no-slip layer of the wall, which holds the cilium there"
+            )
+        beat = self.beat_period
+        for name, step in (("dt", nm.dt), ("dt_max", nm.dt_max if nm.adaptive else 0.0)):
+            if step > beat / 100:
+                raise ValueError(
+                    f"numerics.{name} = {step} must be <= t_beat / 100 = {beat / 100} (t_beat = field.period / 2): "
+                    "a beat needs at least a hundred steps"
+                )
+        if self.run.beats * beat < nm.dt:
+            raise ValueError(
+                f"run.beats = {self.run.beats} is shorter than one time step (numerics.dt = {nm.dt} s, t_beat = "
+                f"{beat} s): allowed run.beats >= {nm.dt / beat}"
+            )
+        end = self.run.beats * beat
+        late = [t for t in self.run.snapshots if not (0.0 <= t <= end)]
+        if late:
+            raise ValueError(f"run.snapshots must lie in [0, run.beats * t_beat] = [0, {end}] s, got {late[:3]}")
         widest = self.widest_fluid_element_in_reach()
         spacing = g.length / nm.beam_elements
         if widest > 4.0 * spacing:
@@ -243,12 +272,25 @@ def load_case(path: str | Path | None) -> Case:
     return Case(**data)
 
 
+def changed_keys(a: Case, b: Case) -> list[str]:
+    """The dotted keys whose values differ between two cases, e.g. ``["field.amplitude"]``."""
+    da, db = a.model_dump(), b.model_dump()
+    keys = []
+    for section in ("name", *SECTIONS):
+        if isinstance(da[section], dict):
+            keys += [f"{section}.{k}" for k in da[section] if da[section][k] != db[section][k]]
+        elif da[section] != db[section]:
+            keys.append(section)
+    return keys
+
+
 def describe_validation_error(err: ValidationError) -> str:
     """One line per problem: ``section.key: message``."""
     lines = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "case"
-        lines.append(f"{loc}: {e['msg']}")
+        loc = ".".join(str(x) for x in e["loc"])
+        msg = e["msg"].removeprefix("Value error, ")
+        lines.append(f"{loc}: {msg}" if loc else msg)  # a check across keys names its keys itself
     return "\n".join(lines)
 
 

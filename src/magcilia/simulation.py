@@ -9,7 +9,7 @@ import numpy as np
 
 from . import __version__
 from .beam import BeamState, ContactError
-from .config import Case
+from .config import Case, changed_keys
 from .coupling import DivergenceError
 from .model import CiliaModel
 from .recording import (
@@ -45,8 +45,65 @@ class RunStopped(RuntimeError):
     """The run stopped early (divergence, contact failure); finished work was written."""
 
 
+class Terminated(Exception):
+    """SIGTERM arrived (what a batch scheduler sends before it kills a job): the run writes
+    a checkpoint and stops, as on Ctrl-C."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated("terminated by SIGTERM")
+
+
+class _terminate_as_interrupt:
+    """Within the block, SIGTERM raises :class:`Terminated` (main thread only)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGTERM, _raise_terminated)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+        return False
+
+
+def memory_available() -> float:
+    """Memory available to a new run [bytes]: ``MemAvailable`` of ``/proc/meminfo`` (Linux),
+    else the physical memory."""
+    import os
+
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
+
+def check_memory(case: Case, limit_gib: float | None = None) -> None:
+    """Refuse, before any work, a case whose fluid precompute would not fit in memory:
+    ``limit_gib`` [GiB] (default: the memory available now, :func:`memory_available`)."""
+    need = case_info(case)["estimated_memory_GiB"]
+    limit = memory_available() / 2**30 if limit_gib is None else float(limit_gib)
+    if need > limit:
+        raise ValueError(
+            f"the case needs about {need:.3g} GiB (the fluid's Green's function of {case.unit_cell.n_cilia} cilia per "
+            f"cell at numerics.fluid_elements = {list(case.numerics.fluid_elements)}), more than the {limit:.3g} GiB "
+            "available: use fewer cilia per cell (field.phase) or fluid elements, or --max-memory GIB to run anyway"
+        )
+
+
 def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-             threads: int = 1, green_cache: str | Path | None = None):
+             threads: int = 1, green_cache: str | Path | None = None, max_memory_gib: float | None = None):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
@@ -63,10 +120,11 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     from threadpoolctl import threadpool_limits
 
     wall0 = time.perf_counter()
+    check_memory(case, max_memory_gib)
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two at that size, and a sweep runs one case per core.
-    with threadpool_limits(limits=1):
+    with threadpool_limits(limits=1), _terminate_as_interrupt():
         model = CiliaModel(case, threads=threads, green_cache=green_cache)
         try:
             return _run_case(case, model, Path(out), resume, progress, max_steps, wall0)
@@ -103,7 +161,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 advance(step, state.t)
         except (DivergenceError, ContactError) as err:
             error = str(err)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Terminated):
             checkpoint()
             raise
     finished = error is None and stepper.finished(step, state.t)
@@ -130,7 +188,9 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
     if resume and path.exists():
         data = load_checkpoint(path)
         if str(data["config"]) != case.model_dump_json():
-            raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case")
+            saved = Case.model_validate_json(str(data["config"]))
+            raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case "
+                             f"(these keys differ: {', '.join(changed_keys(saved, case)) or 'none'})")
         state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
         recorder = Recorder.from_arrays(case.run.output_every, data)
         if isinstance(stepper, AdaptiveSteps):
@@ -200,18 +260,24 @@ class _progress:
 
 
 def case_info(case: Case) -> dict:
-    """What ``magcilia info`` prints: groups, cell, phase, wave, mesh, cost estimate."""
+    """What ``magcilia info`` prints: the case, its groups, cell, phase, wave, mesh, cost estimate."""
     cell = case.unit_cell
     velocity, kind = case.wave()
     nx, ny = case.numerics.fluid_elements
     dofs = 2 * (2 * nx * cell.n_cilia) * (2 * ny + 1) + nx * cell.n_cilia * (ny + 1)
     green = 8 * (dofs * 0.5) * (dofs * 0.5 / cell.n_cilia)  # half the velocity DOFs in reach
+    g, f = case.geometry, case.field
     return {
+        "case": case.name,
+        "parameters": {"L_m": g.length, "h0_m": g.h0, "h1_m": g.h1, "a_over_L": g.spacing / g.length,
+                       "H_over_L": g.height / g.length, "E_Pa": case.material.youngs_modulus,
+                       "B0_T": f.amplitude, "t_ref_s": f.period, "mu_Pa_s": case.fluid.viscosity},
         "dimensionless": case.dimensionless_groups(),
         "n_cilia": cell.n_cilia,
         "cell_width_m": cell.width,
         "phase_difference_rad": cell.phase_difference,
         "wave_velocity_cilia_per_s": velocity,
+        "wave_velocity_cilia_per_beat": velocity * case.beat_period,
         "wave_type": kind,
         "fluid_unknowns": dofs,
         "steps": case.n_steps,
@@ -230,12 +296,21 @@ def _step_seconds(nodes: int) -> float:
 
 
 def format_info(info: dict) -> str:
-    d = info["dimensionless"]
+    d, p = info["dimensionless"], info["parameters"]
+    n = info["n_cilia"]
+    if info["wave_type"] == "in-phase":
+        wave = "none (all cilia in phase)"
+    else:
+        wave = (f"{info['wave_type']}, {info['wave_velocity_cilia_per_beat']:+.4g} cilia per beat "
+                f"({info['wave_velocity_cilia_per_s']:+.4g} cilia/s; + is towards +x)")
     return "\n".join([
+        f"case {info['case']}: L = {p['L_m']:.4g} m, h = {p['h0_m']:.3g} -> {p['h1_m']:.3g} m, "
+        f"a/L = {p['a_over_L']:.3g}, H/L = {p['H_over_L']:.3g}, E = {p['E_Pa']:.4g} Pa, B0 = {p['B0_T']:.4g} T, "
+        f"t_ref = {p['t_ref_s']:.4g} s, mu = {p['mu_Pa_s']:.4g} Pa s",
         f"Mn = {d['Mn']:.4g}   Fn = {d['Fn']:.4g}   In = {d['In']:.4g}",
-        f"unit cell: {info['n_cilia']} cilia, width {info['cell_width_m']:.4e} m, "
+        f"unit cell: {n} {'cilium' if n == 1 else 'cilia'}, width {info['cell_width_m']:.4e} m, "
         f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
-        f"metachronal wave: {info['wave_type']}, {info['wave_velocity_cilia_per_s']:.4g} cilia/s",
+        f"metachronal wave: {wave}",
         f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
         + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else ""),
         f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"

@@ -186,10 +186,13 @@ class CoupledStep:
                 wait([task])
             raise
         if task is not None:
-            L = self._factor(task.result, t_new)
+            try:
+                L = self._factor(task.result, t_new)
+            except BaseException:  # interrupted while waiting: the task must be done with the buffer
+                wait([task])
+                raise
         try:
-            v, lam, self.contact_set = coupled_solve(L, Sinv_Pt, v_prime, u_d, bounds, self.translations,
-                                                     self.contact_set)
+            v, lam, contact = coupled_solve(L, Sinv_Pt, v_prime, u_d, bounds, self.translations, self.contact_set)
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
         flux = float(rows.flux_weights @ lam) + q_d
@@ -199,6 +202,7 @@ class CoupledStep:
         if not np.isfinite(new.q).all():
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
+        self.contact_set = contact  # only with a step that completed: the state between steps
         return new, StepOutput(flux, power, lam.reshape(-1, 2), points, load_power, q_d, drive)
 
     @staticmethod

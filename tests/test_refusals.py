@@ -1,0 +1,164 @@
+"""What a user meets through the command line: refusals of bad input before any work,
+with the key and the allowed range, and runs that keep their work when stopped.
+
+Each case here is a mistake a user can make; the test asserts the exit code, that the
+message names the key, and that nothing was computed (no results written)."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from magcilia.cli import app
+
+COARSE = """
+[numerics]
+beam_elements = 10
+fluid_elements = [10, 10]
+dt = 5e-6
+magnetics = "local"
+"""
+
+
+def run_cli(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def case_file(tmp_path, text, name="case.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("toml, key", [
+    ("[numerics]\ncontact_gap = 1e-12", "numerics.contact_gap"),          # a cilium that could never move
+    ("[field]\nperiod = 2e-3\n[numerics]\ndt = 1e-4", "numerics.dt"),      # fewer than 100 steps a beat
+    ("[run]\nbeats = 1e-9", "run.beats"),                                  # not one step
+    ("[geometry]\nspacing = inf", "geometry.spacing"),
+    ("[geometry]\nheight = nan", "geometry.height"),
+    ("[fluid]\npressure_gradient = nan", "fluid.pressure_gradient"),
+    ("[numerics]\nmin_separation = inf", "numerics.min_separation"),
+    ("[field]\nperiod = inf", "field.period"),
+    ("[field]\nphase = nan", "field.phase"),
+    ("[field]\nphase = 0.5", "field.phase"),                               # no cell of at most 64 cilia
+    ("[run]\nsnapshots = [-1.0]", "run.snapshots"),
+    ("[run]\nsnapshots = [nan]", "run.snapshots"),
+    ('[geometry]\nlength = "1e-4"', "geometry.length"),                     # a string is not a number
+    ("[run]\nbeats = true", "run.beats"),
+    ("[numerics]\nfluid_elements = [10, 1000000000]", "fluid_elements"),
+    ("a = " + "[" * 2000 + "]" * 2000, "nested"),
+])
+def test_bad_case_files_are_refused_before_any_work_naming_the_key(tmp_path, toml, key):
+    out = tmp_path / "out"
+    res = run_cli("run", case_file(tmp_path, toml), "--out", out, "--no-progress")
+    assert res.exit_code == 2, res.output
+    assert key in res.output.replace("\n", " ")
+    assert not (out / "results.nc").exists()
+
+
+def test_a_case_too_large_for_the_memory_is_refused_with_its_estimate(tmp_path):
+    res = run_cli("run", case_file(tmp_path, '[field]\nphase = "1000/1"'), "--out", tmp_path / "out",
+                  "--max-memory", "4", "--no-progress")
+    assert res.exit_code == 2
+    assert "GiB" in res.output and "field.phase" in res.output and "--max-memory" in res.output
+
+
+def test_an_output_directory_that_cannot_be_written_is_refused_first(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    res = run_cli("run", case_file(tmp_path, COARSE), "--out", blocker / "out", "--no-progress")
+    assert res.exit_code == 2 and "--out" in res.output
+    assert "fluid unknowns" not in res.output  # refused before the case was even described
+
+
+def test_resume_with_another_case_names_the_keys_that_differ(tmp_path):
+    first = case_file(tmp_path, COARSE + "[run]\nbeats = 0.01\n")
+    assert run_cli("run", first, "--out", tmp_path / "out", "--no-progress").exit_code == 0
+    other = case_file(tmp_path, COARSE + "[field]\namplitude = 0.02\n[run]\nbeats = 0.01\n", "other.toml")
+    res = run_cli("run", other, "--resume", tmp_path / "out", "--no-progress")
+    assert res.exit_code == 2 and "field.amplitude" in res.output
+
+
+def test_info_speaks_of_one_cilium_and_gives_the_wave_in_cilia_per_beat(tmp_path):
+    single = run_cli("info").output
+    assert "1 cilium," in single and "0 cilia/s" not in single and "reference-in-phase" in single
+    six = run_cli("info", case_file(tmp_path, '[field]\nphase = "12/1"')).output
+    assert "6 cilia" in six and "+6 cilia per beat" in six  # omega / dphi = 600 cilia/s, t_beat = 10 ms
+
+
+def _arrays(directory: Path):
+    with xr.open_dataset(directory / "results.nc") as ds:
+        return ds.flux.values.copy(), ds.nodes.values.copy()
+
+
+def _start_run(case: Path, out: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "magcilia.cli", "run", str(case), "--out", str(out), "--no-progress"]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    deadline = time.time() + timeout
+    while not path.exists():
+        assert proc.poll() is None, "the run ended before its first checkpoint"
+        assert time.time() < deadline, f"no {path.name} within {timeout} s"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM])
+def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how):
+    """Killed (-9) or terminated (what a batch scheduler sends first) after its first
+    checkpoint, the run resumes and ends with the arrays of an uninterrupted run, equal
+    to the last bit; a terminated run writes a checkpoint as it stops (exit 143)."""
+    case = case_file(tmp_path, COARSE + "[run]\nbeats = 1.5\ncheckpoint_every = 40\noutput_every = 10\n"
+                     "figures = false\n")  # 3000 steps: seconds, so that the signal comes mid-run
+    assert run_cli("run", case, "--out", tmp_path / "full", "--no-progress").exit_code == 0
+    cut = tmp_path / "cut"
+    proc = _start_run(case, cut)
+    try:
+        _wait_for(cut / "checkpoint.npz", proc)
+        first = (cut / "checkpoint.npz").stat().st_mtime_ns
+        time.sleep(0.1)
+        assert proc.poll() is None, "the run ended before the signal"
+        proc.send_signal(how)
+        code = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if how == signal.SIGTERM:
+        assert code == 143
+        assert (cut / "checkpoint.npz").stat().st_mtime_ns >= first
+    res = run_cli("run", "--resume", cut, "--no-progress")
+    assert res.exit_code == 0, res.output
+    for uninterrupted, resumed in zip(_arrays(tmp_path / "full"), _arrays(cut)):
+        assert np.array_equal(uninterrupted, resumed)
+
+
+def test_a_sweep_with_failed_cases_exits_non_zero_and_counts_them(tmp_path):
+    """One case of two diverges (a field far too strong for its step): the other finishes,
+    the failure is recorded, and the sweep says so with a non-zero exit."""
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "failing"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
+                     'dt = 1e-4\nmagnetics = "local"\n[base.run]\nbeats = 0.3\nfigures = false\n'
+                     '[axes]\n"field.amplitude" = [0.005, 0.3]\n')
+    res = run_cli("sweep", sweep, "--out", tmp_path / "out", "--workers", "1", "--no-progress")
+    assert res.exit_code == 1
+    assert "1 of 2 cases did not finish ok" in res.output.replace("\n", " ")
+    summaries = [json.loads(p.read_text()) for p in (tmp_path / "out" / "cases").glob("*/summary.json")]
+    assert sorted(s["status"][:6] for s in summaries) == ["failed", "ok"] or \
+        sorted(s["status"][:7] for s in summaries) == ["ok", "stopped"]
+
+
+def test_a_local_sweep_cluster_serves_its_dashboard_on_the_loopback_interface_only():
+    """The dashboard's sockets listen on 127.0.0.1, not on every interface of the machine."""
+    from magcilia.study import local_cluster
+
+    with local_cluster(1) as cluster:
+        addresses = {s.getsockname()[0] for s in cluster.scheduler.http_server._sockets.values()}
+    assert addresses == {"127.0.0.1"}
