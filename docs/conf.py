@@ -94,6 +94,7 @@ def setup(app):
     write_cli_help(HERE / "_generated" / "cli.md")
     write_validation_tables(HERE / "figures" / "validation", HERE / "_generated")
     write_performance_tables(HERE / "figures" / "performance", HERE / "_generated")
+    write_magnetics_table(HERE / "figures" / "magnetics", HERE / "_generated")
 
 
 def _pct(x: float) -> str:
@@ -187,3 +188,16 @@ def write_performance_tables(source: Path, target: Path) -> None:
              f"({r['ratio_min']:.2f}–{r['ratio_max']:.2f}); same bits: {'yes' if r['same_state'] else 'no'} |"
              for r in threads]
     (target / "performance_threads.md").write_text("\n".join(rows) + "\n")
+
+
+def write_magnetics_table(source: Path, target: Path) -> None:
+    """The table of the magnetics page from ``benchmarks/compare_magnetics_models.py --json``."""
+    import json
+
+    rows = ["| field angle | model | reading | tip (x, y)/L | distance /L |", "|---|---|---|---|---|"]
+    for r in json.loads((source / "models.json").read_text()):
+        x, y = r["tip_over_L"]
+        rows.append(f"| {r['angle_deg']}° | {r['model']} | {r['reading']} | ({x:+.4f}, {y:+.4f}) | "
+                    f"{r['distance_over_L']:.4f} |")
+    target.mkdir(parents=True, exist_ok=True)
+    (target / "magnetics_models.md").write_text("\n".join(rows) + "\n")

@@ -162,3 +162,23 @@ def test_a_local_sweep_cluster_serves_its_dashboard_on_the_loopback_interface_on
     with local_cluster(1) as cluster:
         addresses = {s.getsockname()[0] for s in cluster.scheduler.http_server._sockets.values()}
     assert addresses == {"127.0.0.1"}
+
+
+def test_static_follows_the_physical_path_of_a_strong_field_at_80_degrees():
+    """The equilibrium at 22.6 mT and 80 degrees, followed from the straight shape as the
+    field grows: the tip lies above the wall it is clamped to, within 1e-3 L of a load
+    continuation in 80 equal increments (not on the mirror branch below the wall)."""
+    from magcilia.statics import static_shape
+
+    res = run_cli("static", "--field", "0.0226", "--angle", "80", "--json")
+    assert res.exit_code == 0, res.output
+    tip = json.loads(res.output.strip().splitlines()[-1])
+    L = 100e-6
+    assert tip["tip_y_m"] > 0.5 * L
+    reference = static_shape(field_strength=0.0226, field_angle=np.deg2rad(80.0), load_steps=80)
+    assert np.hypot(tip["tip_x_m"] - reference.tip[0], tip["tip_y_m"] - reference.tip[1]) < 1e-3 * L
+
+
+def test_static_refuses_a_field_that_presses_the_cilium_into_its_wall():
+    res = run_cli("static", "--angle", "100")
+    assert res.exit_code == 2 and "wall" in res.output

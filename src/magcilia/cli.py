@@ -49,7 +49,7 @@ def static(
     """Equilibrium shape of one cilium in a fixed uniform field (no fluid)."""
     import numpy as np
 
-    from .beam import CiliumGeometry
+    from .beam import CiliumGeometry, ContactError
     from .magnetics import MagneticMaterial
     from .statics import static_shape
 
@@ -59,9 +59,15 @@ def static(
         shape = static_shape(
             geometry, field, np.deg2rad(angle), elements, material, model, clamp_angle=np.deg2rad(clamp_angle)
         )
-    except ValueError as err:
+    except (ValueError, ContactError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err
+    lowest = float(np.min(shape.nodes[:, 1]))
+    if lowest < -1e-3 * length:
+        console.print(f"[red]error:[/red] the field at {angle} degrees presses the cilium into the wall it is clamped "
+                      f"to (the equilibrium without the wall reaches y = {lowest:.3e} m): there the cilium lies on the "
+                      "wall, which this static solver does not model; field angles in (0, 90) degrees lift it")
+        raise typer.Exit(2)
     if as_json:
         print(json.dumps(shape.as_dict()))
     else:

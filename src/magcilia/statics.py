@@ -43,7 +43,11 @@ def static_shape(
     load_steps: int = 4,
 ) -> StaticShape:
     """Equilibrium of one cilium clamped at the origin (or at ``(0, gap)`` with wall contact)
-    in a uniform field of ``field_strength`` [T] at ``field_angle`` [rad] from +x."""
+    in a uniform field of ``field_strength`` [T] at ``field_angle`` [rad] from +x, on the
+    physical path: the field grows from zero and the shape is followed continuously from
+    the straight one (:func:`magcilia.beam.static_equilibrium`), so that a fold onto the
+    mirror branch is not taken. Raises :class:`~magcilia.beam.ContactError` where no
+    continuous path is found."""
     base = [[0.0, 0.0 if gap is None else gap]]
     beams = CiliaBeams(geometry, n_elements, base, clamp_angle)
     B = UniformField(field_strength, field_angle)(0.0)

@@ -99,15 +99,19 @@ def static_equilibrium(
     gap: float | None = None,
     tolerance: float = 1e-9,
     max_iterations: int = 30,
-    max_bisections: int = 8,
+    max_bisections: int = 12,
+    max_rotation: float = 0.2,
 ) -> tuple[NDArray, NDArray]:
     """Equilibrium ``f_int(q) = load(q)`` by Newton's method with adaptive load stepping.
 
     ``load(q)`` gives the nodal loads (n_cilia, n_dofs) and may depend on the shape (a
     magnetic couple does); its Jacobian is taken by finite differences, so the iteration
-    converges quadratically for follower loads too. The load factor rises in
-    ``load_steps`` equal increments; an increment whose Newton iteration does not
-    converge is halved (at most ``max_bisections`` times). Converged when the increment
+    converges quadratically for follower loads too. The load factor rises from 0 in
+    increments of at most ``1 / load_steps``, following the equilibrium path continuously
+    from the unloaded shape: an increment whose Newton iteration does not converge, or
+    that turns a node by more than ``max_rotation`` [rad] (a jump to another branch, e.g.
+    the mirror shape of a cilium that the field folds back), is halved, at most
+    ``max_bisections`` times in a row. Converged when the increment
     is below ``tolerance`` (relative to the element length for translations). With
     ``gap``, nodes stay at or above it; the contact multipliers [N/m] are returned
     (zeros otherwise). Returns ``(q, contact_forces)``.
@@ -118,14 +122,17 @@ def static_equilibrium(
     while lam < 1.0 - 1e-12:
         target = min(1.0, lam + step)
         result = _newton(beams, load, q, target, gap, tolerance, max_iterations)
-        if result is None:
+        turned = np.inf if result is None else float(np.max(np.abs(result[0][..., 2] - q[..., 2])))
+        if result is None or turned > max_rotation:  # not converged, or a jump off the followed branch
             depth += 1
             if depth > max_bisections:
-                raise ContactError(f"static equilibrium did not converge at load factor {target:.4f}")
+                why = "did not converge" if result is None else f"turns a node by {turned:.3f} rad in an increment"
+                raise ContactError(f"static equilibrium {why} at load factor {target:.4f}: no continuous path "
+                                   "from the unloaded shape was found")
             step *= 0.5
             continue
         q, mu = result
-        lam = target
+        lam, depth = target, 0
     return q, mu
 
 
