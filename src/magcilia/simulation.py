@@ -218,6 +218,7 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
         "Q_p_m2": last("Q_p"),
         "Q_n_m2": last("Q_n"),
         "cycles_completed": n,
+        "metrics_of_cycle": n if n else None,  # the cycle (from 1) that the figures above are of
         "steps": steps,
         "simulated_time_s": float(recorder.t[-1]),
         "wall_time_s": wall,
