@@ -30,6 +30,10 @@ nitpicky = False
 HERE = Path(__file__).resolve().parent
 
 
+def _cilia(n: int) -> str:
+    return f"{n} cilium" if n == 1 else f"{n} cilia"
+
+
 def _cell(value) -> str:
     if value is None:
         return "(see description)"
@@ -153,7 +157,9 @@ def write_validation_tables(source: Path, target: Path) -> None:
                "last two cycles against dt = 1 μs |", "|---|---|---|---|---|---|"]
         for r in runs:
             dev = " / ".join(_pct(a / b - 1) for a, b in zip(r["net_flow"][-2:], ref["net_flow"][-2:]))
-            out.append(f"| {r['name']} | {r['steps']} | {r['solves']} | {ref['steps'] / r['steps']:.2f} × fewer | "
+            fewer = "–" if r is ref else f"{ref['steps'] / r['steps']:.2f} × fewer"
+            dev = "–" if r is ref else dev
+            out.append(f"| {r['name']} | {r['steps']} | {r['solves']} | {fewer} | "
                        + ", ".join(f"{x:.5f}" for x in r["net_flow"]) + f" | {dev} |")
         (target / "validation_adaptive.md").write_text("\n".join(out) + "\n")
 
@@ -167,13 +173,14 @@ def write_performance_tables(source: Path, target: Path) -> None:
     coupled = json.loads((source / "coupled.json").read_text())
     rows = ["| case | coupled step | monolithic re-factorised solve | ratio | beam velocities differ by |",
             "|---|---|---|---|---|"]
-    rows += [f"| {r['cilia']} cilia ({r['case']}) | {r['step_ms']:.2f} ms | {r['monolithic_ms']:.0f} ms | "
+    rows += [f"| {_cilia(r['cilia'])} ({r['case']}) | {r['step_ms']:.2f} ms | {r['monolithic_ms']:.0f} ms | "
              f"{r['speed_up']:.0f} × | {r['velocity_difference']:.1e} |" for r in coupled]
     (target / "performance_coupled.md").write_text("\n".join(rows) + "\n")
 
     kernels = json.loads((source / "kernels.json").read_text())
     names = [k["kernel"] for k in kernels[0]["kernels"]]
-    head = "| kernel | " + " | ".join(f"{r['n_cilia']} cilia: compiled, plain form, whole step" for r in kernels) + " |"
+    cells = (f"{_cilia(r['n_cilia'])}: compiled, plain form, whole step" for r in kernels)
+    head = "| kernel | " + " | ".join(cells) + " |"
     rows = [head, "|---|" + "---|" * len(kernels)]
     for i, name in enumerate(names):
         cells = [f"{r['kernels'][i]['compiled_ms']:.3f} ms, {r['kernels'][i]['plain_ms']:.3f} ms, "
@@ -184,7 +191,7 @@ def write_performance_tables(source: Path, target: Path) -> None:
 
     threads = json.loads((source / "threads.json").read_text())
     rows = ["| case | blocks of steps | two threads against one, median (range) |", "|---|---|---|"]
-    rows += [f"| {r['cilia']} cilia | {r['blocks']} × {r['steps_per_block']} | {r['ratio_median']:.2f} "
+    rows += [f"| {_cilia(r['cilia'])} | {r['blocks']} × {r['steps_per_block']} | {r['ratio_median']:.2f} "
              f"({r['ratio_min']:.2f}–{r['ratio_max']:.2f}); same bits: {'yes' if r['same_state'] else 'no'} |"
              for r in threads]
     (target / "performance_threads.md").write_text("\n".join(rows) + "\n")
