@@ -441,7 +441,8 @@ def _near_blocks_into(A, near_e, near_j, normals, chi, arg, log_abs):
 @kernel
 def _far_field_system(zc, sin_c, cos_c, moment, chi, reach2, period):
     """``I - chi T`` (2n, 2n) with ``T`` the line-dipole kernel of every pair (the far field of
-    :meth:`IntegralEquationMagnetization.interaction_matrix`), and the near pairs ``(e, j)``
+    the interaction matrix, :meth:`IntegralEquationMagnetization.system_matrix`), and the
+    near pairs ``(e, j)``
     (nearest-image centre distance below ``sqrt(reach2[j])``, self pairs included) whose
     blocks are left for the exact side charges.
 
