@@ -182,3 +182,11 @@ def test_static_follows_the_physical_path_of_a_strong_field_at_80_degrees():
 def test_static_refuses_a_field_that_presses_the_cilium_into_its_wall():
     res = run_cli("static", "--angle", "100")
     assert res.exit_code == 2 and "wall" in res.output
+
+
+def test_a_sweep_with_a_bad_axis_value_is_refused_before_any_case_runs(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "bad"\n[axes]\n"field.phase" = [0.5]\n')
+    res = run_cli("sweep", sweep, "--out", tmp_path / "out", "--no-progress")
+    assert res.exit_code == 2 and "field.phase" in res.output
+    assert not (tmp_path / "out" / "cases").exists()
