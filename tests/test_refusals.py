@@ -190,3 +190,77 @@ def test_a_sweep_with_a_bad_axis_value_is_refused_before_any_case_runs(tmp_path)
     res = run_cli("sweep", sweep, "--out", tmp_path / "out", "--no-progress")
     assert res.exit_code == 2 and "field.phase" in res.output
     assert not (tmp_path / "out" / "cases").exists()
+
+
+def _checkpointed_run(tmp_path) -> tuple[Path, Path]:
+    """A short coarse run that stopped after its first checkpoints: (case file, directory)."""
+    from magcilia.config import load_case
+    from magcilia.simulation import run_case
+
+    case = case_file(tmp_path, COARSE + "[run]\nbeats = 0.05\ncheckpoint_every = 20\nfigures = false\n")
+    out = tmp_path / "out"
+    run_case(load_case(case), out, progress=False, max_steps=30)
+    return case, out
+
+
+def _truncate(path):
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _empty(path):
+    path.write_bytes(b"")
+
+
+def _random(path):
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+
+
+def _without_q(path):
+    data = dict(np.load(path))
+    del data["q"]
+    np.savez(path, **data)
+
+
+def _other_shape(path):
+    data = dict(np.load(path))
+    data["q"] = data["q"][:, :5]
+    np.savez(path, **data)
+
+
+@pytest.mark.parametrize("spoil", [_truncate, _empty, _random, _without_q, _other_shape])
+def test_a_bad_checkpoint_is_refused_naming_the_file(tmp_path, spoil):
+    case, out = _checkpointed_run(tmp_path)
+    spoil(out / "checkpoint.npz")
+    for args in (["run", "--resume", out], ["run", case, "--resume", out]):
+        res = run_cli(*args, "--no-progress")
+        assert res.exit_code == 2, res.output
+        assert "checkpoint.npz" in res.output.replace("\n", "")
+
+
+def test_an_interrupted_first_checkpoint_write_is_cleaned_and_said(tmp_path):
+    """A kill during the first checkpoint write leaves only its temporary file: resuming
+    says so and tells how to go on, and the temporary file is removed."""
+    case, out = _checkpointed_run(tmp_path)
+    (out / "checkpoint.npz").rename(out / ".checkpoint.abc123.npz")  # as a write cut short leaves it
+    res = run_cli("run", case, "--resume", out, "--no-progress")
+    assert res.exit_code == 2 and "interrupted" in res.output and "without --resume" in res.output
+    assert not list(out.glob(".checkpoint.*.npz"))
+
+
+def test_a_sweep_restarts_a_case_whose_checkpoint_is_bad_and_says_so(tmp_path):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "spoilt"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 0.05\nfigures = false\n'
+                     '[axes]\n"field.amplitude" = [0.02]\n')
+    out = tmp_path / "out"
+    from magcilia.study import Sweep
+
+    case = Sweep.load(sweep).cases[0]
+    directory = out / "cases" / case.id
+    directory.mkdir(parents=True)
+    _random(directory / "checkpoint.npz")
+    res = run_cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress")
+    assert res.exit_code == 0, res.output
+    assert "restarted from the beginning" in res.output.replace("\n", " ")
+    assert json.loads((directory / "summary.json").read_text())["status"] == "ok"
+    assert (directory / "checkpoint.npz.bad").exists()

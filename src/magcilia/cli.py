@@ -136,8 +136,10 @@ def run(
                                             "is available now); a case estimated to need more is refused."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
+    from pydantic import ValidationError
+
     from .config import Case
-    from .recording import load_checkpoint
+    from .recording import CheckpointError, load_checkpoint
     from .simulation import (
         CHECKPOINT,
         RunStopped,
@@ -153,8 +155,11 @@ def run(
         if config is None:
             try:
                 case = Case.model_validate_json(str(load_checkpoint(resume / CHECKPOINT)["config"]))
-            except OSError as err:
+            except FileNotFoundError as err:
                 console.print(f"[red]error:[/red] --resume: no checkpoint in {resume}")
+                raise typer.Exit(2) from err
+            except (CheckpointError, ValidationError) as err:
+                console.print(f"[red]error:[/red] --resume: {err}")
                 raise typer.Exit(2) from err
         else:
             case = _load(config)
@@ -211,8 +216,12 @@ def sweep(
     console.print(f"wrote {path} and {path.with_suffix('.csv')}")
     from .study import collect_results
 
-    failed = [cid for cid, r in collect_results(study, out).items() if r.get("status") != "ok"]
-    missing = len(study.cases) - len(collect_results(study, out))
+    results = collect_results(study, out)
+    for cid, r in results.items():
+        if "restarted" in r:
+            console.print(f"case {cid} {r['restarted']}")
+    failed = [cid for cid, r in results.items() if r.get("status") != "ok"]
+    missing = len(study.cases) - len(results)
     if failed or missing:
         console.print(f"[red]{len(failed) + missing} of {len(study.cases)} cases did not finish ok[/red]"
                       + (f": {', '.join(failed[:10])}" if failed else "") + "; run the sweep again to retry them")

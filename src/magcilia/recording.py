@@ -170,8 +170,43 @@ def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_jso
                      **(extra or {}), **recorder.arrays())
 
 
-def load_checkpoint(path: Path):
-    return np.load(path, allow_pickle=False)
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: unreadable, incomplete, or of another shape."""
+
+
+#: What every checkpoint holds (the adaptive step adds its own arrays).
+CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "config", "rec_t", "rec_flux", "rec_power", "rec_field_power",
+                   "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux")
+
+
+def load_checkpoint(path: Path) -> dict:
+    """The arrays of the checkpoint ``path``, read whole; :class:`CheckpointError`, naming
+    the file, where it cannot be read (truncated, empty, not a checkpoint) or lacks an
+    array (``FileNotFoundError`` where there is none)."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
+        raise CheckpointError(f"the checkpoint {path} cannot be read ({type(err).__name__}: {err}): it is "
+                              "incomplete or not a checkpoint") from err
+    missing = [k for k in CHECKPOINT_KEYS if k not in data]
+    if missing:
+        raise CheckpointError(f"the checkpoint {path} lacks {', '.join(missing)}: it is incomplete")
+    return data
+
+
+def remove_interrupted_writes(directory: Path, name: str) -> list[Path]:
+    """Remove the temporary files that interrupted atomic writes of ``name`` left in
+    ``directory`` (:func:`magcilia._atomic.atomic_path`); returns them."""
+    stem, suffix = Path(name).stem, Path(name).suffix
+    stale = sorted(Path(directory).glob(f".{stem}.*{suffix}"))
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
 
 
 SNAPSHOT_DIR = "fields"

@@ -15,8 +15,10 @@ from .model import CiliaModel
 from .recording import (
     SIGN_CONVENTION,
     SNAPSHOT_DIR,
+    CheckpointError,
     Recorder,
     load_checkpoint,
+    remove_interrupted_writes,
     results_dataset,
     save_checkpoint,
     write_collection,
@@ -185,6 +187,7 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
     (the stepper and the model's contact set restored too)."""
     recorder = Recorder(case.run.output_every)
     path = out / CHECKPOINT
+    interrupted = remove_interrupted_writes(out, CHECKPOINT)
     if resume and path.exists():
         data = load_checkpoint(path)
         if str(data["config"]) != case.model_dump_json():
@@ -192,6 +195,11 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
             raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case "
                              f"(these keys differ: {', '.join(changed_keys(saved, case)) or 'none'})")
         state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
+        start = model.initial_state()
+        for name, saved, fresh in (("q", state.q, start.q), ("v", state.v, start.v), ("a", state.a, start.a)):
+            if saved.shape != fresh.shape or not np.all(np.isfinite(saved)):
+                raise CheckpointError(f"the checkpoint {path} holds {name} of shape {saved.shape} (or not finite), "
+                                      f"where this case has {fresh.shape}: it is not this case's")
         recorder = Recorder.from_arrays(case.run.output_every, data)
         if isinstance(stepper, AdaptiveSteps):
             stepper.restore(data, state)
@@ -199,7 +207,9 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
             model.restore_contact_state(data["contact_set"])
         return state, int(data["step"]), recorder
     if resume:
-        raise ValueError(f"--resume: no checkpoint in {out}")
+        why = " (a checkpoint write was interrupted before it finished)" if interrupted else ""
+        raise ValueError(f"--resume: no complete checkpoint in {out}{why}; run the case without --resume to start "
+                         "it again")
     state = model.initial_state()
     recorder.record_shape(0.0, state.q)
     return state, 0, recorder

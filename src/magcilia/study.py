@@ -164,16 +164,24 @@ def run_sweep_case(case_json: str, directory: str, green_cache: str | None = Non
         done = json.loads(summary_path.read_text())
         if done.get("status") == "ok" and _finished_config(out, done) == case_json:
             return done
-    resume = (out / "checkpoint.npz").exists() and _checkpoint_matches(out, case_json)
+    from .recording import CheckpointError
+
+    resume, restarted = _resumable(out, case_json)
     t0 = time.perf_counter()
     try:
-        summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache)
+        try:
+            summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache)
+        except CheckpointError as err:  # kept aside; the case starts again from rest
+            restarted = _set_aside(out, err)
+            summary = run_case(case, out, resume=False, progress=False, green_cache=green_cache)
     except RunStopped as err:
         summary = {"status": f"failed: {err}"}
     except Exception as err:  # noqa: BLE001 - a failing case is recorded, the others go on
         summary = {"status": f"failed: {type(err).__name__}: {err}"}
     summary.setdefault("wall_time_s", time.perf_counter() - t0)
     summary["config_json"] = case_json
+    if restarted is not None:
+        summary["restarted"] = restarted
     with atomic_path(summary_path) as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     return summary
@@ -198,13 +206,23 @@ def _finished_config(out: Path, summary: dict) -> str | None:
         return None
 
 
-def _checkpoint_matches(out: Path, case_json: str) -> bool:
-    from .recording import load_checkpoint
+def _set_aside(out: Path, err: Exception) -> str:
+    """Move an unusable checkpoint to ``checkpoint.npz.bad``; the reason, for the summary."""
+    (out / "checkpoint.npz").replace(out / "checkpoint.npz.bad")
+    return f"restarted from the beginning: {err} (kept as checkpoint.npz.bad)"
 
+
+def _resumable(out: Path, case_json: str) -> tuple[bool, str | None]:
+    """Whether the case in ``out`` resumes from its checkpoint (one of this case), and why
+    it restarts where the checkpoint cannot be read (set aside as ``checkpoint.npz.bad``)."""
+    from .recording import CheckpointError, load_checkpoint
+
+    if not (out / "checkpoint.npz").exists():
+        return False, None
     try:
-        return str(load_checkpoint(out / "checkpoint.npz")["config"]) == case_json
-    except (OSError, ValueError, KeyError):
-        return False
+        return str(load_checkpoint(out / "checkpoint.npz")["config"]) == case_json, None
+    except CheckpointError as err:
+        return False, _set_aside(out, err)
 
 
 # --- the sweep on a dask cluster ---------------------------------------------------------------
