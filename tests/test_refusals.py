@@ -264,3 +264,38 @@ def test_a_sweep_restarts_a_case_whose_checkpoint_is_bad_and_says_so(tmp_path):
     assert "restarted from the beginning" in res.output.replace("\n", " ")
     assert json.loads((directory / "summary.json").read_text())["status"] == "ok"
     assert (directory / "checkpoint.npz.bad").exists()
+
+
+def test_a_second_case_into_an_earlier_runs_directory_is_refused_unless_overwritten(tmp_path):
+    """The earlier run's results, figures and snapshots are never mixed with a new case's:
+    refused, or with --overwrite cleared first (a file of the user's own is kept)."""
+    first = case_file(tmp_path, COARSE + "[run]\nbeats = 0.02\nsnapshots = [0.0001]\n")
+    out = tmp_path / "out"
+    assert run_cli("run", first, "--out", out, "--no-progress").exit_code == 0
+    assert list((out / "fields").glob("field_*.vtu"))
+    (out / "notes.txt").write_text("mine")
+    second = case_file(tmp_path, COARSE + "[field]\namplitude = 0.02\n[run]\nbeats = 0.02\n", "second.toml")
+    res = run_cli("run", second, "--out", out, "--no-progress")
+    assert res.exit_code == 2 and "--overwrite" in res.output
+    res = run_cli("run", second, "--out", out, "--overwrite", "--no-progress")
+    assert res.exit_code == 0, res.output
+    assert not (out / "fields").exists()  # the first case's snapshots are gone, not listed as the second's
+    assert (out / "notes.txt").read_text() == "mine"
+    with xr.open_dataset(out / "results.nc") as ds:
+        assert json.loads(ds.attrs["config_json"])["field"]["amplitude"] == 0.02
+
+
+def test_a_second_run_into_a_directory_in_use_is_refused_naming_the_holder(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        out = tmp_path / "out"
+        out.mkdir()
+        (out / ".magcilia-run.lock").write_text(str(holder.pid))
+        res = run_cli("run", case_file(tmp_path, COARSE + "[run]\nbeats = 0.02\n"), "--out", out, "--no-progress")
+        assert res.exit_code == 2 and str(holder.pid) in res.output
+    finally:
+        holder.kill()
+        holder.wait()
+    res = run_cli("run", case_file(tmp_path, COARSE + "[run]\nbeats = 0.02\n"), "--out", out, "--no-progress")
+    assert res.exit_code == 0, res.output  # a stale lock (its process gone) is taken over
+    assert not (out / ".magcilia-run.lock").exists()

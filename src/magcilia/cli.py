@@ -134,6 +134,8 @@ def run(
                                             "function in, and load it from for a case with the same channel."),
     max_memory: float | None = typer.Option(None, min=0.0, help="Memory [GiB] the run may take (default: what "
                                             "is available now); a case estimated to need more is refused."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the files of an earlier run in --out "
+                                   "(results, summary, checkpoint, figures, fields); nothing else there is touched."),
 ) -> None:
     """Run one coupled case: results.nc, summary.json, checkpoints in --out (or the --resume directory)."""
     from pydantic import ValidationError
@@ -173,7 +175,7 @@ def run(
                                            if threads == 2 else ""))
     try:
         summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads,
-                           green_cache=green_cache, max_memory_gib=max_memory)
+                           green_cache=green_cache, max_memory_gib=max_memory, overwrite=overwrite)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err

@@ -10,7 +10,7 @@ import numpy as np
 from . import __version__
 from .beam import BeamState, ContactError
 from .config import Case, changed_keys
-from .coupling import DivergenceError
+from .coupling import DivergenceError, check_threads
 from .model import CiliaModel
 from .recording import (
     SIGN_CONVENTION,
@@ -41,6 +41,80 @@ def default_threads(case: Case) -> int:
 
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return 2 if case.unit_cell.n_cilia > 1 and cpus >= 2 else 1
+
+
+#: What a run writes into its directory: all that ``overwrite`` clears.
+RUN_FILES = ("results.nc", "summary.json", CHECKPOINT, "flux.png", "tips.png", "shapes.png", SNAPSHOT_DIR)
+LOCK = ".magcilia-run.lock"
+
+
+def _claim_directory(out: Path, resume: bool, overwrite: bool) -> None:
+    """Refuse an ``out`` that holds another run's files (unless resuming it), or clear them."""
+    import shutil
+
+    present = [name for name in RUN_FILES if (out / name).exists()]
+    if not present or resume:
+        return
+    if not overwrite:
+        raise ValueError(f"--out {out} holds the files of another run ({', '.join(present)}): --resume to continue "
+                         "it, --overwrite to replace them, or another --out")
+    for name in present:
+        target = out / name
+        shutil.rmtree(target) if target.is_dir() else target.unlink()
+
+
+class _run_lock:
+    """A lock file in ``out`` with this process's id for the run's lifetime; a live holder
+    refuses the run, a stale one (its process gone) is taken over."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / LOCK
+
+    def __enter__(self):
+        import os
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = self._holder()
+                if holder is not None and _alive(holder):
+                    raise ValueError(f"another run (process {holder}) writes into {self.path.parent}: wait for it, "
+                                     "or use another --out") from None
+                self.path.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            with os.fdopen(fd, "w") as fh:
+                fh.write(str(os.getpid()))
+            return self
+        raise ValueError(f"cannot take the lock {self.path}")
+
+    def _holder(self) -> int | None:
+        try:
+            return int(self.path.read_text().strip())
+        except (OSError, ValueError):
+            return None
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+        return False
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True  # no /proc: the signal test is all there is
+    return state not in ("Z", "X")
 
 
 class RunStopped(RuntimeError):
@@ -105,7 +179,8 @@ def check_memory(case: Case, limit_gib: float | None = None) -> None:
 
 
 def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-             threads: int = 1, green_cache: str | Path | None = None, max_memory_gib: float | None = None):
+             threads: int = 1, green_cache: str | Path | None = None, max_memory_gib: float | None = None,
+             overwrite: bool = False):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
@@ -118,18 +193,30 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     and, for a case with the same channel, loaded instead of recomputed (the same
     numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
     :class:`RunStopped` after writing everything up to the last good step.
-    """
-    from threadpoolctl import threadpool_limits
 
+    ``out`` must not hold the files of another run unless the run resumes it or
+    ``overwrite`` clears them first (:data:`RUN_FILES`, nothing else); while the run
+    lasts, a lock file in ``out`` holds its process id, and a second run into ``out`` is
+    refused naming it.
+    """
     wall0 = time.perf_counter()
+    check_threads(threads)
     check_memory(case, max_memory_gib)
+    out = Path(out)
+    with _run_lock(out):
+        _claim_directory(out, resume, overwrite)
+        return _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wall0)
+
+
+def _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wall0):
+    from threadpoolctl import threadpool_limits
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two at that size, and a sweep runs one case per core.
     with threadpool_limits(limits=1), _terminate_as_interrupt():
         model = CiliaModel(case, threads=threads, green_cache=green_cache)
         try:
-            return _run_case(case, model, Path(out), resume, progress, max_steps, wall0)
+            return _run_case(case, model, out, resume, progress, max_steps, wall0)
         finally:
             model.close()
 

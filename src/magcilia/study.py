@@ -170,10 +170,10 @@ def run_sweep_case(case_json: str, directory: str, green_cache: str | None = Non
     t0 = time.perf_counter()
     try:
         try:
-            summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache)
+            summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache, overwrite=True)
         except CheckpointError as err:  # kept aside; the case starts again from rest
             restarted = _set_aside(out, err)
-            summary = run_case(case, out, resume=False, progress=False, green_cache=green_cache)
+            summary = run_case(case, out, resume=False, progress=False, green_cache=green_cache, overwrite=True)
     except RunStopped as err:
         summary = {"status": f"failed: {err}"}
     except Exception as err:  # noqa: BLE001 - a failing case is recorded, the others go on
