@@ -319,3 +319,20 @@ def test_local_cluster_workers_reuse_memory_for_temporaries():
     finally:
         os.environ.pop("MALLOC_TRIM_THRESHOLD_", None)
     assert faults[0] < 0.1 * 100 * 256
+
+
+def test_a_sweep_over_the_phase_alone_labels_its_spacing_in_the_table_and_the_figure(tmp_path):
+    """One axis: the table's column and the figure's legend say a/L, and matplotlib draws
+    no legend without labels (that warning is an error here)."""
+    import warnings
+
+    from magcilia.post.study_figures import _plot_net_flow, study_table
+    from magcilia.study import study_dataset
+
+    sweep = Sweep.load(sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]'))
+    ds = study_dataset(sweep, {})
+    assert "| a/L = 1.67: net flow, effectiveness |" in study_table(ds)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = _plot_net_flow(ds, tmp_path, 2 * np.pi / 0.02, 0.01)
+    assert all(p.stat().st_size > 0 for p in paths)

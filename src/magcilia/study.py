@@ -361,9 +361,11 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
         "sweep_json": json.dumps(sweep.spec.model_dump(), default=list),
         "base_length_m": sweep.cases[0].case.geometry.length,
     })
+    length = sweep.cases[0].case.geometry.length
     if "spacing" in coords:
-        ds = ds.assign_coords(a_over_L=("spacing", np.asarray(sweep.axes["geometry.spacing"], float)
-                                        / sweep.cases[0].case.geometry.length))
+        ds = ds.assign_coords(a_over_L=("spacing", np.asarray(sweep.axes["geometry.spacing"], float) / length))
+    elif "geometry.length" not in sweep.axes:  # one spacing for all cases: a scalar coordinate
+        ds = ds.assign_coords(a_over_L=sweep.cases[0].case.geometry.spacing / length)
     return ds
 
 

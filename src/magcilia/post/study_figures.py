@@ -22,6 +22,9 @@ def _by_spacing(ds):
     import itertools
 
     others = [d for d in ds.dims if d != "phase"]
+    if not others:  # a sweep over the phase alone: one group, labelled by its spacing
+        label = f"a/L = {float(np.ravel(ds.a_over_L.values)[0]):.3g}" if "a_over_L" in ds else "all cases"
+        return [(label, ds.sortby(ds.phase_difference))]
     groups = []
     for idx in itertools.product(*(range(ds.sizes[d]) for d in others)):
         g = ds.isel(dict(zip(others, idx)))
