@@ -241,6 +241,10 @@ def test_cli_plot_and_animate_read_a_saved_run(saved_run, tmp_path):
     res = runner.invoke(app, ["animate", str(saved_run), "--out", str(tmp_path / "a.gif"), "--no-particles"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "a.gif").stat().st_size > 10_000
+    frames = len(list((saved_run / "fields").glob("field_*.vtu")))
+    assert "rendering frames" in res.output and f"{frames}/{frames}" in res.output  # progress was shown
+    res = runner.invoke(app, ["animate", str(saved_run), "--out", str(tmp_path / "b.gif"), "--vmax", "-1"])
+    assert res.exit_code == 2 and "--vmax" in res.output
     res = runner.invoke(app, ["plot", str(tmp_path)])
     assert res.exit_code == 2 and "neither" in res.output
 
@@ -336,3 +340,19 @@ def test_a_sweep_over_the_phase_alone_labels_its_spacing_in_the_table_and_the_fi
         warnings.simplefilter("error")
         paths = _plot_net_flow(ds, tmp_path, 2 * np.pi / 0.02, 0.01)
     assert all(p.stat().st_size > 0 for p in paths)
+
+
+def test_the_colour_scale_of_the_flow_is_set_by_most_frames_not_by_one_peak():
+    """Two hundred snapshots of a flow of speed at most 1 L/t_beat and one of a hundred
+    times that (the flip of a beat): the scale follows the two hundred, and 100 % gives
+    the peak."""
+    rng = np.random.default_rng(1)
+    velocity = rng.uniform(0.5, 1.0, (201, 4, 5, 2)) / np.sqrt(2)
+    velocity[100] *= 100.0
+    L, t_beat = 1e-4, 1e-2
+    case = {"geometry": {"length": L}, "field": {"period": 2 * t_beat}}
+    series = FieldSeries(np.arange(201) * 1e-4, np.linspace(0, 1.67 * L, 5), np.linspace(0, 2 * L, 4),
+                         velocity * L / t_beat, np.zeros((201, 1, 3, 2)), case)
+    assert series.speed_scale() <= 1.0 + 1e-12
+    peak = np.max(np.hypot(velocity[100, ..., 0], velocity[100, ..., 1]))
+    assert series.speed_scale(100.0) == pytest.approx(peak)

@@ -263,12 +263,21 @@ def animate(
     out: Path | None = typer.Option(None, help="Animation file, .gif or .mp4 (default: DIR/flow.gif)."),
     particles: bool = typer.Option(True, help="Draw fluid particle paths."),
     fps: int = typer.Option(12, min=1, help="Frames per second."),
+    vmax: float | None = typer.Option(None, help="Top of the colour scale of the speed [L / t_beat] "
+                                      "(default: the --percentile of the speed over all snapshots)."),
+    percentile: float = typer.Option(99.0, help="Percentile of the speed that sets the colour scale, in (0, 100]."),
 ) -> None:
     """Animate the cilia and the flow over the saved snapshots (run.snapshot_every)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
     from .post.flow import animate as make_animation
 
     try:
-        path = make_animation(directory, out, particles=particles, fps=fps)
+        with Progress(TextColumn("rendering frames"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                      console=console) as bar:
+            task = bar.add_task("frames", total=None)
+            path = make_animation(directory, out, particles=particles, fps=fps, vmax=vmax, percentile=percentile,
+                                  progress=lambda done, total: bar.update(task, completed=done, total=total))
     except (FileNotFoundError, ValueError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err

@@ -76,9 +76,13 @@ class FieldSeries:
     def beat_period(self) -> float:
         return 0.5 * float(self.case["field"]["period"])
 
-    def max_speed(self) -> float:
-        """Largest ``|u|`` over all snapshots, in units of L / t_beat (one colour scale for all frames)."""
-        return float(np.max(np.hypot(self.velocity[..., 0], self.velocity[..., 1]))) / (self.length / self.beat_period)
+    def speed_scale(self, percentile: float = 99.0) -> float:
+        """The colour scale of the snapshots: the ``percentile`` of ``|u|`` over all nodes of
+        all snapshots, in units of L / t_beat. One colour scale for all frames, set by the
+        flow most frames show rather than by one peak (the fast flip of a beat); faster
+        regions are drawn in the top colour."""
+        speed = np.hypot(self.velocity[..., 0], self.velocity[..., 1]) / (self.length / self.beat_period)
+        return float(np.percentile(speed, percentile))
 
     def velocity_at(self, t: float, points: ArrayLike) -> NDArray:
         """``u(points, t)`` (k, 2) [m/s]: bilinear on the node grid (periodic in x), linear in
@@ -203,7 +207,7 @@ def plot_snapshots(run_directory: str | Path, times: list[float] | None = None, 
         picks = last[:: max(1, int(np.ceil(last.size / 8)))]
     else:
         picks = [int(np.argmin(np.abs(series.times - t))) for t in times]
-    vmax = series.max_speed()
+    vmax = series.speed_scale()
     files = []
     for k in picks:
         fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
@@ -214,9 +218,12 @@ def plot_snapshots(run_directory: str | Path, times: list[float] | None = None, 
     return files
 
 
-def animate(run_directory: str | Path, path: str | Path | None = None, particles: bool = True, fps: int = 12) -> Path:
+def animate(run_directory: str | Path, path: str | Path | None = None, particles: bool = True, fps: int = 12,
+            vmax: float | None = None, percentile: float = 99.0, progress=None) -> Path:
     """Animation of the cilia and the flow over the saved snapshots, with a time stamp:
-    GIF (Pillow) or MP4 (ffmpeg from imageio-ffmpeg), by the suffix of ``path``."""
+    GIF (Pillow) or MP4 (ffmpeg from imageio-ffmpeg), by the suffix of ``path``. The colour
+    scale is ``vmax`` [L / t_beat], or the ``percentile`` of the speed over all snapshots
+    (:meth:`FieldSeries.speed_scale`). ``progress(done, total)`` is called after each frame."""
     from matplotlib import animation
 
     from .figures import pyplot
@@ -228,8 +235,12 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
     path = Path(run_directory) / "flow.gif" if path is None else Path(path)
     if path.suffix not in (".gif", ".mp4"):
         raise ValueError(f"animation path must end in .gif or .mp4, got {path.name!r}")
+    if vmax is not None and not (np.isfinite(vmax) and vmax > 0):
+        raise ValueError(f"--vmax must be a finite number > 0, got {vmax!r}")
+    if not 0.0 < percentile <= 100.0:
+        raise ValueError(f"--percentile must lie in (0, 100], got {percentile!r}")
     paths = particle_paths(series, default_seeds(series)) if particles else None
-    vmax = series.max_speed()
+    vmax = series.speed_scale(percentile) if vmax is None else float(vmax)
     fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
     cs = draw_snapshot(ax, series, 0, paths, vmax)
     fig.colorbar(cs, ax=ax, label=r"$|u| / (L / t_{beat})$", shrink=0.8)
@@ -250,6 +261,7 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
         writer = animation.FFMpegWriter(fps=fps, codec="libx264",  # H.264 needs even frame sizes: pad
                                         extra_args=["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
     with atomic_path(path) as tmp:
-        anim.save(str(tmp), writer=writer, dpi=90)
+        anim.save(str(tmp), writer=writer, dpi=90,
+                  progress_callback=None if progress is None else (lambda i, n: progress(i + 1, n)))
     plt.close(fig)
     return path
