@@ -148,8 +148,13 @@ def _field_angles(series: FieldSeries, t: float) -> NDArray:
     return 2 * np.pi * t / case.field.period - phases
 
 
+#: The streamline density of animation frames: the streamlines are half the time of a
+#: frame, and a moving picture needs fewer of them than a still one (1.2).
+ANIMATION_STREAMLINES = 0.8
+
+
 def draw_snapshot(ax, series: FieldSeries, k: int, paths: tuple[NDArray, NDArray] | None = None,
-                  vmax: float | None = None):
+                  vmax: float | None = None, streamline_density: float = 1.2):
     """Velocity magnitude / (L / t_beat) contours, streamlines, the cilia, an arrow for the
     field at each cilium, and particle paths up to the snapshot time; returns the contour set."""
     L, tb = series.length, series.beat_period
@@ -163,7 +168,8 @@ def draw_snapshot(ax, series: FieldSeries, k: int, paths: tuple[NDArray, NDArray
     ys = np.linspace(series.y[0], series.y[-1], 60)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     ug = series._bilinear(u, grid).reshape(ys.size, xs.size, 2)
-    ax.streamplot(xs / L, ys / L, ug[..., 0], ug[..., 1], color="w", linewidth=0.5, density=1.2, arrowsize=0.6)
+    ax.streamplot(xs / L, ys / L, ug[..., 0], ug[..., 1], color="w", linewidth=0.5, density=streamline_density,
+                  arrowsize=0.6)
     for nodes in series.beams[k]:
         ax.plot(nodes[:, 0] / L, nodes[:, 1] / L, color="tab:orange", lw=2.0)
     angles = _field_angles(series, series.times[k])
@@ -242,15 +248,9 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
     paths = particle_paths(series, default_seeds(series)) if particles else None
     vmax = series.speed_scale(percentile) if vmax is None else float(vmax)
     fig, ax = plt.subplots(figsize=(7, 7 * series.y[-1] / series.width + 0.8))
-    cs = draw_snapshot(ax, series, 0, paths, vmax)
+    cs = draw_snapshot(ax, series, 0, paths, vmax, streamline_density=ANIMATION_STREAMLINES)
     fig.colorbar(cs, ax=ax, label=r"$|u| / (L / t_{beat})$", shrink=0.8)
 
-    def frame(k):
-        ax.clear()
-        draw_snapshot(ax, series, k, paths, vmax)
-        return []
-
-    anim = animation.FuncAnimation(fig, frame, frames=series.times.size, blit=False)
     if path.suffix == ".gif":
         writer = animation.PillowWriter(fps=fps)
     else:
@@ -260,8 +260,14 @@ def animate(run_directory: str | Path, path: str | Path | None = None, particles
         matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
         writer = animation.FFMpegWriter(fps=fps, codec="libx264",  # H.264 needs even frame sizes: pad
                                         extra_args=["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"])
-    with atomic_path(path) as tmp:
-        anim.save(str(tmp), writer=writer, dpi=90,
-                  progress_callback=None if progress is None else (lambda i, n: progress(i + 1, n)))
+    n = series.times.size
+    with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=90):
+        for k in range(n):  # each frame drawn once, by the writer's grab (FuncAnimation draws it twice)
+            if k:
+                ax.clear()
+                draw_snapshot(ax, series, k, paths, vmax, streamline_density=ANIMATION_STREAMLINES)
+            writer.grab_frame()
+            if progress is not None:
+                progress(k + 1, n)
     plt.close(fig)
     return path
