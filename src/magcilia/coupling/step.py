@@ -42,7 +42,7 @@ from .._validate import first_outside
 from ..beam import BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
 from ..fluid import ChannelSolution, PeriodicChannel, PointMobility
 from ..linalg import factor_with_blocks
-from .contact import on_wall, velocity_bounds
+from .contact import velocity_bounds
 from .loads import Load
 from .solve import coupled_solve
 
@@ -121,10 +121,6 @@ class CoupledStep:
     def constrained_points(self, q: NDArray) -> NDArray:
         """Positions of the constrained nodes (all but the clamped), (n_cilia * n, 2) [m]."""
         return q[:, 1:, :2].reshape(-1, 2)
-
-    def contact_nodes(self, q: NDArray) -> NDArray:
-        """Mask (n_cilia, n_free nodes) of the nodes on the wall in shape ``q``."""
-        return on_wall(q[:, 1:, 1], self.gap)
 
     def contact_state(self) -> NDArray:
         """The contact set as an array for a checkpoint (empty: none)."""
