@@ -18,7 +18,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix, dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_prefix(target), suffix=target.suffix, dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -28,6 +28,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def _prefix(target: Path) -> str:
+    return f".{target.stem}."
+
+
+def remove_interrupted(path: str | Path) -> list[Path]:
+    """Remove the temporary files that interrupted :func:`atomic_path` writes of ``path``
+    left beside it (a killed process leaves its temporary file); returns them."""
+    target = Path(path)
+    stale = sorted(target.parent.glob(f"{_prefix(target)}*{target.suffix}"))
+    for leftover in stale:
+        leftover.unlink(missing_ok=True)
+    return stale
 
 
 def _umask() -> int:

@@ -199,16 +199,6 @@ def load_checkpoint(path: Path) -> dict:
     return data
 
 
-def remove_interrupted_writes(directory: Path, name: str) -> list[Path]:
-    """Remove the temporary files that interrupted atomic writes of ``name`` left in
-    ``directory`` (:func:`magcilia._atomic.atomic_path`); returns them."""
-    stem, suffix = Path(name).stem, Path(name).suffix
-    stale = sorted(Path(directory).glob(f".{stem}.*{suffix}"))
-    for path in stale:
-        path.unlink(missing_ok=True)
-    return stale
-
-
 SNAPSHOT_DIR = "fields"
 
 

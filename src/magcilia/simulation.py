@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from ._atomic import remove_interrupted
 from .beam import BeamState, ContactError
 from .config import Case, changed_keys
 from .coupling import DivergenceError, check_threads
@@ -18,7 +19,6 @@ from .recording import (
     CheckpointError,
     Recorder,
     load_checkpoint,
-    remove_interrupted_writes,
     results_dataset,
     save_checkpoint,
     write_collection,
@@ -274,7 +274,7 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
     (the stepper and the model's contact set restored too)."""
     recorder = Recorder(case.run.output_every)
     path = out / CHECKPOINT
-    interrupted = remove_interrupted_writes(out, CHECKPOINT)
+    interrupted = remove_interrupted(path)
     if resume and path.exists():
         data = load_checkpoint(path)
         if str(data["config"]) != case.model_dump_json():
