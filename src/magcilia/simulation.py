@@ -151,18 +151,10 @@ class _terminate_as_interrupt:
 
 
 def memory_available() -> float:
-    """Memory available to a new run [bytes]: ``MemAvailable`` of ``/proc/meminfo`` (Linux),
-    else the physical memory."""
-    import os
+    """Memory available to a new run [bytes] (psutil's ``available``)."""
+    import psutil
 
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0
-    except OSError:
-        pass
-    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    return float(psutil.virtual_memory().available)
 
 
 def check_memory(case: Case, limit_gib: float | None = None) -> None:
