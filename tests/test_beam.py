@@ -234,6 +234,28 @@ def test_dynamic_contact_never_lets_a_node_below_the_gap():
     assert np.max(stepper.contact_forces) > 0  # contact was active
 
 
+def test_static_equilibrium_on_the_wall_is_where_damped_motion_comes_to_rest():
+    """A couple that presses the clamped cilium onto the wall (a follower load, so the
+    static tangent is not symmetric): the static solve with contact must give the shape and
+    the contact forces that a heavily damped dynamic run (the time stepper's own contact
+    solve) comes to rest at."""
+    gap = 0.5 * TAPERED.h0
+    b = CiliaBeams(TAPERED, 20, [[0.0, gap]])
+    c = 8 * TAPERED.bending_stiffness(0.0) / TAPERED.length**2
+
+    def load(q):
+        return b.couple_load(c * np.sin(2 * (-np.deg2rad(40) - b.tangent_angles(q))))
+
+    q, mu = static_equilibrium(b, load, gap=gap)
+    assert np.min(q[0, :, 1]) >= gap - 1e-12 * TAPERED.length and np.max(mu) > 0
+    stepper = BeamStepper(b, Newmark(2e-6), lambda t, q: load(q), drag=5e-3, gap=gap)
+    state = BeamState.at_rest(b)
+    for _ in range(5000):
+        state = stepper.step(state)
+    assert np.max(np.abs(state.q[..., :2] - q[..., :2])) < 1e-3 * TAPERED.length
+    assert np.max(np.abs(stepper.contact_forces - mu)) < 1e-2 * np.max(mu)
+
+
 def test_crossed_cilia_are_reported_with_the_time():
     b = CiliaBeams(TAPERED, 10, [[0.0, 0.0], [50e-6, 0.0]])
     q = b.q_rest

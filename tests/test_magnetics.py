@@ -178,7 +178,7 @@ def magnetoelastic_c0(b0, material, geometry):
 @pytest.mark.parametrize("b0, alpha", [(5e-3, np.pi / 6), (5e-3, 2 * np.pi / 3), (7e-3, np.pi / 4)])
 def test_static_magnetoelastic_equilibrium_matches_shooting(b0, alpha):
     geometry, mat = CiliumGeometry(), MagneticMaterial(4.6, 0.8)
-    shape = static_shape(geometry, b0, alpha, n_elements=40, material=mat, model="local")
+    shape = static_shape(geometry, b0, alpha, n_elements=40, material=mat, model="local", wall=False)
     ref = shooting_tip(geometry, magnetoelastic_c0(b0, mat, geometry), alpha)
     assert np.hypot(*(shape.tip - ref)) < 1e-4 * geometry.length
 
@@ -186,7 +186,7 @@ def test_static_magnetoelastic_equilibrium_matches_shooting(b0, alpha):
 @pytest.mark.parametrize("alpha", [np.pi / 3, 3 * np.pi / 4])
 def test_strong_field_equilibrium_matches_collocation(alpha):
     geometry, mat = CiliumGeometry(), MagneticMaterial(4.6, 0.8)
-    shape = static_shape(geometry, 22.6e-3, alpha, n_elements=40, material=mat, model="local")
+    shape = static_shape(geometry, 22.6e-3, alpha, n_elements=40, material=mat, model="local", wall=False)
     ref = collocation_tip(geometry, magnetoelastic_c0(22.6e-3, mat, geometry), alpha)
     assert np.hypot(*(shape.tip - ref)) < 1e-3 * geometry.length
     assert np.hypot(*shape.tip) > 0.3 * geometry.length

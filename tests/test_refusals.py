@@ -173,15 +173,26 @@ def test_static_follows_the_physical_path_of_a_strong_field_at_80_degrees():
     res = run_cli("static", "--field", "0.0226", "--angle", "80", "--json")
     assert res.exit_code == 0, res.output
     tip = json.loads(res.output.strip().splitlines()[-1])
-    L = 100e-6
+    L, gap = 100e-6, 1e-6
     assert tip["tip_y_m"] > 0.5 * L
-    reference = static_shape(field_strength=0.0226, field_angle=np.deg2rad(80.0), load_steps=80)
+    tip["tip_y_m"] -= gap  # the clamp is at h0 / 2 above the wall
+    reference = static_shape(field_strength=0.0226, field_angle=np.deg2rad(80.0), wall=False, load_steps=80)
+    assert tip["nodes_on_wall"] == 0
     assert np.hypot(tip["tip_x_m"] - reference.tip[0], tip["tip_y_m"] - reference.tip[1]) < 1e-3 * L
 
 
-def test_static_refuses_a_field_that_presses_the_cilium_into_its_wall():
-    res = run_cli("static", "--angle", "100")
-    assert res.exit_code == 2 and "wall" in res.output
+def test_static_lays_a_cilium_that_the_field_presses_down_on_its_wall():
+    """At 100 degrees the field turns a straight cilium into the wall it is clamped to (at
+    h0 / 2 above it): the shape lies on the wall, every node at or above the clamp height
+    (without the wall the solver would find a shape below it)."""
+    res = run_cli("static", "--angle", "100", "--json")
+    assert res.exit_code == 0, res.output
+    shape = json.loads(res.output.strip().splitlines()[-1])
+    gap, L = 1e-6, 100e-6
+    assert shape["nodes_on_wall"] > 0
+    assert abs(shape["tip_y_m"] - gap) < 1e-9 * L and shape["tip_x_m"] > 0.999 * L
+    free = run_cli("static", "--angle", "100", "--no-wall", "--json")
+    assert json.loads(free.output.strip().splitlines()[-1])["tip_y_m"] < -0.1 * L
 
 
 def test_a_sweep_with_a_bad_axis_value_is_refused_before_any_case_runs(tmp_path):

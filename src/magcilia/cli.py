@@ -43,6 +43,9 @@ def static(
     model: str = typer.Option("integral", help="Magnetization model: 'integral' or 'local'."),
     elements: int = typer.Option(40, help="Beam elements."),
     clamp_angle: float = typer.Option(0.0, help="Clamp angle from +x [degrees]."),
+    wall: bool = typer.Option(True, help="Clamp the cilium above a wall that no node goes below (as in a run)."),
+    gap: float | None = typer.Option(None, help="Height of the clamp and lowest height of the beam axis above "
+                                     "the wall [m] (default h0 / 2)."),
     as_json: bool = typer.Option(False, "--json", help="Print tip x, y [m] and tip angle [rad] as JSON."),
     plot: Path | None = typer.Option(None, help="Save a plot of the shape to this PNG/PDF file."),
 ) -> None:
@@ -56,24 +59,20 @@ def static(
     try:
         geometry = CiliumGeometry(length=length, h0=h0, h1=h1, youngs_modulus=youngs_modulus)
         material = MagneticMaterial(chi_par, chi_perp, reading)
-        shape = static_shape(
-            geometry, field, np.deg2rad(angle), elements, material, model, clamp_angle=np.deg2rad(clamp_angle)
-        )
+        if gap is not None and not 0.0 < gap <= h0:
+            raise ValueError(f"--gap = {gap} must lie in (0, h0] = (0, {h0}] m")
+        shape = static_shape(geometry, field, np.deg2rad(angle), elements, material, model,
+                             clamp_angle=np.deg2rad(clamp_angle), wall=wall, gap=gap)
     except (ValueError, ContactError) as err:
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err
-    lowest = float(np.min(shape.nodes[:, 1]))
-    if lowest < -1e-3 * length:
-        console.print(f"[red]error:[/red] the field at {angle} degrees presses the cilium into the wall it is clamped "
-                      f"to (the equilibrium without the wall reaches y = {lowest:.3e} m): there the cilium lies on the "
-                      "wall, which this static solver does not model; field angles in (0, 90) degrees lift it")
-        raise typer.Exit(2)
     if as_json:
         print(json.dumps(shape.as_dict()))
     else:
         d = shape.as_dict()
         console.print(
             f"tip at x = {d['tip_x_m']:.6e} m, y = {d['tip_y_m']:.6e} m, tip angle = {d['tip_angle_rad']:.6f} rad"
+            + (f"; {shape.nodes_on_wall} nodes lie on the wall" if shape.nodes_on_wall else "")
         )
     if plot is not None:
         from .post.run_figures import plot_static_shape

@@ -4,6 +4,9 @@ The same magnetic load as the dynamic run (:class:`magcilia.coupling.MagneticCou
 the couple per unit length on each element, ``(M x B0)_z h``, computed from the
 magnetization in the current shape, is lumped onto the nodes and balanced against the
 co-rotational internal forces by Newton's method (:func:`magcilia.beam.static_equilibrium`).
+As in the dynamic run, the cilium is clamped at the height ``gap`` above a wall (default
+``h0 / 2``: the axis of a cilium lying on it) that no node may go below; a field that
+presses the cilium down lays it on the wall, held by contact forces.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from .magnetics import MagneticMaterial, UniformField, magnetization_model
 
 @dataclass(frozen=True)
 class StaticShape:
-    """An equilibrium shape: nodes (n_nodes, 2) [m], tip position [m] and tip angle [rad]."""
+    """An equilibrium shape: nodes (n_nodes, 2) [m], tip position [m], tip angle [rad] and the
+    wall's contact force on each free node [N/m] (zeros without a wall)."""
 
     nodes: NDArray
     tip: NDArray
@@ -28,7 +32,13 @@ class StaticShape:
     contact_forces: NDArray
 
     def as_dict(self) -> dict:
-        return {"tip_x_m": float(self.tip[0]), "tip_y_m": float(self.tip[1]), "tip_angle_rad": self.tip_angle}
+        return {"tip_x_m": float(self.tip[0]), "tip_y_m": float(self.tip[1]), "tip_angle_rad": self.tip_angle,
+                "nodes_on_wall": self.nodes_on_wall}
+
+    @property
+    def nodes_on_wall(self) -> int:
+        """Nodes the wall pushes on (contact force > 0)."""
+        return int(np.count_nonzero(self.contact_forces > 0.0))
 
 
 def static_shape(
@@ -39,15 +49,21 @@ def static_shape(
     material: MagneticMaterial = MagneticMaterial(),
     model: str = "integral",
     clamp_angle: float = 0.0,
+    wall: bool = True,
     gap: float | None = None,
     load_steps: int = 4,
 ) -> StaticShape:
-    """Equilibrium of one cilium clamped at the origin (or at ``(0, gap)`` with wall contact)
-    in a uniform field of ``field_strength`` [T] at ``field_angle`` [rad] from +x, on the
+    """Equilibrium of one cilium clamped at ``(0, gap)`` above a wall at ``y = 0`` that no
+    node goes below (``gap`` [m], default ``h0 / 2``; with ``wall=False`` clamped at the origin
+    in free space) in a uniform field of ``field_strength`` [T] at ``field_angle`` [rad] from +x, on the
     physical path: the field grows from zero and the shape is followed continuously from
     the straight one (:func:`magcilia.beam.static_equilibrium`), so that a fold onto the
     mirror branch is not taken. Raises :class:`~magcilia.beam.ContactError` where no
     continuous path is found."""
+    if wall and gap is None:
+        gap = 0.5 * geometry.h0
+    if not wall:
+        gap = None
     base = [[0.0, 0.0 if gap is None else gap]]
     beams = CiliaBeams(geometry, n_elements, base, clamp_angle)
     B = UniformField(field_strength, field_angle)(0.0)

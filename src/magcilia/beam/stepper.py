@@ -121,7 +121,7 @@ def static_equilibrium(
     lam, step, depth = 0.0, 1.0 / load_steps, 0
     while lam < 1.0 - 1e-12:
         target = min(1.0, lam + step)
-        result = _newton(beams, load, q, target, gap, tolerance, max_iterations)
+        result = _newton(beams, load, q, mu, target, gap, tolerance, max_iterations)
         turned = np.inf if result is None else float(np.max(np.abs(result[0][..., 2] - q[..., 2])))
         if result is None or turned > max_rotation:  # not converged, or a jump off the followed branch
             depth += 1
@@ -136,13 +136,25 @@ def static_equilibrium(
     return q, mu
 
 
-def _newton(beams, load, q, lam, gap, tolerance, max_iterations):
-    """Newton iterations at load factor ``lam``; ``None`` if they do not converge."""
+def _newton(beams, load, q, mu, lam, gap, tolerance, max_iterations):
+    """Newton iterations at load factor ``lam`` from the shape ``q`` and contact forces ``mu``
+    of the last converged increment; ``None`` if they do not converge.
+
+    With a wall, a semismooth Newton method on the complementarity conditions (the
+    primal-dual active set of Hintermueller, Ito and Kunisch 2002): each iteration holds
+    the nodes of ``A = {i : mu_i + c (gap - y_i) > 0}`` at the gap and frees the others,
+    solving the bordered system ``[K -E_A^T; E_A 0] [dq; mu_A] = [r; gap - y_A]``. ``K``
+    need not be symmetric or definite (the magnetic couple is a follower load that can
+    soften it), and converged iterates satisfy ``mu >= 0``, ``y >= gap`` and
+    ``mu (y - gap) = 0``.
+    """
     from .newmark import configuration_update
 
     dofs = wall_dofs(beams)
     scale = np.array([beams.l0, beams.l0, 1.0] * (beams.n_nodes - 1))
-    mu = np.zeros((beams.n_cilia, beams.n_nodes - 1))
+    mu = mu.copy()
+    active = mu > 0.0
+    frozen, previous = False, np.inf
     for _ in range(max_iterations):
         residual = beams.free(lam * load(q) - beams.internal_force(q))
         K = beams.free_matrix(beams.tangent_stiffness(q)) - lam * _load_jacobian(beams, load, q)
@@ -150,14 +162,58 @@ def _newton(beams, load, q, lam, gap, tolerance, max_iterations):
         for c in range(beams.n_cilia):
             if gap is None:
                 dq[c] = np.linalg.solve(K[c], residual[c])
-            else:
-                dq[c], mu[c] = solve_with_lower_bounds(K[c], residual[c], dofs, gap - q[c, 1:, 1])
+                continue
+            if not frozen:
+                weight = float(np.median(np.abs(np.diagonal(K[c])[dofs])))
+                active[c] = mu[c] + weight * (gap - q[c, 1:, 1]) > 0.0
+            dq[c], mu[c] = _solve_holding_nodes(K[c], residual[c], dofs[active[c]], gap - q[c, 1:, 1][active[c]])
         if not np.all(np.isfinite(dq)) or np.max(np.abs(dq[:, 2::3])) > 2.0:
             return None  # diverging: let the caller take a smaller load increment
         q = configuration_update(beams, q, dq)
-        if np.max(np.abs(dq) / scale) < tolerance:
-            return q, mu
+        change = np.max(np.abs(dq) / scale)
+        # converged: the update is below tolerance, or it has reached the round-off floor of
+        # the nearly flat, wall-supported beam, where it no longer shrinks
+        if change < tolerance or (change < _ROUND_OFF and change > 0.5 * previous):
+            if gap is None or _complementary(q, mu, gap, beams.l0):
+                return q, mu
+            frozen = False
+        elif gap is not None and change < _FREEZE:
+            # a node at the edge of the contact zone (mu and y - gap both near zero) can flip
+            # in and out of the set at each iteration and stall the iteration; near the
+            # solution the set is held, Newton's method converges on it, and the result is
+            # accepted only if it satisfies the complementarity conditions
+            frozen = True
+        previous = change
     return None
+
+
+_FREEZE = 1e-5  # update size (relative) below which the contact set is held fixed
+_ROUND_OFF = 1e-7  # update size (relative) below which a stalled iteration has converged
+
+
+def _complementary(q: NDArray, mu: NDArray, gap: float, l0: float, rtol: float = 1e-6) -> bool:
+    """``mu >= 0`` and ``y >= gap`` to within ``rtol`` of the largest contact force and of the
+    element length ``l0`` [m]."""
+    return bool(np.min(mu) >= -rtol * max(float(np.max(mu)), 1e-300)
+                and np.min(q[:, 1:, 1]) >= gap - rtol * l0)
+
+
+def _solve_holding_nodes(K: NDArray, r: NDArray, held: NDArray, lift: NDArray) -> tuple[NDArray, NDArray]:
+    """``dq`` and the multipliers of ``K dq - E^T mu = r`` with ``dq[held] = lift``.
+
+    ``held`` indices into ``dq`` of the constrained y-DOFs; returns ``(dq, mu)`` with ``mu``
+    (one per free node) nonzero on the held nodes only: the wall's reaction [N/m]."""
+    n, m = K.shape[0], held.size
+    mu = np.zeros(K.shape[0] // 3)
+    if m == 0:
+        return np.linalg.solve(K, r), mu
+    A = np.zeros((n + m, n + m))
+    A[:n, :n] = K
+    A[held, n + np.arange(m)] = -1.0
+    A[n + np.arange(m), held] = 1.0
+    x = np.linalg.solve(A, np.concatenate([r, lift]))
+    mu[held // 3] = x[n:]
+    return x[:n], mu
 
 
 def _load_jacobian(beams: CiliaBeams, load, q: NDArray, eps: float = 1e-7) -> NDArray:
