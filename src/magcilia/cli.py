@@ -209,7 +209,9 @@ def sweep(
         raise typer.Exit(2) from err
     cost, n = estimate_cost(study)
     adaptive = any(c.case.numerics.adaptive for c in study.cases)
-    console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}; "
+    extra = n - len(study.cases)
+    console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}"
+                  + (f" and {extra} more resolutions for error bars on {len(study.levels)}" if extra else "") + "; "
                   f"estimated {cost / 3600:.2f} core-hours in total"
                   + (" at the first dt (the adaptive step takes fewer steps)" if adaptive else ""))
     _check_output_directory(out)
@@ -222,11 +224,48 @@ def sweep(
         if "restarted" in r:
             console.print(f"case {cid} {r['restarted']}")
     failed = [cid for cid, r in results.items() if r.get("status") != "ok"]
-    missing = len(study.cases) - len(results)
+    missing = n - len(results)
     if failed or missing:
-        console.print(f"[red]{len(failed) + missing} of {len(study.cases)} cases did not finish ok[/red]"
+        console.print(f"[red]{len(failed) + missing} of {n} cases did not finish ok[/red]"
                       + (f": {', '.join(failed[:10])}" if failed else "") + "; run the sweep again to retry them")
         raise typer.Exit(1)
+
+
+@app.command()
+def converge(
+    config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case)."),
+    out: Path = typer.Option(Path("out/converge"), help="Output directory (cases/<level>, converge.*)."),
+    factors: str = typer.Option(",".join(f"{f:g}" for f in (0.5, 0.75, 1.0, 1.25, 1.5)),
+                                help="Refinement factors of the levels relative to the case, comma-separated "
+                                     "(at least four; beam and fluid elements scale together)."),
+    scheduler: str | None = typer.Option(None, help="Address of a running dask scheduler (tcp://host:8786); "
+                                         "default: a local cluster."),
+    workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
+    progress: bool = typer.Option(True, help="Show progress over the levels."),
+) -> None:
+    """Error bars: run a case at several resolutions and extrapolate its results to h -> 0."""
+    from .converge import format_convergence, levels, run_converge
+    from .simulation import case_info
+
+    case = _load(config)
+    try:
+        chosen = tuple(float(f) for f in factors.split(","))
+        cases = levels(case, chosen)
+    except ValueError as err:
+        console.print(f"[red]error:[/red] --factors {factors}: {err}")
+        raise typer.Exit(2) from err
+    cost = sum(case_info(c.case)["estimated_wall_time_s"] for c in cases)
+    console.print(f"{len(cases)} levels, beam elements {[c.case.numerics.beam_elements for c in cases]}, "
+                  f"{'the adaptive tolerance' if case.numerics.adaptive else 'dt'} of the case held; "
+                  f"estimated {cost / 3600:.2f} core-hours in total")
+    _check_output_directory(out)
+    try:
+        result = run_converge(case, out, chosen, address=scheduler, workers=workers, progress=progress)
+    except RuntimeError as err:
+        console.print(f"[red]error:[/red] {err}")
+        raise typer.Exit(1) from err
+    console.print(format_convergence(result))
+    console.print(f"wrote {out / 'converge.csv'}, converge.nc, converge.json, converge.png")
 
 
 @app.command()

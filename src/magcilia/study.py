@@ -32,7 +32,7 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -44,6 +44,24 @@ STUDY_FILE, TABLE_FILE, CASES_DIR = "study.nc", "study.csv", "cases"
 GREEN_CACHE_DIR = "green-cache"  # precomputed fluid Green's functions, shared by the cases
 
 
+class ErrorBars(BaseModel):
+    """``[error_bars]`` of a sweep file: the cases to run at more resolutions
+    (:mod:`magcilia.converge`) and the refinement factors of their levels."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    cases: tuple[str, ...] | Literal["all"] = Field(..., description="case ids, or \"all\"")
+    factors: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5)
+
+    @field_validator("factors")
+    @classmethod
+    def _factors(cls, v):
+        if len(v) < 4 or 1.0 not in v or any(not (0.0 < f <= 8.0) for f in v):
+            raise ValueError(f"error_bars.factors must be at least four factors in (0, 8] including 1.0 (the case "
+                             f"itself), got {list(v)}")
+        return v
+
+
 class SweepSpec(BaseModel):
     """A sweep file, validated: the base case (a dict in the case layout) and the axes."""
 
@@ -53,6 +71,7 @@ class SweepSpec(BaseModel):
     base_file: str | None = None
     base: dict[str, Any] = Field(default_factory=dict)
     axes: dict[str, tuple[Any, ...]] = Field(..., description="dotted case key -> values")
+    error_bars: ErrorBars | None = None
 
     @field_validator("axes")
     @classmethod
@@ -123,6 +142,33 @@ class Sweep:
             except ValidationError as err:
                 raise ValueError(f"sweep case {cid}:\n{describe_validation_error(err)}") from err
             self.cases.append(SweepCase(cid, index, values, case))
+        self.levels = self._error_bar_levels(spec.error_bars)
+
+    def _error_bar_levels(self, spec: ErrorBars | None) -> dict[str, list[SweepCase]]:
+        """Per case with error bars, its levels (the case itself at factor 1), ids ``<case>__<level>``."""
+        from .converge import levels
+
+        if spec is None:
+            return {}
+        ids = [c.id for c in self.cases]
+        chosen = ids if spec.cases == "all" else list(spec.cases)
+        unknown = [c for c in chosen if c not in ids]
+        if unknown:
+            raise ValueError(f"error_bars.cases: no case {unknown[0]!r} in this sweep; its cases are {ids}")
+        out = {}
+        for c in self.cases:
+            if c.id in chosen:
+                found = levels(c.case, spec.factors)
+                own = c.case.numerics.beam_elements
+                out[c.id] = [c if lv.case.numerics.beam_elements == own else
+                             SweepCase(f"{c.id}__{lv.id}", c.index, c.values, lv.case) for lv in found]
+        return out
+
+    @property
+    def all_cases(self) -> list[SweepCase]:
+        """The cases and the extra levels of those with error bars, each once."""
+        extra = [lv for group in self.levels.values() for lv in group if lv.id not in {c.id for c in self.cases}]
+        return self.cases + extra
 
     @classmethod
     def load(cls, path: str | Path) -> Sweep:
@@ -230,19 +276,31 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
               progress: bool = True, green_cache: bool = True) -> Path:
     """Run every case of ``sweep`` into ``out/cases/<id>`` and write ``study.nc`` and ``study.csv``.
 
+    The cases run as :func:`run_cases` runs them. Returns the path of ``study.nc``.
+    """
+    out = Path(out)
+    (out / CASES_DIR).mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "sweep.json") as tmp:
+        tmp.write_text(json.dumps(sweep.spec.model_dump(), indent=2, default=list))
+    results = run_cases(sweep.all_cases, out, address, workers, progress, green_cache)
+    return write_study(sweep, out, results)
+
+
+def run_cases(cases: list[SweepCase], out: str | Path, address: str | None = None, workers: int | None = None,
+              progress: bool = True, green_cache: bool = True) -> dict[str, dict]:
+    """Run ``cases`` into ``out/cases/<id>`` as tasks of a dask cluster; their summaries by id.
+
     ``address``: a running dask scheduler (``tcp://host:8786``); otherwise a local cluster
     of ``workers`` single-threaded processes (default: one per core). ``green_cache``: keep
     each channel's precomputed fluid Green's function in ``out/green-cache`` for the other
     cases with the same channel (same cilia per cell and spacing, mesh, viscosity); the
     directory is removed once every case has finished ok, and kept for the re-run
-    otherwise. Returns the path of ``study.nc``.
+    otherwise. A case that fails is recorded with its error; the others go on.
     """
     from distributed import Client, as_completed
 
     out = Path(out)
     (out / CASES_DIR).mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "sweep.json") as tmp:
-        tmp.write_text(json.dumps(sweep.spec.model_dump(), indent=2, default=list))
     cluster = None
     if address is None:
         cluster = local_cluster(workers)
@@ -255,7 +313,7 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
         futures = {
             client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id), cache,
                           key=f"magcilia-{c.id}", pure=False, priority=cost): c.id
-            for c, cost in longest_first(sweep.cases)
+            for c, cost in longest_first(cases)
         }
         with _CaseProgress(progress, len(futures)) as bar:
             for future in as_completed(futures):
@@ -269,10 +327,9 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
         client.close()
         if cluster is not None:
             cluster.close()
-    path = write_study(sweep, out, results)
     if cache is not None and all(r.get("status") == "ok" for r in results.values()):
         shutil.rmtree(cache, ignore_errors=True)  # ~0.18 GB a cilium of a cell: kept only for a retry
-    return path
+    return results
 
 
 class _CaseProgress:
@@ -345,6 +402,7 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
         status[c.index] = r.get("status", "not run")
     variables = {name: (dims, data[name], {"long_name": text, "units": units})
                  for name, (_, text, units) in METRICS.items()}
+    variables.update(_error_bar_variables(sweep, results, dims))
     variables.update({
         "phase_difference": (dims, dphi, {"long_name": "phase difference between neighbours", "units": "rad"}),
         "wave_velocity": (dims, wave, {"long_name": "metachronal wave velocity (+x positive)", "units": "cilia s-1"}),
@@ -369,6 +427,29 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
     return ds
 
 
+def _error_bar_variables(sweep: Sweep, results: dict[str, dict], dims: list[str]) -> dict:
+    """``<q>_extrapolated``, ``<q>_band`` and ``<q>_error_bound`` of the cases with error bars
+    (NaN elsewhere, and where a level did not finish)."""
+    from .converge import QUANTITIES, convergence_of
+
+    if not sweep.levels:
+        return {}
+    kinds = {"extrapolated": ("extrapolated", "extrapolated to h -> 0 (magcilia converge)"),
+             "band": ("band", "half-width of the band on the extrapolated value"),
+             "error_bound": ("case_error_bound", "bound of the case's relative discretisation error")}
+    fields = {(q, kind): np.full(sweep.shape, np.nan) for q in QUANTITIES for kind in kinds}
+    by_id = {c.id: c for c in sweep.cases}
+    for cid, group in sweep.levels.items():
+        try:
+            result = convergence_of(by_id[cid].case, group, results)
+        except RuntimeError:
+            continue  # a level did not finish: no error bar for this case yet
+        for row in result.rows():
+            for kind, (key, _) in kinds.items():
+                fields[row["quantity"], kind][by_id[cid].index] = row[key]
+    return {f"{q}_{kind}": (dims, v, {"long_name": f"{q}: {kinds[kind][1]}"}) for (q, kind), v in fields.items()}
+
+
 def write_study(sweep: Sweep, out: Path, results: dict[str, dict]) -> Path:
     """``study.nc`` and ``study.csv`` (one row per case), both written atomically."""
     ds = study_dataset(sweep, results)
@@ -384,7 +465,7 @@ def write_study(sweep: Sweep, out: Path, results: dict[str, dict]) -> Path:
 def collect_results(sweep: Sweep, out: str | Path) -> dict[str, dict]:
     """Summaries already on disk under ``out/cases`` (for re-writing the table without running)."""
     results = {}
-    for c in sweep.cases:
+    for c in sweep.all_cases:
         p = Path(out) / CASES_DIR / c.id / "summary.json"
         if p.exists():
             results[c.id] = json.loads(p.read_text())
@@ -432,4 +513,5 @@ def estimate_cost(sweep: Sweep) -> tuple[float, int]:
     """Sum of the cases' estimated wall times [s] and their number (``magcilia info``'s estimate)."""
     from .simulation import case_info
 
-    return math.fsum(case_info(c.case)["estimated_wall_time_s"] for c in sweep.cases), len(sweep.cases)
+    cases = sweep.all_cases
+    return math.fsum(case_info(c.case)["estimated_wall_time_s"] for c in cases), len(cases)

@@ -68,7 +68,8 @@ def plot_study(directory: str | Path, out: str | Path | None = None) -> list[Pat
 
 
 def study_table(ds) -> str:
-    """The study as a Markdown table: net flow and effectiveness per spacing and phase."""
+    """The study as a Markdown table: net flow and effectiveness per spacing and phase, each
+    with the bound of its discretisation error where the sweep ran error bars."""
     groups = _by_spacing(ds)
     head = "| Δφ / π | n | wave | " + " | ".join(f"{label}: net flow, effectiveness" for label, _ in groups) + " |"
     rule = "|---|---|---|" + "---|" * len(groups)
@@ -79,12 +80,21 @@ def study_table(ds) -> str:
         for _, g in groups:
             status = str(g.status.values[k])
             if status == "ok":
-                cells.append(f"{float(g.net_flow.values[k]):.4f}, {float(g.effectiveness.values[k]):.3f}")
+                cells.append(f"{float(g.net_flow.values[k]):.4f}{_bound(g, 'net_flow', k)}, "
+                             f"{float(g.effectiveness.values[k]):.3f}{_bound(g, 'effectiveness', k)}")
             else:
                 cells.append(status.split(":")[0])
         rows.append(f"| {float(first.phase_difference.values[k]) / np.pi:.3f} | {first.phase.values[k]} | "
                     f"{first.wave_type.values[k]} | " + " | ".join(cells) + " |")
     return "\n".join([head, rule, *rows]) + "\n"
+
+
+def _bound(g, quantity: str, k: int) -> str:
+    """`` (≤ x %)``: the bound of the case's discretisation error, where the sweep ran its error bars."""
+    name = f"{quantity}_error_bound"
+    if name not in g or not np.isfinite(float(g[name].values[k])):
+        return ""
+    return f" (≤ {100 * float(g[name].values[k]):.1f} %)"
 
 
 def _write_table(ds, path: Path) -> Path:
