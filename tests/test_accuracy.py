@@ -61,6 +61,8 @@ def test_levels_refine_beam_and_fluid_together():
     assert fine.numerics.dt == case.numerics.dt and fine.field == case.field
     with pytest.raises(ValueError, match="at least four"):
         levels(case, (0.5, 1.0, 1.5))
+    with pytest.raises(ValueError, match="include 1"):
+        levels(case, (0.5, 0.75, 1.25, 1.5))
     with pytest.raises(ValueError, match="repeated levels"):
         levels(case, (0.99, 1.0, 1.5, 2.0))
 
@@ -78,6 +80,7 @@ output_every = 20
 """
 
 
+@pytest.mark.slow
 def test_converge_runs_the_levels_and_writes_the_table_and_the_fit(tmp_path):
     case = tmp_path / "case.toml"
     case.write_text(COARSE)
@@ -109,6 +112,7 @@ def test_converge_refuses_too_few_levels_before_any_work(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_a_sweep_runs_error_bars_on_the_cases_it_names_and_its_table_carries_them(tmp_path):
     from magcilia.study import Sweep, run_sweep
 

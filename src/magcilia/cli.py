@@ -237,7 +237,7 @@ def converge(
     out: Path = typer.Option(Path("out/converge"), help="Output directory (cases/<level>, converge.*)."),
     factors: str = typer.Option(",".join(f"{f:g}" for f in (0.5, 0.75, 1.0, 1.25, 1.5)),
                                 help="Refinement factors of the levels relative to the case, comma-separated "
-                                     "(at least four; beam and fluid elements scale together)."),
+                                     "(at least four, one of them 1; beam and fluid elements scale together)."),
     scheduler: str | None = typer.Option(None, help="Address of a running dask scheduler (tcp://host:8786); "
                                          "default: a local cluster."),
     workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),

@@ -59,12 +59,24 @@ def level_case(case: Case, factor: float) -> Case:
 
 
 def levels(case: Case, factors: tuple[float, ...] = DEFAULT_FACTORS) -> list[SweepCase]:
-    """The level cases of ``case``, coarse to fine, as cases of a sweep (id ``beam_elements-NNN``)."""
+    """The level cases of ``case``, coarse to fine, as cases of a sweep (id ``beam_elements-NNN``).
+    ``factors``: at least four, in (0, 8], one of them 1 (the case's own resolution, whose
+    error the extrapolation estimates)."""
     if len(factors) < 4:
         raise ValueError(f"factors: at least four levels are needed for an order and a band, got {len(factors)}")
-    if any(not (0.0 < f <= 8.0) for f in factors):
-        raise ValueError(f"factors must lie in (0, 8], got {list(factors)}")
-    cases = [level_case(case, f) for f in sorted(factors)]
+    if any(not (0.0 < f <= 8.0) for f in factors) or 1.0 not in factors:
+        raise ValueError(f"factors must lie in (0, 8] and include 1 (the case itself), got {list(factors)}")
+    from pydantic import ValidationError
+
+    from .config import describe_validation_error
+
+    cases = []
+    for f in sorted(factors):
+        try:
+            cases.append(level_case(case, f))
+        except ValidationError as err:
+            raise ValueError(f"the level at factor {f:g} ({level_elements(case, f)[0]} beam elements) is not a valid "
+                             f"case:\n{describe_validation_error(err)}") from err
     ns = [c.numerics.beam_elements for c in cases]
     if len(set(ns)) != len(ns):
         raise ValueError(f"factors {sorted(factors)} give repeated levels (beam elements {ns}); spread them wider")
@@ -79,6 +91,8 @@ class Convergence:
     beam_elements: tuple[int, ...]
     values: dict[str, tuple[float, ...]]
     fits: dict[str, Extrapolation]
+    wall_times: tuple[float, ...] = ()
+    memory_gib: tuple[float, ...] = ()
 
     @property
     def h(self) -> NDArray:
@@ -116,8 +130,12 @@ def convergence_of(case: Case, cases: list[SweepCase], results: dict[str, dict])
         if any(x is None for x in v):
             raise RuntimeError(f"{q}: a level completed no beat cycle; run more beats (run.beats)")
         values[q] = tuple(float(x) for x in v)
+    from .simulation import case_info
+
     h = case.numerics.beam_elements / np.asarray(ns, dtype=float)
-    return Convergence(case, ns, values, {q: extrapolate(h, values[q]) for q in QUANTITIES})
+    return Convergence(case, ns, values, {q: extrapolate(h, values[q]) for q in QUANTITIES},
+                       tuple(float(results[c.id].get("wall_time_s", np.nan)) for c in cases),
+                       tuple(float(case_info(c.case)["estimated_memory_GiB"]) for c in cases))
 
 
 def run_converge(case: Case, out: str | Path, factors: tuple[float, ...] = DEFAULT_FACTORS,
@@ -153,6 +171,10 @@ def convergence_dataset(result: Convergence):
                                                  "units": units})
         variables[f"{q}_order"] = ((), fit.order, {"long_name": f"fitted order of {q} in h", "units": "1"})
         variables[f"{q}_asymptotic"] = ((), int(fit.asymptotic), {"long_name": "1: the levels fit the model"})
+    variables["wall_time"] = ("level", np.asarray(result.wall_times), {"long_name": "wall time of the level's run",
+                                                                     "units": "s"})
+    variables["memory"] = ("level", np.asarray(result.memory_gib), {"long_name": "estimated memory of the run",
+                                                                   "units": "GiB"})
     nm = result.case.numerics
     fluid = [level_elements(result.case, n / nm.beam_elements)[1] for n in result.beam_elements]
     coords = {"level": ("level", np.arange(len(result.beam_elements))),
@@ -176,11 +198,13 @@ def write_convergence(result: Convergence, out: Path) -> None:
     ds = convergence_dataset(result)
     with atomic_path(out / "converge.nc") as tmp:
         ds.to_netcdf(tmp)
-    table = ds[[q for q in QUANTITIES] + [f"{q}_error" for q in QUANTITIES]].to_dataframe().reset_index()
+    columns = [*QUANTITIES, *(f"{q}_error" for q in QUANTITIES), "wall_time", "memory"]
+    table = ds[columns].to_dataframe().reset_index()
     with atomic_path(out / "converge.csv") as tmp:
         table.to_csv(tmp, index=False, float_format="%.8g")
     with atomic_path(out / "converge.json") as tmp:
-        tmp.write_text(json.dumps({"case": result.case.name, "beam_elements": list(result.beam_elements),
+        tmp.write_text(json.dumps({"case": result.case.name, "levels": ds[["beam_elements", "fluid_elements_x",
+                                   "fluid_elements_y", *columns]].to_dataframe().to_dict("records"),
                                    "rows": result.rows()}, indent=2))
     plot_convergence(result, out / "converge.png")
 

@@ -405,4 +405,6 @@ def format_info(info: dict) -> str:
         + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else ""),
         f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"
         + (" at the first dt" if info["adaptive"] else ""),
+        "discretisation error: not estimated by one run; magcilia converge runs the case at more resolutions "
+        "for error bars",
     ])
