@@ -217,6 +217,15 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
     import json
 
     target.mkdir(parents=True, exist_ok=True)
+    cost = HERE / "figures" / "accuracy" / "cost.json"
+    if cost.exists():
+        rows = ["| beam elements | fluid elements a cell | time a step | precompute [s] | time a beat (3 beats) | "
+                "memory |", "|---|---|---|---|---|---|"]
+        for r in json.loads(cost.read_text()):
+            rows.append(f"| {r['beam_elements']} | {r['fluid_elements'][0]} × {r['fluid_elements'][1]} | "
+                        f"{r['step_ratio_median']:.2f} × ({r['step_ratio_min']:.2f}–{r['step_ratio_max']:.2f}) | "
+                        f"{r['precompute_s']:.0f} | {r['beat_ratio']:.2f} × | {r['memory_ratio']:.1f} × |")
+        (target / "accuracy_cost.md").write_text("\n".join(rows) + "\n")
     for path in sorted(source.glob("*/converge.json")):
         data = json.loads(path.read_text())
         name = path.parent.name

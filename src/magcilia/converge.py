@@ -2,7 +2,7 @@
 
 ``magcilia converge CASE`` runs the case at four or more resolutions, the beam and the
 fluid refined together (``beam_elements = n``, ``fluid_elements`` scaled by ``n / n_case``,
-rounded up), with the time step of the case held (or, for an adaptive case, its
+rounded up: :func:`level_elements`), with the time step of the case held (or, for an adaptive case, its
 tolerance). Each level is an ordinary run in ``out/cases/<id>`` (resumable, skipped once
 finished), run through the same local or dask machinery as a sweep
 (:func:`magcilia.study.run_cases`). Each of the net flow, effectiveness, ``Q_p`` and
