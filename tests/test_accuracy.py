@@ -158,3 +158,7 @@ def test_a_sweep_refuses_error_bars_on_a_case_it_does_not_have(tmp_path):
     path.write_text('name = "x"\n[axes]\n"field.amplitude" = [0.02]\n[error_bars]\ncases = ["nope"]\n')
     with pytest.raises(ValueError, match="error_bars.cases: no case 'nope'"):
         Sweep.load(path)
+    path.write_text('name = "x"\n[axes]\n"field.amplitude" = [0.02]\n[error_bars]\ncases = "all"\n'
+                    'factors = [0.5, 0.75, 1.25, 1.5]\n')
+    with pytest.raises(ValueError, match="error_bars of case amplitude-0.02: factors .* include 1"):
+        Sweep.load(path)

@@ -235,21 +235,21 @@ def sweep(
 def converge(
     config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case)."),
     out: Path = typer.Option(Path("out/converge"), help="Output directory (cases/<level>, converge.*)."),
-    factors: str = typer.Option(",".join(f"{f:g}" for f in (0.5, 0.75, 1.0, 1.25, 1.5)),
-                                help="Refinement factors of the levels relative to the case, comma-separated "
-                                     "(at least four, one of them 1; beam and fluid elements scale together)."),
+    factors: str | None = typer.Option(None, help="Refinement factors of the levels relative to the case, "
+                                       "comma-separated (at least four, one of them 1; beam and fluid elements "
+                                       "scale together). Default: five levels, 0.5 to 1.5."),
     scheduler: str | None = typer.Option(None, help="Address of a running dask scheduler (tcp://host:8786); "
                                          "default: a local cluster."),
     workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
     progress: bool = typer.Option(True, help="Show progress over the levels."),
 ) -> None:
     """Error bars: run a case at several resolutions and extrapolate its results to h -> 0."""
-    from .converge import format_convergence, levels, run_converge
+    from .converge import DEFAULT_FACTORS, format_convergence, levels, run_converge
     from .simulation import case_info
 
     case = _load(config)
     try:
-        chosen = tuple(float(f) for f in factors.split(","))
+        chosen = DEFAULT_FACTORS if factors is None else tuple(float(f) for f in factors.split(","))
         cases = levels(case, chosen)
     except ValueError as err:
         console.print(f"[red]error:[/red] --factors {factors}: {err}")

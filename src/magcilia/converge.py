@@ -89,10 +89,11 @@ class Convergence:
 
     case: Case
     beam_elements: tuple[int, ...]
+    fluid_elements: tuple[tuple[int, int], ...]
     values: dict[str, tuple[float, ...]]
     fits: dict[str, Extrapolation]
-    wall_times: tuple[float, ...] = ()
-    memory_gib: tuple[float, ...] = ()
+    wall_times: tuple[float, ...]
+    memory_gib: tuple[float, ...]
 
     @property
     def h(self) -> NDArray:
@@ -133,7 +134,8 @@ def convergence_of(case: Case, cases: list[SweepCase], results: dict[str, dict])
     from .simulation import case_info
 
     h = case.numerics.beam_elements / np.asarray(ns, dtype=float)
-    return Convergence(case, ns, values, {q: extrapolate(h, values[q]) for q in QUANTITIES},
+    return Convergence(case, ns, tuple(c.case.numerics.fluid_elements for c in cases), values,
+                       {q: extrapolate(h, values[q]) for q in QUANTITIES},
                        tuple(float(results[c.id].get("wall_time_s", np.nan)) for c in cases),
                        tuple(float(case_info(c.case)["estimated_memory_GiB"]) for c in cases))
 
@@ -175,8 +177,7 @@ def convergence_dataset(result: Convergence):
                                                                      "units": "s"})
     variables["memory"] = ("level", np.asarray(result.memory_gib), {"long_name": "estimated memory of the run",
                                                                    "units": "GiB"})
-    nm = result.case.numerics
-    fluid = [level_elements(result.case, n / nm.beam_elements)[1] for n in result.beam_elements]
+    fluid = result.fluid_elements
     coords = {"level": ("level", np.arange(len(result.beam_elements))),
               "beam_elements": ("level", np.asarray(result.beam_elements)),
               "fluid_elements_x": ("level", np.asarray([f[0] for f in fluid])),

@@ -51,15 +51,8 @@ class ErrorBars(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     cases: tuple[str, ...] | Literal["all"] = Field(..., description="case ids, or \"all\"")
-    factors: tuple[float, ...] = (0.5, 0.75, 1.0, 1.25, 1.5)
-
-    @field_validator("factors")
-    @classmethod
-    def _factors(cls, v):
-        if len(v) < 4 or 1.0 not in v or any(not (0.0 < f <= 8.0) for f in v):
-            raise ValueError(f"error_bars.factors must be at least four factors in (0, 8] including 1.0 (the case "
-                             f"itself), got {list(v)}")
-        return v
+    factors: tuple[float, ...] | None = Field(None, description="refinement factors (default: those of "
+                                              "magcilia converge); checked by magcilia.converge.levels")
 
 
 class SweepSpec(BaseModel):
@@ -146,10 +139,11 @@ class Sweep:
 
     def _error_bar_levels(self, spec: ErrorBars | None) -> dict[str, list[SweepCase]]:
         """Per case with error bars, its levels (the case itself at factor 1), ids ``<case>__<level>``."""
-        from .converge import levels
+        from .converge import DEFAULT_FACTORS, levels
 
         if spec is None:
             return {}
+        factors = spec.factors or DEFAULT_FACTORS
         ids = [c.id for c in self.cases]
         chosen = ids if spec.cases == "all" else list(spec.cases)
         unknown = [c for c in chosen if c not in ids]
@@ -158,7 +152,10 @@ class Sweep:
         out = {}
         for c in self.cases:
             if c.id in chosen:
-                found = levels(c.case, spec.factors)
+                try:
+                    found = levels(c.case, factors)
+                except ValueError as err:
+                    raise ValueError(f"error_bars of case {c.id}: {err}") from err
                 own = c.case.numerics.beam_elements
                 out[c.id] = [c if lv.case.numerics.beam_elements == own else
                              SweepCase(f"{c.id}__{lv.id}", c.index, c.values, lv.case) for lv in found]
