@@ -60,10 +60,7 @@ def static_shape(
     the straight one (:func:`magcilia.beam.static_equilibrium`), so that a fold onto the
     mirror branch is not taken. Raises :class:`~magcilia.beam.ContactError` where no
     continuous path is found."""
-    if wall and gap is None:
-        gap = 0.5 * geometry.h0
-    if not wall:
-        gap = None
+    gap = (0.5 * geometry.h0 if gap is None else gap) if wall else None
     base = [[0.0, 0.0 if gap is None else gap]]
     beams = CiliaBeams(geometry, n_elements, base, clamp_angle)
     B = UniformField(field_strength, field_angle)(0.0)
