@@ -226,6 +226,19 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
                         f"{r['step_ratio_median']:.2f} × ({r['step_ratio_min']:.2f}–{r['step_ratio_max']:.2f}) | "
                         f"{r['precompute_s']:.0f} | {r['beat_ratio']:.2f} × | {r['memory_ratio']:.1f} × |")
         (target / "accuracy_cost.md").write_text("\n".join(rows) + "\n")
+    prescribed = HERE / "figures" / "accuracy" / "prescribed.json"
+    if prescribed.exists():
+        data = json.loads(prescribed.read_text())
+        rows = ["| beam nodes − 1 | fluid elements a cell | net flow | Q_p [m²] | Q_n [m²] |", "|---|---|---|---|---|"]
+        for r in data["levels"]:
+            rows.append(f"| {r['beam_elements']} | {r['fluid_elements'][0]} × {r['fluid_elements'][1]} | "
+                        f"{r['net_flow']:.5f} | {r['Q_p']:.4e} | {r['Q_n']:.4e} |")
+        rows += ["", "| quantity | extrapolated ± band | order | error at the default resolution | asymptotic |",
+                 "|---|---|---|---|---|"]
+        for q, f in data["fits"].items():
+            rows.append(f"| {q} | {f['value']:.5g} ± {f['band']:.2g} | {f['order']:.2f} | "
+                        f"{100 * f['error_at_1']:.1f} % | {'yes' if f['asymptotic'] else 'no'} |")
+        (target / "accuracy_prescribed.md").write_text("\n".join(rows) + "\n")
     for path in sorted(source.glob("*/converge.json")):
         data = json.loads(path.read_text())
         name = path.parent.name
