@@ -112,45 +112,6 @@ def test_converge_refuses_too_few_levels_before_any_work(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
-@pytest.mark.slow
-def test_a_sweep_runs_error_bars_on_the_cases_it_names_and_its_table_carries_them(tmp_path):
-    from magcilia.study import Sweep, run_sweep
-
-    path = tmp_path / "sweep.toml"
-    path.write_text("""
-name = "bars"
-[base.numerics]
-beam_elements = 12
-fluid_elements = [12, 12]
-dt = 5e-6
-magnetics = "local"
-[base.run]
-beats = 1.0
-output_every = 20
-figures = false
-[axes]
-"field.phase" = ["4/1", "in-phase"]
-[error_bars]
-cases = ["phase-in-phase"]
-factors = [0.75, 1.0, 1.25, 1.5]
-""")
-    sweep = Sweep.load(path)
-    assert len(sweep.all_cases) == 2 + 3  # the case itself is its own level at factor 1
-    out = tmp_path / "out"
-    ds = xr.open_dataset(run_sweep(sweep, out, workers=2, progress=False))
-    assert np.isnan(ds.net_flow_extrapolated.values[0]) and np.isfinite(ds.net_flow_extrapolated.values[1])
-    levels = [json.loads((out / "cases" / cid / "summary.json").read_text())["net_flow_normalised"]
-              for cid in ("phase-in-phase__beam_elements-009", "phase-in-phase",
-                          "phase-in-phase__beam_elements-015", "phase-in-phase__beam_elements-018")]
-    fit = extrapolate(12 / np.array([9, 12, 15, 18]), levels)
-    assert float(ds.net_flow_extrapolated.values[1]) == pytest.approx(fit.value, rel=1e-12)
-    assert float(ds.net_flow_error_bound.values[1]) == pytest.approx(fit.relative_error(levels[1])[1], rel=1e-12)
-    from magcilia.post.study_figures import study_table
-
-    rows = study_table(ds).splitlines()
-    assert "in-phase" in rows[2] and rows[2].count("≤") == 2 and "≤" not in rows[3]
-
-
 def test_a_sweep_refuses_error_bars_on_a_case_it_does_not_have(tmp_path):
     from magcilia.study import Sweep
 

@@ -356,3 +356,26 @@ def test_the_colour_scale_of_the_flow_is_set_by_most_frames_not_by_one_peak():
     assert series.speed_scale() <= 1.0 + 1e-12
     peak = np.max(np.hypot(velocity[100, ..., 0], velocity[100, ..., 1]))
     assert series.speed_scale(100.0) == pytest.approx(peak)
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_error_bars_on_the_cases_it_names_and_its_table_carries_them(tmp_path):
+    from magcilia.validation.orders import extrapolate
+
+    path = sweep_file(tmp_path, '"field.phase" = ["4/1", "in-phase"]',
+                      extra='[error_bars]\ncases = ["phase-in-phase"]\nfactors = [0.75, 1.0, 1.25, 1.5]')
+    sweep = Sweep.load(path)
+    assert len(sweep.all_cases) == 2 + 3  # the case itself is its own level at factor 1
+    out = tmp_path / "out"
+    ds = xr.open_dataset(run_sweep(sweep, out, workers=2, progress=False))
+    assert np.isnan(ds.net_flow_extrapolated.values[0]) and np.isfinite(ds.net_flow_extrapolated.values[1])
+    ids = ["phase-in-phase__beam_elements-008", "phase-in-phase", "phase-in-phase__beam_elements-013",
+           "phase-in-phase__beam_elements-015"]
+    levels = [json.loads((out / "cases" / cid / "summary.json").read_text())["net_flow_normalised"] for cid in ids]
+    fit = extrapolate(10 / np.array([8, 10, 13, 15]), levels)
+    assert float(ds.net_flow_extrapolated.values[1]) == pytest.approx(fit.value, rel=1e-12)
+    assert float(ds.net_flow_error_bound.values[1]) == pytest.approx(fit.relative_error(levels[1])[1], rel=1e-12)
+    from magcilia.post.study_figures import study_table
+
+    rows = study_table(ds).splitlines()
+    assert "in-phase" in rows[2] and rows[2].count("≤") == 2 and "≤" not in rows[3]
