@@ -310,3 +310,21 @@ def test_a_second_run_into_a_directory_in_use_is_refused_naming_the_holder(tmp_p
     res = run_cli("run", case_file(tmp_path, COARSE + "[run]\nbeats = 0.02\n"), "--out", out, "--no-progress")
     assert res.exit_code == 0, res.output  # a stale lock (its process gone) is taken over
     assert not (out / ".magcilia-run.lock").exists()
+
+
+@pytest.mark.parametrize("sig, raised", [("SIGTERM", "Terminated"), ("SIGINT", "KeyboardInterrupt")])
+def test_a_stop_signal_in_the_middle_of_a_step_is_acted_on_only_after_it(sig, raised):
+    """A signal that arrived mid-step raises nothing there: the step and its recording run
+    to their end, and the stop comes at the step boundary, where the checkpoint is whole."""
+    import os
+
+    from magcilia import simulation
+
+    expected = {"Terminated": simulation.Terminated, "KeyboardInterrupt": KeyboardInterrupt}[raised]
+    with simulation._stop_between_steps() as stop:
+        os.kill(os.getpid(), getattr(signal, sig))
+        time.sleep(0.05)  # the handler has run: a raising one would have raised by now
+        finished = True
+        with pytest.raises(expected):
+            stop.raise_if_requested()
+    assert finished

@@ -131,7 +131,8 @@ def _raise_terminated(signum, frame):
 
 
 class _terminate_as_interrupt:
-    """Within the block, SIGTERM raises :class:`Terminated` (main thread only)."""
+    """Within the block, SIGTERM raises :class:`Terminated` (main thread only): before the
+    time loop there is nothing to save, so the run stops at once."""
 
     def __enter__(self):
         import signal
@@ -213,6 +214,41 @@ def _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wa
             model.close()
 
 
+class _stop_between_steps:
+    """Within the block, SIGINT and SIGTERM are noted, not raised (main thread only): the
+    time loop asks :attr:`signal` after each whole step and its recording, so that the
+    checkpoint it then writes holds a consistent state (an exception raised anywhere in a
+    step could leave the recorder or the stepper half-updated)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.signal, self.previous = None, {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, self._note)
+        return self
+
+    def _note(self, signum, frame):
+        self.signal = signum
+
+    def raise_if_requested(self) -> None:
+        import signal
+
+        if self.signal == signal.SIGTERM:
+            raise Terminated("terminated by SIGTERM")
+        if self.signal is not None:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        return False
+
+
 def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: bool, max_steps: int | None,
               wall0: float):
     out.mkdir(parents=True, exist_ok=True)
@@ -227,7 +263,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
 
     error = None
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
-    with _progress(progress, t_end, step, state.t) as advance:
+    with _progress(progress, t_end, step, state.t) as advance, _stop_between_steps() as stop:
         try:
             while not stepper.finished(step, state.t) and (limit is None or step < limit):
                 state, output = stepper.step(model, state)
@@ -240,6 +276,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 if step % case.run.checkpoint_every == 0:
                     checkpoint()
                 advance(step, state.t)
+                stop.raise_if_requested()
         except (DivergenceError, ContactError) as err:
             error = str(err)
         except (KeyboardInterrupt, Terminated):
