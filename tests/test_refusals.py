@@ -315,16 +315,20 @@ def test_a_second_run_into_a_directory_in_use_is_refused_naming_the_holder(tmp_p
 @pytest.mark.parametrize("sig, raised", [("SIGTERM", "Terminated"), ("SIGINT", "KeyboardInterrupt")])
 def test_a_stop_signal_in_the_middle_of_a_step_is_acted_on_only_after_it(sig, raised):
     """A signal that arrived mid-step raises nothing there: the step and its recording run
-    to their end, and the stop comes at the step boundary, where the checkpoint is whole."""
+    to their end, and the stop comes at the step boundary, where the checkpoint is whole.
+    Before the time loop (nothing to save yet) the same signal stops the run at once."""
     import os
 
     from magcilia import simulation
 
     expected = {"Terminated": simulation.Terminated, "KeyboardInterrupt": KeyboardInterrupt}[raised]
-    with simulation._stop_between_steps() as stop:
+    with simulation._stop_signals() as stops, stops.between_steps() as stop:
         os.kill(os.getpid(), getattr(signal, sig))
         time.sleep(0.05)  # the handler has run: a raising one would have raised by now
         finished = True
         with pytest.raises(expected):
             stop.raise_if_requested()
     assert finished
+    with simulation._stop_signals(), pytest.raises(expected):
+        os.kill(os.getpid(), getattr(signal, sig))
+        time.sleep(1.0)  # interrupted by the handler's exception

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -126,28 +127,51 @@ class Terminated(Exception):
     a checkpoint and stops, as on Ctrl-C."""
 
 
-def _raise_terminated(signum, frame):
-    raise Terminated("terminated by SIGTERM")
-
-
-class _terminate_as_interrupt:
-    """Within the block, SIGTERM raises :class:`Terminated` (main thread only): before the
-    time loop there is nothing to save, so the run stops at once."""
+class _stop_signals:
+    """SIGINT and SIGTERM within the block (main thread only). Outside :meth:`between_steps`
+    they stop the run at once (SIGTERM as :class:`Terminated`, SIGINT as
+    ``KeyboardInterrupt``): before the time loop there is nothing to save. Within it they are
+    noted, and :meth:`raise_if_requested`, called after each whole step and its recording,
+    raises them, so that the checkpoint then written holds a consistent state (an exception
+    raised anywhere in a step could leave the recorder or the stepper half-updated)."""
 
     def __enter__(self):
         import signal
         import threading
 
-        self.previous = None
+        self.signal, self.deferring, self.previous = None, False, {}
         if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGTERM, _raise_terminated)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, self._handle)
         return self
+
+    def _handle(self, signum, frame):
+        self.signal = signum
+        if not self.deferring:
+            self.raise_if_requested()
+
+    @contextmanager
+    def between_steps(self):
+        """Signals are acted on only by :meth:`raise_if_requested` within this block."""
+        self.deferring = True
+        try:
+            yield self
+        finally:
+            self.deferring = False
+
+    def raise_if_requested(self) -> None:
+        import signal
+
+        if self.signal == signal.SIGTERM:
+            raise Terminated("terminated by SIGTERM")
+        if self.signal is not None:
+            raise KeyboardInterrupt
 
     def __exit__(self, *exc):
         import signal
 
-        if self.previous is not None:
-            signal.signal(signal.SIGTERM, self.previous)
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
         return False
 
 
@@ -206,51 +230,16 @@ def _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wa
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two at that size, and a sweep runs one case per core.
-    with threadpool_limits(limits=1), _terminate_as_interrupt():
+    with threadpool_limits(limits=1), _stop_signals() as stops:
         model = CiliaModel(case, threads=threads, green_cache=green_cache)
         try:
-            return _run_case(case, model, out, resume, progress, max_steps, wall0)
+            return _run_case(case, model, out, resume, progress, max_steps, wall0, stops)
         finally:
             model.close()
 
 
-class _stop_between_steps:
-    """Within the block, SIGINT and SIGTERM are noted, not raised (main thread only): the
-    time loop asks :attr:`signal` after each whole step and its recording, so that the
-    checkpoint it then writes holds a consistent state (an exception raised anywhere in a
-    step could leave the recorder or the stepper half-updated)."""
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        self.signal, self.previous = None, {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.previous[sig] = signal.signal(sig, self._note)
-        return self
-
-    def _note(self, signum, frame):
-        self.signal = signum
-
-    def raise_if_requested(self) -> None:
-        import signal
-
-        if self.signal == signal.SIGTERM:
-            raise Terminated("terminated by SIGTERM")
-        if self.signal is not None:
-            raise KeyboardInterrupt
-
-    def __exit__(self, *exc):
-        import signal
-
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
-        return False
-
-
 def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: bool, max_steps: int | None,
-              wall0: float):
+              wall0: float, stops: _stop_signals):
     out.mkdir(parents=True, exist_ok=True)
     stepper = time_stepper(case, model.channel)
     state, step, recorder = _start(case, model, stepper, out, resume)
@@ -263,7 +252,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
 
     error = None
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
-    with _progress(progress, t_end, step, state.t) as advance, _stop_between_steps() as stop:
+    with _progress(progress, t_end, step, state.t) as advance, stops.between_steps() as stop:
         try:
             while not stepper.finished(step, state.t) and (limit is None or step < limit):
                 state, output = stepper.step(model, state)
