@@ -11,6 +11,7 @@ from magcilia.validation.cantilever import (
 )
 from magcilia.validation.convergence import convergence_case
 from magcilia.validation.orders import observed_order, observed_order_uneven
+from magcilia.validation.plate import plate_levels, plate_points, reference
 
 
 def test_order_estimates_recover_a_known_power_law():
@@ -49,3 +50,33 @@ def test_release_time_is_where_the_tip_first_passes_back_over_the_clamp_after_th
     assert release_time(r, p) == pytest.approx(0.65, abs=1e-5)  # linear interpolation of a sine near its zero
     never = CantileverResult(12, t, np.column_stack([np.full_like(t, 3.0), x]), np.zeros_like(t), np.zeros((1, 2)), 0.0)
     assert release_time(never, p) is None
+
+
+def test_point_collocation_converges_at_first_order_to_the_limit_of_finer_meshes():
+    """The rigid plate in the channel: four coarse meshes give the order and the limit that
+    the finer meshes of the stored reference (n = 16 ... 128) give, within their bands."""
+    q, fit = plate_levels((8, 12, 16, 24, 32))
+    assert np.all(np.diff(q) > 0)  # the flux rises monotonically with the resolution
+    assert fit.asymptotic
+    assert 0.7 <= fit.order <= 1.1  # about first order, as for an interface that cuts the elements
+    fine = reference()["collocation"]
+    assert abs(fit.value - fine["limit"]) <= fit.band + fine["band"]
+    assert abs(fit.order - fine["order"]) <= 0.15
+
+
+def test_the_fitted_plate_converges_to_the_limit_of_the_collocated_one():
+    """A second discretisation of the same plate (on element edges, its points Q2 nodes)
+    converges more slowly but to the same limit (stored levels n = 16 ... 128)."""
+    ref = reference()
+    fitted, collocated = ref["fitted"], ref["collocation"]
+    assert fitted["order"] < collocated["order"]
+    assert abs(fitted["limit"] - collocated["limit"]) <= fitted["band"] + collocated["band"]
+    assert fitted["flux"][-1] < collocated["flux"][-1] < collocated["limit"]
+
+
+def test_plate_points_lie_on_the_plate_at_half_the_element_size():
+    p = plate_points(16, "fitted")
+    assert p.shape == (16, 2) and np.allclose(p[:, 0], 0.5) and np.allclose(np.diff(p[:, 1]), 1 / 32)
+    assert p[-1, 1] == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="method must be one of"):
+        plate_points(16, "mortar")

@@ -1,0 +1,101 @@
+"""A rigid plate translating in the channel: the observed order of the fluid coupling.
+
+The reference problem for the coupling the cilia use, with the motion prescribed. A
+straight plate of length ``L = H / 2`` stands normal to the bottom wall of a square
+periodic cell (``a = H``) and translates along the wall at speed ``U``; the fluid
+velocity equals ``U e_x`` on the plate and zero on both walls. It drives the bulk flux
+``q = (1/a) int u_x dA``, reported as ``q / (U H)`` (independent of the viscosity). Each
+discretisation is the Q2/Q1 channel of :mod:`magcilia.fluid` on a uniform ``n x n`` mesh
+(``h = H / n``), with point forces ``F`` at ``n`` points spaced ``h / 2`` along the plate
+(the node on the wall is the wall's own) that give the fluid the plate's velocity there:
+``M F = U``, ``M = C A^{-1} C^T`` the point mobility, ``q = w . F`` (as
+:class:`magcilia.fluid.PointMobility` forms them, here by direct solves):
+
+* ``collocation``: the plate at ``x = a/2 + 0.3 h``, inside a column of elements and off
+  their node columns, so that the velocity is collocated at points between the nodes, as
+  on a cilium. The flow's kink across the plate lies inside the elements.
+* ``fitted``: the plate on a vertex line, ``x = a/2``: the points are Q2 nodes, the
+  collocation holds the nodal velocities on the plate, and the kink lies on element
+  edges (the pressure, continuous Q1, still cannot jump across the plate).
+
+Both place the plate in the same position relative to the mesh at every ``n``, so the
+error has a regular expansion in ``h``; the flux converges at about first order to one
+limit. :data:`REFERENCE_FILE` holds the levels ``n = 16 ... 128`` of both and their
+extrapolation (:func:`magcilia.validation.orders.extrapolate`), written by::
+
+    python -m magcilia.validation.plate
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_path
+from ..fluid import MeshGrading, PeriodicChannel
+from .orders import Extrapolation, extrapolate
+
+#: where the plate sits in its column of elements, as a fraction of ``h``
+OFFSETS = {"collocation": 0.3, "fitted": 0.0}
+#: the levels of the stored reference
+REFERENCE_LEVELS = (16, 24, 32, 48, 64, 96, 128)
+REFERENCE_FILE = Path(__file__).with_name("plate_reference.json")
+
+
+def plate_points(n: int, method: str = "collocation", length: float = 0.5) -> np.ndarray:
+    """The ``n`` constrained points of the plate on the ``n x n`` mesh of the unit cell, (n, 2)."""
+    if method not in OFFSETS:
+        raise ValueError(f"method must be one of {sorted(OFFSETS)}, got {method!r}")
+    h = 1.0 / n
+    y = 0.5 * h * np.arange(1, int(round(2 * length / h)) + 1)
+    return np.column_stack([np.full(y.size, 0.5 + OFFSETS[method] * h), y])
+
+
+def plate_flux(n: int, method: str = "collocation") -> float:
+    """``q / (U H)`` of the plate translating at ``U`` on the uniform ``n x n`` mesh (module docstring)."""
+    if n < 4 or n % 2:
+        raise ValueError(f"n must be an even number of elements >= 4, got {n!r}")
+    channel = PeriodicChannel(1.0, 1.0, 1, 1.0, (n, n), grading=MeshGrading.uniform())
+    points = plate_points(n, method)
+    C = channel.interpolation_matrix(points)
+    rhs = np.zeros((channel.n_unknowns, C.shape[0] + 1))
+    rhs[: channel.n_free_velocity, :-1] = C.T.toarray()
+    rhs[: channel.n_free_velocity, -1] = channel.flux_functional
+    solved = channel.solve_rhs(rhs)[: channel.n_free_velocity]
+    mobility, flux_weights = C @ solved[:, :-1], C @ solved[:, -1]
+    velocity = np.tile([1.0, 0.0], points.shape[0])
+    return float(flux_weights @ np.linalg.solve(mobility, velocity))
+
+
+def plate_levels(levels, method: str = "collocation") -> tuple[np.ndarray, Extrapolation]:
+    """The fluxes at the meshes ``levels`` (n) and their extrapolation in ``h = 1 / n``."""
+    n = np.asarray(levels, dtype=float)
+    q = np.array([plate_flux(int(k), method) for k in levels])
+    return q, extrapolate(1.0 / n, q)
+
+
+def reference() -> dict:
+    """The stored reference (:data:`REFERENCE_FILE`): per method its levels, fluxes and fit."""
+    return json.loads(REFERENCE_FILE.read_text())
+
+
+def write_reference(path: Path = REFERENCE_FILE) -> dict:
+    """Compute the levels :data:`REFERENCE_LEVELS` of both methods and store them at ``path``."""
+    out = {}
+    for method in OFFSETS:
+        start = time.perf_counter()
+        q, fit = plate_levels(REFERENCE_LEVELS, method)
+        out[method] = {"levels": list(REFERENCE_LEVELS), "flux": q.tolist(), "limit": fit.value, "band": fit.band,
+                       "order": fit.order, "asymptotic": fit.asymptotic, "seconds": time.perf_counter() - start}
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(out, indent=2) + "\n")
+    return out
+
+
+if __name__ == "__main__":
+    for method, r in write_reference().items():
+        print(f"{method}: q/(UH) -> {r['limit']:.6f} ± {r['band']:.1e}, order {r['order']:.2f}, "
+              f"asymptotic {r['asymptotic']}; n = {r['levels'][-1]}: {r['flux'][-1]:.6f} ({r['seconds']:.0f} s)")
