@@ -24,6 +24,13 @@ limit. :data:`REFERENCE_FILE` holds the levels ``n = 16 ... 128`` of both and th
 extrapolation (:func:`magcilia.validation.orders.extrapolate`), written by::
 
     python -m magcilia.validation.plate
+
+The first order is that of the plate's foot: a plate that slides on a no-slip wall
+scrapes it, and the stress is singular in the corner. Held clear of the wall
+(``gap > 0``: both ends are free edges, as a cilium's are), the same plate has a
+reference value from a second method with no mesh, the boundary integral of
+:mod:`magcilia.fluid.green` (:func:`boundary_integral_plate_flux`), which the collocation
+approaches within a few parts in ten thousand already at ``n = 32``.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ import numpy as np
 
 from .._atomic import atomic_path
 from ..fluid import MeshGrading, PeriodicChannel
+from ..fluid.green import ChannelGreen, chebyshev_nodes
 from .orders import Extrapolation, extrapolate
 
 #: where the plate sits in its column of elements, as a fraction of ``h``
@@ -45,21 +53,26 @@ REFERENCE_LEVELS = (16, 24, 32, 48, 64, 96, 128)
 REFERENCE_FILE = Path(__file__).with_name("plate_reference.json")
 
 
-def plate_points(n: int, method: str = "collocation", length: float = 0.5) -> np.ndarray:
-    """The ``n`` constrained points of the plate on the ``n x n`` mesh of the unit cell, (n, 2)."""
+def plate_points(n: int, method: str = "collocation", gap: float = 0.0, length: float = 0.5) -> np.ndarray:
+    """The constrained points of the plate on the ``n x n`` mesh of the unit cell, (m, 2): spaced
+    ``h / 2`` from its lower end at height ``gap`` (left to the wall where it is 0) to its top."""
     if method not in OFFSETS:
         raise ValueError(f"method must be one of {sorted(OFFSETS)}, got {method!r}")
     h = 1.0 / n
-    y = 0.5 * h * np.arange(1, int(round(2 * length / h)) + 1)
+    y = gap + 0.5 * h * np.arange(0 if gap > 0 else 1, int(round(2 * length / h)) + 1)
     return np.column_stack([np.full(y.size, 0.5 + OFFSETS[method] * h), y])
 
 
-def plate_flux(n: int, method: str = "collocation") -> float:
-    """``q / (U H)`` of the plate translating at ``U`` on the uniform ``n x n`` mesh (module docstring)."""
+def plate_flux(n: int, method: str = "collocation", gap: float = 0.0) -> float:
+    """``q / (U H)`` of the plate translating at ``U`` on the uniform ``n x n`` mesh (module
+    docstring); ``gap``: the plate held that far above the wall, its length ``1/2 - gap``
+    (a multiple of ``h / 2``, so that it sits alike at every ``n``)."""
     if n < 4 or n % 2:
         raise ValueError(f"n must be an even number of elements >= 4, got {n!r}")
+    if not np.isclose(2 * n * gap, round(2 * n * gap)):
+        raise ValueError(f"gap must be a multiple of h/2 = {0.5 / n!r}, got {gap!r}")
     channel = PeriodicChannel(1.0, 1.0, 1, 1.0, (n, n), grading=MeshGrading.uniform())
-    points = plate_points(n, method)
+    points = plate_points(n, method, gap, 0.5 - gap)
     C = channel.interpolation_matrix(points)
     rhs = np.zeros((channel.n_unknowns, C.shape[0] + 1))
     rhs[: channel.n_free_velocity, :-1] = C.T.toarray()
@@ -68,6 +81,19 @@ def plate_flux(n: int, method: str = "collocation") -> float:
     mobility, flux_weights = C @ solved[:, :-1], C @ solved[:, -1]
     velocity = np.tile([1.0, 0.0], points.shape[0])
     return float(flux_weights @ np.linalg.solve(mobility, velocity))
+
+
+def boundary_integral_plate_flux(gap: float, nodes: int = 32) -> float:
+    """``q / (U H)`` of the plate held ``gap`` above the wall (both its ends free edges), by the
+    boundary-integral method (:class:`magcilia.fluid.green.ChannelGreen`), converged
+    spectrally in the number of Chebyshev ``nodes``."""
+    if not 0.0 < gap < 0.5:
+        raise ValueError(f"gap must lie in (0, 0.5) for the boundary-integral plate, got {gap!r}")
+    t = chebyshev_nodes(nodes)
+    half = 0.5 * (0.5 - gap)
+    x = np.column_stack([np.full(nodes, 0.5), gap + half * (t + 1.0)])
+    x_t = np.column_stack([np.zeros(nodes), np.full(nodes, half)])
+    return ChannelGreen(1.0, 1.0, 1.0).arc_flux(x, x_t, np.column_stack([np.ones(nodes), np.zeros(nodes)]))
 
 
 def plate_levels(levels, method: str = "collocation") -> tuple[np.ndarray, Extrapolation]:
