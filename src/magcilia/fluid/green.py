@@ -24,7 +24,18 @@ defaults). The velocity at ``x`` of a point force ``F`` [N/m] at ``x0`` is
   mode solves ``mu (D^2 - k^2)^2 psi_k = (i k F_y delta(y - y0) - F_x delta'(y - y0)) / W``;
   its Green's function ``g = g_inf + h`` with ``g_inf = (1 + k|s|) exp(-k|s|) / (4 k^3)``
   and ``h = (a + b y) e^{-ky} + (c + d (H - y)) e^{-k(H - y)}``, the four coefficients
-  fixed by ``g = g_y = 0`` on both walls. The series converges as ``exp(-k (y + y0))``.
+  fixed by ``g = g_y = 0`` on both walls. The part that the bottom wall alone would give,
+  ``h_0 = -exp(-k Y) (1 + k Y + 2 k^2 y y0) / (4 k^3)`` (``Y = y + y0``), is summed in
+  closed form with ``z = exp(-kappa Y + i kappa xi)``, ``P_-1 = -log(1 - z)``,
+  ``P_0 = z / (1 - z)``, ``P_1 = z / (1 - z)^2``::
+
+      G_0,xx = -(Re P_-1 / kappa - Y Re P_0 + 2 y y0 kappa Re P_1) / (2 mu W),
+      G_0,yy = -(Re P_-1 / kappa + Y Re P_0 + 2 y y0 kappa Re P_1) / (2 mu W),
+      G_0,xy = ((y0 - y) Im P_0 - 2 y y0 kappa Im P_1) / (2 mu W),
+      G_0,yx = ((y0 - y) Im P_0 + 2 y y0 kappa Im P_1) / (2 mu W);
+
+  the rest, ``h - h_0``, is the top wall's, and its series converges as
+  ``exp(-k (2H - y - y0))``: a handful of modes below mid-height.
 
 The flux of the point force is ``F_x y0 (H - y0) / (2 mu W)``
 (:func:`magcilia.analytical.point_force_flux`).
@@ -49,7 +60,7 @@ from numpy.typing import NDArray
 
 from .._validate import positive, positive_int
 
-#: the wall series is summed until its terms fall below exp(-SERIES_DECAY) of the first
+#: the top wall's series is summed until its terms fall below exp(-SERIES_DECAY) of the first
 SERIES_DECAY = 36.0
 
 
@@ -89,9 +100,10 @@ class ChannelGreen:
         self.viscosity = positive("viscosity", viscosity)
         self.kappa = 2 * np.pi / width
 
-    def modes(self, lowest_height: float) -> int:
-        """Modes of the wall series for sources and targets no lower than ``lowest_height``."""
-        return max(8, int(np.ceil(SERIES_DECAY / (2 * self.kappa * max(lowest_height, 1e-6 * self.height)))))
+    def modes(self, highest_height: float) -> int:
+        """Modes of the top wall's series for sources and targets no higher than ``highest_height``."""
+        clearance = max(2 * (self.height - highest_height), 1e-6 * self.height)
+        return max(4, int(np.ceil(SERIES_DECAY / (self.kappa * clearance))))
 
     def _wall_coefficients(self, k: NDArray, y0: NDArray) -> tuple[NDArray, NDArray]:
         """``(a, b, c, d)`` of ``h`` for modes ``k`` (K, 1) and source heights ``y0`` (1, n), and
@@ -112,10 +124,27 @@ class ChannelGreen:
         g_inf_y0 = [-y0 * e0 / (4 * k), (1 - k * y0) * e0 / (4 * k), up * eH / (4 * k), (1 - k * up) * eH / (4 * k)]
         rhs = -np.stack([np.stack(g_inf, -1), np.stack(g_inf_y0, -1)], -1)
         solved = np.linalg.solve(A, rhs)
-        return solved[..., 0], solved[..., 1]
+        zero = np.zeros_like(e0)  # the bottom wall alone, h_0 (summed in closed form), taken out
+        h0 = np.stack([-(1 + k * y0) * e0 / (4 * k**3), -(1 + 2 * k * y0) * e0 / (4 * k**2), zero, zero], -1)
+        h0_y0 = np.stack([y0 * e0 / (4 * k), -(1 - 2 * k * y0) * e0 / (4 * k), zero, zero], -1)
+        return solved[..., 0] - h0, solved[..., 1] - h0_y0
+
+    def _bottom_wall(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
+        """Add ``G_0``, the bottom wall's part of ``G_walls`` in closed form (module docstring)."""
+        kap, scale = self.kappa, 1 / (2 * self.viscosity * self.width)
+        y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
+        Y, yy0 = y + y0, y * y0
+        z = np.exp(-kap * Y + 1j * kap * (x[:, 0][:, None] - x0[:, 0][None, :]))
+        p_1, p0, p1 = -np.log1p(-z), z / (1 - z), z / (1 - z) ** 2
+        out[..., 0, 0] -= scale * (p_1.real / kap - Y * p0.real + 2 * yy0 * kap * p1.real)
+        out[..., 1, 1] -= scale * (p_1.real / kap + Y * p0.real + 2 * yy0 * kap * p1.real)
+        out[..., 0, 1] += scale * ((y0 - y) * p0.imag - 2 * yy0 * kap * p1.imag)
+        out[..., 1, 0] += scale * ((y0 - y) * p0.imag + 2 * yy0 * kap * p1.imag)
 
     def _walls(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
-        """Add ``G_walls`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out`` (n, m, 2, 2)."""
+        """Add ``G_walls`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out`` (n, m, 2, 2):
+        the bottom wall's part in closed form, the top wall's by ``modes`` terms of its series."""
+        self._bottom_wall(x, x0, out)
         H, scale = self.height, 2 / (self.viscosity * self.width)
         y = x[:, 1][None, :, None]
         xi = x[:, 0][:, None] - x0[:, 0][None, :]
@@ -165,7 +194,7 @@ class ChannelGreen:
         x, x0 = np.atleast_2d(x).astype(float), np.atleast_2d(x0).astype(float)
         out = np.zeros((x.shape[0], x0.shape[0], 2, 2))
         self._mean(x, x0, out)
-        self._walls(x, x0, modes or self.modes(min(x[:, 1].min(), x0[:, 1].min())), out)
+        self._walls(x, x0, modes or self.modes(max(x[:, 1].max(), x0[:, 1].max())), out)
         self._row(x[:, 0][:, None] - x0[:, 0][None, :], x[:, 1][:, None] - x0[:, 1][None, :], None, out)
         return out
 
@@ -175,7 +204,7 @@ class ChannelGreen:
         x = np.asarray(x, dtype=float)
         out = np.zeros((x.shape[0], x.shape[0], 2, 2))
         self._mean(x, x, out)
-        self._walls(x, x, modes or self.modes(x[:, 1].min()), out)
+        self._walls(x, x, modes or self.modes(x[:, 1].max()), out)
         self._row(x[:, 0][:, None] - x[:, 0][None, :], x[:, 1][:, None] - x[:, 1][None, :], tangent, out)
         return out
 
@@ -183,6 +212,13 @@ class ChannelGreen:
         """``phi`` (N, 2) [N/m] at the Chebyshev nodes of an arc: the force density on the
         fluid, ``f ds = phi / sqrt(1 - t^2) dt``, that moves it at ``velocity`` (N, 2) [m/s]
         there; ``x`` (N, 2) the arc at the nodes [m], ``x_t = dx/dt`` [m] (module docstring)."""
+        n = x.shape[0]
+        A = self.arc_matrix(x, x_t).reshape(2 * n, 2 * n)
+        return np.linalg.solve(A, np.asarray(velocity, dtype=float).reshape(-1)).reshape(n, 2)
+
+    def arc_matrix(self, x: NDArray, x_t: NDArray) -> NDArray:
+        """The collocation matrix (N, 2, N, 2) of an arc: velocity at node ``i`` per ``phi`` at
+        node ``j`` (see :meth:`arc_forces`)."""
         n = x.shape[0]
         t = chebyshev_nodes(n)
         speed = np.linalg.norm(x_t, axis=1)
@@ -196,7 +232,7 @@ class ChannelGreen:
         log = chebyshev_log_matrix(n) / (4 * np.pi * self.viscosity)
         for c in range(2):
             A[:, c, :, c] += (np.pi / n) * to_t + log
-        return np.linalg.solve(A.reshape(2 * n, 2 * n), np.asarray(velocity, dtype=float).reshape(-1)).reshape(n, 2)
+        return A
 
     def arc_flux(self, x: NDArray, x_t: NDArray, velocity: NDArray) -> float:
         """Bulk flux [m^2/s] driven by an arc moving at ``velocity`` (see :meth:`arc_forces`)."""
@@ -214,3 +250,4 @@ def arc_at_nodes(polyline: NDArray, n: int) -> tuple[NDArray, NDArray]:
     spline = CubicSpline(s, polyline, axis=0)
     at = 0.5 * s[-1] * (chebyshev_nodes(n) + 1.0)
     return spline(at), spline(at, 1) * 0.5 * s[-1]
+
