@@ -39,6 +39,17 @@ def test_the_band_contains_the_limit_when_a_higher_order_term_bends_the_levels(p
     assert error <= bound and abs(q[2] - 1.0) / abs(fit.value) <= bound
 
 
+@pytest.mark.parametrize("p, second", [(0.5, -0.1), (0.6, -0.05), (0.7, -0.1)])
+def test_a_slow_order_that_a_steep_term_hides_stays_inside_the_band(p, second):
+    """``q = 1 - 0.1 h^p + b h^3``: over these levels the steep term makes the fit choose an
+    order well above ``p`` (the finest levels look nearly converged); the levels are not
+    asymptotic, and the band reaches the limit of the lowest order, which covers 1."""
+    h = 0.5 * H
+    fit = extrapolate(H, 1.0 - 0.1 * h**p + second * h**3)
+    assert fit.order > p + 0.5 and not fit.asymptotic
+    assert abs(fit.value - 1.0) <= fit.band
+
+
 def test_levels_that_scatter_about_the_trend_are_not_called_asymptotic():
     rng = np.random.default_rng(3)
     q = 1.0 + 0.02 * H + 0.01 * rng.standard_normal(H.size)  # scatter comparable to the trend

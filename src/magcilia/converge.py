@@ -250,6 +250,6 @@ def format_convergence(result: Convergence):
                       f"{r['order']:.2f}", f"{100 * r['case_error']:.2f} %", f"{100 * r['case_error_bound']:.2f} %",
                       "yes" if r["asymptotic"] else "no")
     table.caption = ("error: |value - extrapolated| / |extrapolated|; bound: error + band / |extrapolated|; "
-                     "asymptotic 'no': the levels scatter about the fit or its order is at a limit, the band is "
-                     "widened threefold")
+                     "asymptotic 'no': the levels scatter about the fit, or their order drifts or is at a limit; "
+                     "the band is widened threefold and reaches the limit of the lowest order")
     return table

@@ -81,7 +81,10 @@ def extrapolate(h, q, orders: tuple[float, float] = (0.5, 4.0), safety: float = 
     with ``F_s = safety`` (1.25) when the levels are asymptotic -- the order inside
     ``orders``, ``s`` below a quarter of ``|q_f - q_inf|`` and the orders of each three
     successive levels within a quarter of the fitted order (no drift, no reversal) -- and
-    ``F_s = 3`` otherwise.
+    ``F_s = 3`` otherwise. Levels that are not asymptotic say little about the order, and
+    the fitted one can be far too high (the finest levels then lie on the flat part of a
+    steep fit): their band also reaches the limit of the fit at the lowest order,
+    ``|q_inf(p_min) - q_inf| + 2 s``.
     """
     from scipy.optimize import minimize_scalar
 
@@ -111,4 +114,6 @@ def extrapolate(h, q, orders: tuple[float, float] = (0.5, 4.0), safety: float = 
     steady = all(t is not None and abs(t - p) <= 0.25 * p for t in triples)
     asymptotic = bool(interior and steady and s < 0.25 * distance)
     band = ((safety if asymptotic else 3.0) - 1.0) * distance + 2.0 * s
+    if not asymptotic:
+        band = max(band, abs(linear_fit(orders[0])[0] - q_inf) + 2.0 * s)
     return Extrapolation(q_inf, float(band), p, c / h[-1] ** p, asymptotic, triples)
