@@ -51,6 +51,8 @@ OFFSETS = {"collocation": 0.3, "fitted": 0.0}
 #: the levels of the stored reference
 REFERENCE_LEVELS = (16, 24, 32, 48, 64, 96, 128)
 REFERENCE_FILE = Path(__file__).with_name("plate_reference.json")
+#: the height of the plate held clear of the wall (``H / 16``: a node row at every reference level)
+CLEAR_GAP = 1.0 / 16.0
 
 
 def plate_points(n: int, method: str = "collocation", gap: float = 0.0, length: float = 0.5) -> np.ndarray:
@@ -109,19 +111,29 @@ def reference() -> dict:
 
 
 def write_reference(path: Path = REFERENCE_FILE) -> dict:
-    """Compute the levels :data:`REFERENCE_LEVELS` of both methods and store them at ``path``."""
+    """Compute the levels :data:`REFERENCE_LEVELS` of both methods and store them at ``path``,
+    with the collocation of the plate held :data:`CLEAR_GAP` above the wall and its
+    boundary-integral value (``clear``)."""
     out = {}
     for method in OFFSETS:
         start = time.perf_counter()
         q, fit = plate_levels(REFERENCE_LEVELS, method)
         out[method] = {"levels": list(REFERENCE_LEVELS), "flux": q.tolist(), "limit": fit.value, "band": fit.band,
                        "order": fit.order, "asymptotic": fit.asymptotic, "seconds": time.perf_counter() - start}
+    q = [plate_flux(n, "collocation", CLEAR_GAP) for n in REFERENCE_LEVELS]
+    out["clear"] = {"gap": CLEAR_GAP, "levels": list(REFERENCE_LEVELS), "flux": q,
+                    "boundary_integral": boundary_integral_plate_flux(CLEAR_GAP, 32)}
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(out, indent=2) + "\n")
     return out
 
 
 if __name__ == "__main__":
-    for method, r in write_reference().items():
+    stored = write_reference()
+    for method in OFFSETS:
+        r = stored[method]
         print(f"{method}: q/(UH) -> {r['limit']:.6f} ± {r['band']:.1e}, order {r['order']:.2f}, "
               f"asymptotic {r['asymptotic']}; n = {r['levels'][-1]}: {r['flux'][-1]:.6f} ({r['seconds']:.0f} s)")
+    clear = stored["clear"]
+    print(f"held {clear['gap']:g} H above the wall: boundary integral {clear['boundary_integral']:.6f}, "
+          f"collocation n = {clear['levels'][-1]}: {clear['flux'][-1]:.6f}")
