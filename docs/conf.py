@@ -229,16 +229,54 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
     prescribed = HERE / "figures" / "accuracy" / "prescribed.json"
     if prescribed.exists():
         data = json.loads(prescribed.read_text())
-        rows = ["| beam nodes − 1 | fluid elements a cell | net flow | Q_p [m²] | Q_n [m²] |", "|---|---|---|---|---|"]
+        rows = ["| method | resolution | net flow | Q_p [m²] | Q_n [m²] | net flow error |",
+                "|---|---|---|---|---|---|"]
         for r in data["levels"]:
-            rows.append(f"| {r['beam_elements']} | {r['fluid_elements'][0]} × {r['fluid_elements'][1]} | "
-                        f"{r['net_flow']:.5f} | {r['Q_p']:.4e} | {r['Q_n']:.4e} |")
-        rows += ["", "| quantity | extrapolated ± band | order | error at the default resolution | asymptotic |",
-                 "|---|---|---|---|---|"]
+            error = f"{100 * r['error']['net_flow']:+.1f} %" if "error" in r else "–"
+            rows.append(f"| points on the mesh | {r['beam_elements']} nodes, {r['fluid_elements'][0]} × "
+                        f"{r['fluid_elements'][1]} elements | {r['net_flow']:.5f} | {r['Q_p']:.4e} | {r['Q_n']:.4e} | "
+                        f"{error} |")
+        for r in data.get("boundary_integral", []):
+            rows.append(f"| boundary integral | {r['nodes']} Chebyshev nodes | {r['net_flow']:.5f} | {r['Q_p']:.4e} | "
+                        f"{r['Q_n']:.4e} | |")
+        rows += ["", "| quantity | finite elements extrapolated ± band | order | error at the default resolution | "
+                 "asymptotic |", "|---|---|---|---|---|"]
         for q, f in data["fits"].items():
             rows.append(f"| {q} | {f['value']:.5g} ± {f['band']:.2g} | {f['order']:.2f} | "
                         f"{100 * f['error_at_1']:.1f} % | {'yes' if f['asymptotic'] else 'no'} |")
         (target / "accuracy_prescribed.md").write_text("\n".join(rows) + "\n")
+    constraint = HERE / "figures" / "accuracy" / "constraint.json"
+    if constraint.exists():
+        levels = json.loads(constraint.read_text())["levels"]
+        points = sorted({r["beam_elements"] for r in levels})
+        def setup(r):
+            return r["constraint"], tuple(r["fluid_elements"]), r["mesh_y_strength"]
+
+        setups = list(dict.fromkeys(setup(r) for r in levels))
+        net = {(*setup(r), r["beam_elements"]): r["net_flow"] for r in levels}
+        rows = ["| constraint | fluid elements a cell | grading to the wall | "
+                + " | ".join(f"{n} nodes" for n in points) + " |", "|---" * (len(points) + 3) + "|"]
+        for c, m, y in setups:
+            cells = [net.get((c, m, y, n)) for n in points]
+            rows.append(f"| {c} | {m[0]} × {m[1]} | {y:g} | "
+                        + " | ".join("–" if v is None else f"{v:.4f}" for v in cells) + " |")
+        (target / "accuracy_constraint.md").write_text("\n".join(rows) + "\n")
+    from magcilia.validation.plate import reference
+
+    plate = reference()
+    n = plate["collocation"]["levels"]
+    rows = ["| n (elements a side) | " + " | ".join(str(k) for k in n) + " | limit ± band | order |",
+            "|---" * (len(n) + 3) + "|"]
+    for method in ("collocation", "fitted"):
+        r = plate[method]
+        rows.append(f"| {method} | " + " | ".join(f"{q:.5f}" for q in r["flux"]) +
+                    f" | {r['limit']:.5f} ± {r['band']:.1e} | {r['order']:.2f} |")
+    clear = plate["clear"]
+    at = dict(zip(clear["levels"], clear["flux"], strict=True))
+    rows.append(f"| collocation, {clear['gap']:g} H above the wall | "
+                + " | ".join(f"{at[k]:.5f}" if k in at else "–" for k in n)
+                + f" | {clear['boundary_integral']:.5f} (boundary integral) | – |")
+    (target / "accuracy_plate.md").write_text("\n".join(rows) + "\n")
     for path in sorted(source.glob("*/converge.json")):
         data = json.loads(path.read_text())
         name = path.parent.name

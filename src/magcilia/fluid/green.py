@@ -145,6 +145,10 @@ class ChannelGreen:
         """Add ``G_walls`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out`` (n, m, 2, 2):
         the bottom wall's part in closed form, the top wall's by ``modes`` terms of its series."""
         self._bottom_wall(x, x0, out)
+        self._top_wall(x, x0, modes, out)
+
+    def _top_wall(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
+        """Add the top wall's part of ``G_walls``, ``modes`` terms of its series."""
         H, scale = self.height, 2 / (self.viscosity * self.width)
         y = x[:, 1][None, :, None]
         xi = x[:, 0][:, None] - x0[:, 0][None, :]

@@ -120,8 +120,8 @@ def write_reference(path: Path = REFERENCE_FILE) -> dict:
         q, fit = plate_levels(REFERENCE_LEVELS, method)
         out[method] = {"levels": list(REFERENCE_LEVELS), "flux": q.tolist(), "limit": fit.value, "band": fit.band,
                        "order": fit.order, "asymptotic": fit.asymptotic, "seconds": time.perf_counter() - start}
-    q = [plate_flux(n, "collocation", CLEAR_GAP) for n in REFERENCE_LEVELS]
-    out["clear"] = {"gap": CLEAR_GAP, "levels": list(REFERENCE_LEVELS), "flux": q,
+    clear = [n for n in REFERENCE_LEVELS if (n * CLEAR_GAP) % 1 == 0]  # the foot on a vertex row, as at n = 16
+    out["clear"] = {"gap": CLEAR_GAP, "levels": clear, "flux": [plate_flux(n, "collocation", CLEAR_GAP) for n in clear],
                     "boundary_integral": boundary_integral_plate_flux(CLEAR_GAP, 32)}
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(out, indent=2) + "\n")
