@@ -64,14 +64,15 @@ def test_point_collocation_converges_at_first_order_to_the_limit_of_finer_meshes
     assert abs(fit.order - fine["order"]) <= 0.15
 
 
-def test_the_fitted_plate_converges_to_the_limit_of_the_collocated_one():
-    """A second discretisation of the same plate (on element edges, its points Q2 nodes)
-    converges more slowly but to the same limit (stored levels n = 16 ... 128)."""
-    ref = reference()
-    fitted, collocated = ref["fitted"], ref["collocation"]
-    assert fitted["order"] < collocated["order"]
-    assert abs(fitted["limit"] - collocated["limit"]) <= fitted["band"] + collocated["band"]
-    assert fitted["flux"][-1] < collocated["flux"][-1] < collocated["limit"]
+def test_the_fitted_plate_converges_more_slowly_to_the_limit_of_the_collocated_one():
+    """A second discretisation of the same plate (on element edges, its points Q2 nodes):
+    from the same coarse meshes a lower order, and a limit that agrees with the stored one
+    of the collocation (n = 16 ... 128) within the two bands."""
+    _, fitted = plate_levels((8, 12, 16, 24, 32), "fitted")
+    _, collocated = plate_levels((8, 12, 16, 24, 32), "collocation")
+    assert fitted.order < collocated.order - 0.1
+    fine = reference()["collocation"]
+    assert abs(fitted.value - fine["limit"]) <= fitted.band + fine["band"]
 
 
 def test_plate_points_lie_on_the_plate_at_half_the_element_size():

@@ -106,8 +106,9 @@ class ChannelGreen:
         return max(4, int(np.ceil(SERIES_DECAY / (self.kappa * clearance))))
 
     def _wall_coefficients(self, k: NDArray, y0: NDArray) -> tuple[NDArray, NDArray]:
-        """``(a, b, c, d)`` of ``h`` for modes ``k`` (K, 1) and source heights ``y0`` (1, n), and
-        their derivatives in ``y0``: two arrays (K, n, 4)."""
+        """``(a, b, c, d)`` of ``h - h_0`` (the top wall's part: ``h`` less the bottom wall's
+        alone) for modes ``k`` (K, 1) and source heights ``y0`` (1, n), and their derivatives
+        in ``y0``: two arrays (K, n, 4)."""
         H = self.height
         E = np.exp(-k * H) * np.ones_like(y0)
         one, zero, kk = np.ones_like(E), np.zeros_like(E), k * np.ones_like(E)

@@ -7,7 +7,7 @@ velocity equals ``U e_x`` on the plate and zero on both walls. It drives the bul
 ``q = (1/a) int u_x dA``, reported as ``q / (U H)`` (independent of the viscosity). Each
 discretisation is the Q2/Q1 channel of :mod:`magcilia.fluid` on a uniform ``n x n`` mesh
 (``h = H / n``), with point forces ``F`` at ``n`` points spaced ``h / 2`` along the plate
-(the node on the wall is the wall's own) that give the fluid the plate's velocity there:
+(the point on the wall is the wall's own) that give the fluid the plate's velocity there:
 ``M F = U``, ``M = C A^{-1} C^T`` the point mobility, ``q = w . F`` (as
 :class:`magcilia.fluid.PointMobility` forms them, here by direct solves):
 
@@ -36,7 +36,6 @@ approaches within a few parts in ten thousand already at ``n = 32``.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +50,7 @@ OFFSETS = {"collocation": 0.3, "fitted": 0.0}
 #: the levels of the stored reference
 REFERENCE_LEVELS = (16, 24, 32, 48, 64, 96, 128)
 REFERENCE_FILE = Path(__file__).with_name("plate_reference.json")
-#: the height of the plate held clear of the wall (``H / 16``: a node row at every reference level)
+#: the height of the plate held clear of the wall (``H / 16``: its foot on a row of vertices where 16 divides n)
 CLEAR_GAP = 1.0 / 16.0
 
 
@@ -116,10 +115,9 @@ def write_reference(path: Path = REFERENCE_FILE) -> dict:
     boundary-integral value (``clear``)."""
     out = {}
     for method in OFFSETS:
-        start = time.perf_counter()
         q, fit = plate_levels(REFERENCE_LEVELS, method)
         out[method] = {"levels": list(REFERENCE_LEVELS), "flux": q.tolist(), "limit": fit.value, "band": fit.band,
-                       "order": fit.order, "asymptotic": fit.asymptotic, "seconds": time.perf_counter() - start}
+                       "order": fit.order, "asymptotic": fit.asymptotic}
     clear = [n for n in REFERENCE_LEVELS if (n * CLEAR_GAP) % 1 == 0]  # the foot on a vertex row, as at n = 16
     out["clear"] = {"gap": CLEAR_GAP, "levels": clear, "flux": [plate_flux(n, "collocation", CLEAR_GAP) for n in clear],
                     "boundary_integral": boundary_integral_plate_flux(CLEAR_GAP, 32)}
@@ -133,7 +131,7 @@ if __name__ == "__main__":
     for method in OFFSETS:
         r = stored[method]
         print(f"{method}: q/(UH) -> {r['limit']:.6f} ± {r['band']:.1e}, order {r['order']:.2f}, "
-              f"asymptotic {r['asymptotic']}; n = {r['levels'][-1]}: {r['flux'][-1]:.6f} ({r['seconds']:.0f} s)")
+              f"asymptotic {r['asymptotic']}; n = {r['levels'][-1]}: {r['flux'][-1]:.6f}")
     clear = stored["clear"]
     print(f"held {clear['gap']:g} H above the wall: boundary integral {clear['boundary_integral']:.6f}, "
           f"collocation n = {clear['levels'][-1]}: {clear['flux'][-1]:.6f}")
