@@ -54,6 +54,14 @@ def resample(nodes: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.interp(t, s, nodes[:, 0]), np.interp(t, s, nodes[:, 1])])
 
 
+def beat_flows(times: np.ndarray, flux: np.ndarray, length: float) -> dict:
+    """``Q_p``, ``Q_n`` [m^2] and the net flow ``(Q_p - Q_n) / (pi L^2 / 2)`` of one beat of
+    ``flux`` [m^2/s] (+x convention, the effective stroke towards -x), as a run counts them."""
+    qp = np.trapezoid(np.maximum(-flux, 0.0), times)
+    qn = np.trapezoid(np.maximum(flux, 0.0), times)
+    return {"Q_p": qp, "Q_n": qn, "net_flow": (qp - qn) / (0.5 * np.pi * length**2)}
+
+
 def hat_averages(nodes: np.ndarray, gauss: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss points along the straight segments of ``nodes`` (m + 1, 2) and the weights ``Q``
     (m, m * gauss) of the normalised hats of nodes 1 ... m at them (``int phi_i u ds = Q[i] . u``)."""
@@ -105,11 +113,8 @@ def beat_flux(case: Case, times: np.ndarray, shapes: np.ndarray, factor: float, 
             Mq, wq = mobility.matrix_and_flux_weights(at)
             M, w = Q2 @ Mq @ Q2.T, Q2 @ wq
         flux[i] = w @ np.linalg.solve(M, velocities[i, 1:].ravel())
-    qp = np.trapezoid(np.maximum(-flux, 0.0), times)
-    qn = np.trapezoid(np.maximum(flux, 0.0), times)
     return {"factor": factor, "beam_elements": n, "fluid_elements": list(nm.fluid_elements), "constraint": constraint,
-            "mesh_y_strength": nm.mesh_y_strength, "Q_p": qp, "Q_n": qn,
-            "net_flow": (qp - qn) / (0.5 * np.pi * g.length**2)}
+            "mesh_y_strength": nm.mesh_y_strength, **beat_flows(times, flux, g.length)}
 
 
 def boundary_integral_flux(case: Case, times: np.ndarray, shapes: np.ndarray, nodes: int) -> dict:
@@ -120,9 +125,7 @@ def boundary_integral_flux(case: Case, times: np.ndarray, shapes: np.ndarray, no
     positions = np.stack([x for x, _ in arcs])
     velocities = np.gradient(positions, times, axis=0)
     flux = np.array([green.arc_flux(x, x_t, v) for (x, x_t), v in zip(arcs, velocities, strict=True)])
-    qp = np.trapezoid(np.maximum(-flux, 0.0), times)
-    qn = np.trapezoid(np.maximum(flux, 0.0), times)
-    return {"nodes": nodes, "Q_p": qp, "Q_n": qn, "net_flow": (qp - qn) / (0.5 * np.pi * g.length**2)}
+    return {"nodes": nodes, **beat_flows(times, flux, g.length)}
 
 
 def main(results: Path, factors: list[float], points: list[int] | None = None, fluid_factors=(1.0,),

@@ -237,6 +237,17 @@ class PeriodicChannel:
         """Solve the factorised system for one or more right-hand sides (columns)."""
         return self.lu.solve(np.asarray(rhs, dtype=float))
 
+    def point_mobility(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
+        """The point mobility ``M = C A^{-1} C^T`` (2k, 2k) [m/(N s)] and the flux weights
+        ``w = C A^{-1} l`` (2k,) of ``points`` (k, 2) [m], by one sparse solve per point DOF
+        (and one for the flux functional ``l``): the direct route, for few points."""
+        C = self.interpolation_matrix(points)
+        rhs = np.zeros((self.n_unknowns, C.shape[0] + 1))
+        rhs[: self.n_free_velocity, :-1] = C.T.toarray()
+        rhs[: self.n_free_velocity, -1] = self.flux_functional
+        solved = self.solve_rhs(rhs)[: self.n_free_velocity]
+        return C @ solved[:, :-1], C @ solved[:, -1]
+
     def solve_point_forces(self, points: ArrayLike, forces: ArrayLike, drive: float = 0.0) -> ChannelSolution:
         """Stokes flow driven by point forces ``forces`` (k, 2) [N/m] on the fluid at ``points`` (k, 2) [m].
 

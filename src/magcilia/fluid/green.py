@@ -59,6 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import positive, positive_int
+from ..analytical import point_force_flux
 
 #: the top wall's series is summed until its terms fall below exp(-SERIES_DECAY) of the first
 SERIES_DECAY = 36.0
@@ -241,9 +242,8 @@ class ChannelGreen:
 
     def arc_flux(self, x: NDArray, x_t: NDArray, velocity: NDArray) -> float:
         """Bulk flux [m^2/s] driven by an arc moving at ``velocity`` (see :meth:`arc_forces`)."""
-        phi = self.arc_forces(x, x_t, velocity)
-        weight = x[:, 1] * (self.height - x[:, 1]) / (2 * self.viscosity * self.width)
-        return float(np.pi / x.shape[0] * np.sum(weight * phi[:, 0]))
+        forces = np.pi / x.shape[0] * self.arc_forces(x, x_t, velocity)  # Gauss-Chebyshev weights
+        return point_force_flux(x, forces, self.width, self.height, self.viscosity)
 
 
 def arc_at_nodes(polyline: NDArray, n: int) -> tuple[NDArray, NDArray]:

@@ -314,13 +314,9 @@ class PointMobility:
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
-        (the reference the fast route is tested against)."""
-        ch = self.channel
-        C = ch.interpolation_matrix(points)
-        rhs = np.zeros((ch.n_unknowns, C.shape[0]))
-        rhs[: ch.n_free_velocity] = C.T.toarray()
-        X = ch.solve_rhs(rhs)[: ch.n_free_velocity]
-        return C @ X, C @ self.g
+        (the reference the fast route is tested against,
+        :meth:`~magcilia.fluid.PeriodicChannel.point_mobility`)."""
+        return self.channel.point_mobility(points)
 
 
 @kernel

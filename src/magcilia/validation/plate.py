@@ -9,7 +9,8 @@ discretisation is the Q2/Q1 channel of :mod:`magcilia.fluid` on a uniform ``n x 
 (``h = H / n``), with point forces ``F`` at ``n`` points spaced ``h / 2`` along the plate
 (the point on the wall is the wall's own) that give the fluid the plate's velocity there:
 ``M F = U``, ``M = C A^{-1} C^T`` the point mobility, ``q = w . F`` (as
-:class:`magcilia.fluid.PointMobility` forms them, here by direct solves):
+:class:`magcilia.fluid.PointMobility` forms them, here by direct solves,
+:meth:`~magcilia.fluid.PeriodicChannel.point_mobility`):
 
 * ``collocation``: the plate at ``x = a/2 + 0.3 h``, inside a column of elements and off
   their node columns, so that the velocity is collocated at points between the nodes, as
@@ -74,12 +75,7 @@ def plate_flux(n: int, method: str = "collocation", gap: float = 0.0) -> float:
         raise ValueError(f"gap must be a multiple of h/2 = {0.5 / n!r}, got {gap!r}")
     channel = PeriodicChannel(1.0, 1.0, 1, 1.0, (n, n), grading=MeshGrading.uniform())
     points = plate_points(n, method, gap, 0.5 - gap)
-    C = channel.interpolation_matrix(points)
-    rhs = np.zeros((channel.n_unknowns, C.shape[0] + 1))
-    rhs[: channel.n_free_velocity, :-1] = C.T.toarray()
-    rhs[: channel.n_free_velocity, -1] = channel.flux_functional
-    solved = channel.solve_rhs(rhs)[: channel.n_free_velocity]
-    mobility, flux_weights = C @ solved[:, :-1], C @ solved[:, -1]
+    mobility, flux_weights = channel.point_mobility(points)
     velocity = np.tile([1.0, 0.0], points.shape[0])
     return float(flux_weights @ np.linalg.solve(mobility, velocity))
 
