@@ -153,3 +153,86 @@ def q2_weights(mesh, points: NDArray) -> tuple[NDArray, NDArray]:
     nodes = (j[:, :, None] * mesh.nxp + i[:, None, :]).reshape(-1, 9)
     weights = (lagrange(eta)[:, :, None] * lagrange(xi)[:, None, :]).reshape(-1, 9)
     return nodes, weights
+
+
+# --- fluid: the Green's function of the periodic channel (magcilia.fluid.green), its three
+# parts as numpy array expressions over all pairs; ``green`` a ChannelGreen.
+
+def channel_bottom_wall(green, x: NDArray, x0: NDArray) -> NDArray:
+    """``G_0``, the bottom wall's part (n, m, 2, 2), from the complex series' closed forms:
+    ``z = exp(-kappa (y + y0) + i kappa (x - x0))``, ``P_-1 = -log(1 - z)``, ``P_0 = z / (1 - z)``,
+    ``P_1 = z / (1 - z)^2``."""
+    kap, scale = green.kappa, 1 / (2 * green.viscosity * green.width)
+    y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
+    Y, yy0 = y + y0, y * y0
+    z = np.exp(-kap * Y + 1j * kap * (x[:, 0][:, None] - x0[:, 0][None, :]))
+    p_1, p0, p1 = -np.log1p(-z), z / (1 - z), z / (1 - z) ** 2
+    out = np.zeros((x.shape[0], x0.shape[0], 2, 2))
+    out[..., 0, 0] = -scale * (p_1.real / kap - Y * p0.real + 2 * yy0 * kap * p1.real)
+    out[..., 1, 1] = -scale * (p_1.real / kap + Y * p0.real + 2 * yy0 * kap * p1.real)
+    out[..., 0, 1] = scale * ((y0 - y) * p0.imag - 2 * yy0 * kap * p1.imag)
+    out[..., 1, 0] = scale * ((y0 - y) * p0.imag + 2 * yy0 * kap * p1.imag)
+    return out
+
+
+def channel_top_wall(green, x: NDArray, x0: NDArray, modes: int) -> NDArray:
+    """The top wall's part (n, m, 2, 2): per mode ``k``, the coefficients ``(a, b, c, d)`` of
+    ``h = (a + b y) e^{-ky} + (c + d (H - y)) e^{-k(H - y)}`` from one 4 x 4 solve per source
+    (``g_inf + h`` and its ``y``-derivative zero on both walls), less the bottom wall's ``h_0``."""
+    H, scale = green.height, 2 / (green.viscosity * green.width)
+    out = np.zeros((x.shape[0], x0.shape[0], 2, 2))
+    xi = x[:, 0][:, None] - x0[:, 0][None, :]
+    y, y0 = x[:, 1][None, :, None], x0[:, 1][None, :]
+    k = green.kappa * np.arange(1, modes + 1)[:, None]
+    E = np.exp(-k * H) * np.ones_like(y0)
+    one, zero, kk = np.ones_like(E), np.zeros_like(E), k * np.ones_like(E)
+    rows = [[one, zero, E, H * E], [-kk, one, kk * E, (kk * H - 1) * E],
+            [E, H * E, one, zero], [-kk * E, (1 - kk * H) * E, kk, -one]]
+    A = np.stack([np.stack(r, -1) for r in rows], -2)
+    e0, eH, up = np.exp(-k * y0), np.exp(-k * (H - y0)), H - y0
+    g_inf = [(1 + k * y0) * e0 / (4 * k**3), y0 * e0 / (4 * k), (1 + k * up) * eH / (4 * k**3), -up * eH / (4 * k)]
+    g_inf_y0 = [-y0 * e0 / (4 * k), (1 - k * y0) * e0 / (4 * k), up * eH / (4 * k), (1 - k * up) * eH / (4 * k)]
+    solved = np.linalg.solve(A, -np.stack([np.stack(g_inf, -1), np.stack(g_inf_y0, -1)], -1))
+    h0 = np.stack([-(1 + k * y0) * e0 / (4 * k**3), -(1 + 2 * k * y0) * e0 / (4 * k**2), 0 * e0, 0 * e0], -1)
+    h0_y0 = np.stack([y0 * e0 / (4 * k), -(1 - 2 * k * y0) * e0 / (4 * k), 0 * e0, 0 * e0], -1)
+    c, c_y0 = solved[..., 0] - h0, solved[..., 1] - h0_y0
+
+    def homogeneous(coefficients):
+        a, b, c_, d = (coefficients[:, None, :, i] for i in range(4))
+        kk3 = k[:, :, None]
+        below, above = np.exp(-kk3 * y), np.exp(-kk3 * (H - y))
+        return ((a + b * y) * below + (c_ + d * (H - y)) * above,
+                (b - kk3 * (a + b * y)) * below + (kk3 * (c_ + d * (H - y)) - d) * above)
+
+    (h, h_y), (h_y0, h_yy0) = homogeneous(c), homogeneous(c_y0)
+    k3 = k[:, :, None]
+    cos, sin = np.cos(k3 * xi[None]), np.sin(k3 * xi[None])
+    out[..., 0, 0] = scale * np.einsum("kij,kij->ij", h_yy0, cos)
+    out[..., 0, 1] = -scale * np.einsum("kij,kij->ij", k3 * h_y, sin)
+    out[..., 1, 0] = scale * np.einsum("kij,kij->ij", k3 * h_y0, sin)
+    out[..., 1, 1] = scale * np.einsum("kij,kij->ij", k3**2 * h, cos)
+    return out
+
+
+def channel_row(green, x: NDArray, x0: NDArray) -> NDArray:
+    """``G_row``, the row of point forces in free space summed in closed form:
+    ``D = 1 - 2 q cos(kappa xi) + q^2``, ``q = exp(-kappa |s|)`` (no coincident pairs)."""
+    kap, scale = green.kappa, 1 / (2 * green.viscosity * green.width)
+    xi, s = x[:, 0][:, None] - x0[:, 0][None, :], x[:, 1][:, None] - x0[:, 1][None, :]
+    q = np.exp(-kap * np.abs(s))
+    cos, sin = np.cos(kap * xi), np.sin(kap * xi)
+    D = 1 - 2 * q * cos + q**2
+    s1, t1, log = np.abs(s) * (q * cos - q**2) / D, s * q * sin / D, -np.log(D) / (2 * kap)
+    out = np.zeros((x.shape[0], x0.shape[0], 2, 2))
+    out[..., 0, 0], out[..., 1, 1] = scale * (log - s1), scale * (log + s1)
+    out[..., 0, 1] = out[..., 1, 0] = scale * t1
+    return out
+
+
+def channel_green(green, x: NDArray, x0: NDArray, modes: int) -> NDArray:
+    """``G(x_i, x0_j)`` (n, m, 2, 2): the mean flow, the two walls and the row."""
+    y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
+    out = channel_bottom_wall(green, x, x0) + channel_top_wall(green, x, x0, modes) + channel_row(green, x, x0)
+    out[..., 0, 0] += np.minimum(y, y0) * (green.height - np.maximum(y, y0)) / (
+        green.height * green.viscosity * green.width)
+    return out

@@ -1,6 +1,7 @@
 """The Green's function of the periodic channel, and the boundary-integral flux of a moving arc.
 
-A second method for the Stokes flow of :mod:`magcilia.fluid`, with no mesh: the channel
+The Stokes flow of :mod:`magcilia.fluid` with no mesh (the fluid of the boundary-integral
+coupling, :class:`~magcilia.fluid.ArcMobility`, and reference values): the channel
 ``0 < y < H``, periodic in ``x`` with period ``W``, no slip on both walls and no mean
 pressure gradient (the conditions of :class:`~magcilia.fluid.PeriodicChannel` with its
 defaults). The velocity at ``x`` of a point force ``F`` [N/m] at ``x0`` is
@@ -51,6 +52,13 @@ logarithmic part is diagonal in Chebyshev polynomials
 ``n = 0``) and ``K`` is integrated by Gauss-Chebyshev quadrature; collocation at the ``N``
 Chebyshev nodes converges spectrally for a smooth arc. The flux is ``q = int w f_x ds``
 with the point-force flux weight ``w(y) = y (H - y) / (2 mu W)``.
+
+The sums over all pairs are compiled kernels (:func:`_row_pairs`, :func:`_bottom_wall_pairs`,
+:func:`_top_wall_pairs`): from per-point half angles ``cos, sin(kappa x / 2)`` and
+``exp(-kappa y)`` a pair needs no transcendental function but a logarithm, and ``D = (1 -
+q)^2 + 4 q sin^2(kappa xi / 2)`` keeps its digits as ``r -> 0``; the top wall's 4 x 4 system
+of a mode is inverted once for all sources. ``tests/reference_forms.py`` holds their numpy
+array forms.
 """
 
 from __future__ import annotations
@@ -59,6 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import positive, positive_int
+from ..accel import kernel
 from ..analytical import point_force_flux
 
 #: the top wall's series is summed until its terms fall below exp(-SERIES_DECAY) of the first
@@ -82,15 +91,6 @@ def chebyshev_log_matrix(n: int) -> NDArray:
     return (T * weight) @ (T * coefficient).T
 
 
-def _homogeneous(coefficients: NDArray, k: NDArray, y: NDArray, H: float) -> tuple[NDArray, NDArray]:
-    """``h = (a + b y) e^{-ky} + (c + d (H - y)) e^{-k(H - y)}`` and ``h_y`` for the coefficients
-    (K, m, 4) of the sources, modes ``k`` (K, 1, 1), target heights ``y`` (1, n, 1): (K, n, m)."""
-    a, b, c, d = (coefficients[:, None, :, i] for i in range(4))
-    below, above = np.exp(-k * y), np.exp(-k * (H - y))
-    return ((a + b * y) * below + (c + d * (H - y)) * above,
-            (b - k * (a + b * y)) * below + (k * (c + d * (H - y)) - d) * above)
-
-
 class ChannelGreen:
     """The Green's function of the periodic no-slip channel of width ``width`` [m], height
     ``height`` [m] and viscosity ``viscosity`` [Pa s] (module docstring)."""
@@ -106,42 +106,10 @@ class ChannelGreen:
         clearance = max(2 * (self.height - highest_height), 1e-6 * self.height)
         return max(4, int(np.ceil(SERIES_DECAY / (self.kappa * clearance))))
 
-    def _wall_coefficients(self, k: NDArray, y0: NDArray) -> tuple[NDArray, NDArray]:
-        """``(a, b, c, d)`` of ``h - h_0`` (the top wall's part: ``h`` less the bottom wall's
-        alone) for modes ``k`` (K, 1) and source heights ``y0`` (1, n), and their derivatives
-        in ``y0``: two arrays (K, n, 4)."""
-        H = self.height
-        E = np.exp(-k * H) * np.ones_like(y0)
-        one, zero, kk = np.ones_like(E), np.zeros_like(E), k * np.ones_like(E)
-        rows = [  # h(0), h_y(0), h(H), h_y(H) in (a, b, c, d)
-            [one, zero, E, H * E],
-            [-kk, one, kk * E, (kk * H - 1) * E],
-            [E, H * E, one, zero],
-            [-kk * E, (1 - kk * H) * E, kk, -one],
-        ]
-        A = np.stack([np.stack(r, -1) for r in rows], -2)
-        e0, eH, up = np.exp(-k * y0), np.exp(-k * (H - y0)), H - y0
-        g_inf = [(1 + k * y0) * e0 / (4 * k**3), y0 * e0 / (4 * k), (1 + k * up) * eH / (4 * k**3),
-                 -up * eH / (4 * k)]  # g_inf and its y-derivative on the two walls
-        g_inf_y0 = [-y0 * e0 / (4 * k), (1 - k * y0) * e0 / (4 * k), up * eH / (4 * k), (1 - k * up) * eH / (4 * k)]
-        rhs = -np.stack([np.stack(g_inf, -1), np.stack(g_inf_y0, -1)], -1)
-        solved = np.linalg.solve(A, rhs)
-        zero = np.zeros_like(e0)  # the bottom wall alone, h_0 (summed in closed form), taken out
-        h0 = np.stack([-(1 + k * y0) * e0 / (4 * k**3), -(1 + 2 * k * y0) * e0 / (4 * k**2), zero, zero], -1)
-        h0_y0 = np.stack([y0 * e0 / (4 * k), -(1 - 2 * k * y0) * e0 / (4 * k), zero, zero], -1)
-        return solved[..., 0] - h0, solved[..., 1] - h0_y0
-
     def _bottom_wall(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         """Add ``G_0``, the bottom wall's part of ``G_walls`` in closed form (module docstring)."""
-        kap, scale = self.kappa, 1 / (2 * self.viscosity * self.width)
-        y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
-        Y, yy0 = y + y0, y * y0
-        z = np.exp(-kap * Y + 1j * kap * (x[:, 0][:, None] - x0[:, 0][None, :]))
-        p_1, p0, p1 = -np.log1p(-z), z / (1 - z), z / (1 - z) ** 2
-        out[..., 0, 0] -= scale * (p_1.real / kap - Y * p0.real + 2 * yy0 * kap * p1.real)
-        out[..., 1, 1] -= scale * (p_1.real / kap + Y * p0.real + 2 * yy0 * kap * p1.real)
-        out[..., 0, 1] += scale * ((y0 - y) * p0.imag - 2 * yy0 * kap * p1.imag)
-        out[..., 1, 0] += scale * ((y0 - y) * p0.imag + 2 * yy0 * kap * p1.imag)
+        _bottom_wall_pairs(x, x0, self.kappa, 1 / (2 * self.viscosity * self.width),
+                           np.full(x.shape[0], -1, dtype=np.int64), np.full(x0.shape[0], -1, dtype=np.int64), out)
 
     def _walls(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
         """Add ``G_walls`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out`` (n, m, 2, 2):
@@ -150,49 +118,46 @@ class ChannelGreen:
         self._top_wall(x, x0, modes, out)
 
     def _top_wall(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
-        """Add the top wall's part of ``G_walls``, ``modes`` terms of its series."""
-        H, scale = self.height, 2 / (self.viscosity * self.width)
-        y = x[:, 1][None, :, None]
-        xi = x[:, 0][:, None] - x0[:, 0][None, :]
-        for start in range(1, modes + 1, 64):
-            k = self.kappa * np.arange(start, min(start + 64, modes + 1))[:, None]
-            c, c_y0 = self._wall_coefficients(k, x0[:, 1][None, :])
-            k3 = k[:, :, None]
-            h, h_y = _homogeneous(c, k3, y, H)
-            h_y0, h_yy0 = _homogeneous(c_y0, k3, y, H)
-            arg = k3 * xi[None]
-            cos, sin = np.cos(arg), np.sin(arg)
-            out[..., 0, 0] += scale * np.einsum("kij,kij->ij", h_yy0, cos)
-            out[..., 0, 1] -= scale * np.einsum("kij,kij->ij", k3 * h_y, sin)
-            out[..., 1, 0] += scale * np.einsum("kij,kij->ij", k3 * h_y0, sin)
-            out[..., 1, 1] += scale * np.einsum("kij,kij->ij", k3**2 * h, cos)
+        """Add the top wall's part of ``G_walls``, ``modes`` terms of its series (:func:`_top_wall_pairs`)."""
+        _top_wall_pairs(x, x0, self.kappa, self.height, 2 / (self.viscosity * self.width), modes, out)
 
     def _mean(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
         out[..., 0, 0] += np.minimum(y, y0) * (self.height - np.maximum(y, y0)) / (
             self.height * self.viscosity * self.width)
 
-    def _row(self, xi: NDArray, s: NDArray, tangent: NDArray | None, out: NDArray) -> None:
-        """Add ``G_row`` (with ``log r / (4 pi mu)`` taken out where ``tangent`` is given,
-        its limit on the diagonal ``r = 0``)."""
-        kap, scale = self.kappa, 1 / (2 * self.viscosity * self.width)
-        q = np.exp(-kap * np.abs(s))
-        cos, sin = np.cos(kap * xi), np.sin(kap * xi)
-        same = (xi == 0) & (s == 0)
-        D = np.where(same, 1.0, 1 - 2 * q * cos + q**2)
-        s1 = np.abs(s) * (q * cos - q**2) / D
-        t1 = s * q * sin / D
-        if tangent is None:
-            log = -np.log(D) / (2 * kap)
-        else:  # -log(sqrt(D) / r) / kappa, -> -log(kappa) / kappa at r = 0, where s1 -> tau_y^2 / kappa
-            r2 = np.where(same, 1.0, xi**2 + s**2)
-            log = np.where(same, -np.log(kap), -0.5 * np.log(D / r2)) / kap
-            s1 = np.where(same, tangent[:, None, 1] ** 2 / kap, s1)
-            t1 = np.where(same, (tangent[:, 0] * tangent[:, 1])[:, None] / kap, t1)
-        out[..., 0, 0] += scale * (log - s1)
-        out[..., 1, 1] += scale * (log + s1)
-        out[..., 0, 1] += scale * t1
-        out[..., 1, 0] += scale * t1
+    def _row(self, x: NDArray, x0: NDArray, out: NDArray, labels: NDArray | None = None,
+             tangent: NDArray | None = None, t: NDArray | None = None, speed: NDArray | None = None) -> None:
+        """Add ``G_row`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2). With ``labels`` (the
+        arc of each point, one list for ``x`` and ``x0`` alike, which are then the same points)
+        the logarithm ``-log r / (4 pi mu)`` of the pairs on one arc is taken out, and replaced
+        by ``-log|t_i - t_j| / (4 pi mu)`` where the parameter ``t`` (n,) and the speed
+        ``|dx/dt|`` (n,) are given; ``tangent`` (n, 2): the unit tangents, for the limit at
+        ``r = 0`` (:func:`_row_pairs`)."""
+        targets = np.full(x.shape[0], -1, dtype=np.int64) if labels is None else labels
+        sources = np.full(x0.shape[0], -1, dtype=np.int64) if labels is None else labels
+        by_parameter = t is not None
+        t = np.zeros(x.shape[0]) if t is None else t
+        speed = np.ones(x.shape[0]) if speed is None else speed
+        tangent = np.zeros_like(x) if tangent is None else np.asarray(tangent, dtype=float)
+        _row_pairs(x, x0, self.kappa, 1 / (2 * self.viscosity * self.width), targets, sources, t, t,
+                   by_parameter, tangent, speed, out)
+
+    def arcs_kernel(self, x: NDArray, x_t: NDArray, labels: NDArray, t: NDArray, own_image: bool = True) -> NDArray:
+        """The smooth kernel (n, n, 2, 2) [m/(N s)] of the boundary integral on the nodes ``x``
+        (n, 2) of one or more arcs (``labels`` (n,): the arc of each node; ``t`` (n,): its
+        parameter; ``x_t`` (n, 2): ``dx/dt``): ``G + log|t_i - t_j| I / (4 pi mu)`` between
+        nodes of one arc (its limit at ``i = j``), ``G`` between arcs. ``own_image = False``
+        leaves out the bottom wall's part between nodes of one arc (integrated apart,
+        :class:`~magcilia.fluid.ArcMobility`)."""
+        out = np.zeros((x.shape[0], x.shape[0], 2, 2))
+        self._mean(x, x, out)
+        self._top_wall(x, x, self.modes(x[:, 1].max()), out)
+        speed = np.linalg.norm(x_t, axis=1)
+        self._row(x, x, out, labels=labels, tangent=x_t / speed[:, None], t=t, speed=speed)
+        _bottom_wall_pairs(x, x, self.kappa, 1 / (2 * self.viscosity * self.width), *(
+            (labels, labels) if not own_image else (np.full(x.shape[0], -1, dtype=np.int64),) * 2), out)
+        return out
 
     def matrix(self, x: NDArray, x0: NDArray, modes: int | None = None) -> NDArray:
         """``G(x_i, x0_j)`` (n, m, 2, 2) [m/(N s)] for targets ``x`` (n, 2) and sources ``x0`` (m, 2),
@@ -201,7 +166,7 @@ class ChannelGreen:
         out = np.zeros((x.shape[0], x0.shape[0], 2, 2))
         self._mean(x, x0, out)
         self._walls(x, x0, modes or self.modes(max(x[:, 1].max(), x0[:, 1].max())), out)
-        self._row(x[:, 0][:, None] - x0[:, 0][None, :], x[:, 1][:, None] - x0[:, 1][None, :], None, out)
+        self._row(x, x0, out)
         return out
 
     def regular_matrix(self, x: NDArray, tangent: NDArray, modes: int | None = None) -> NDArray:
@@ -211,7 +176,7 @@ class ChannelGreen:
         out = np.zeros((x.shape[0], x.shape[0], 2, 2))
         self._mean(x, x, out)
         self._walls(x, x, modes or self.modes(x[:, 1].max()), out)
-        self._row(x[:, 0][:, None] - x[:, 0][None, :], x[:, 1][:, None] - x[:, 1][None, :], tangent, out)
+        self._row(x, x, out, labels=np.zeros(x.shape[0], dtype=np.int64), tangent=tangent)
         return out
 
     def arc_forces(self, x: NDArray, x_t: NDArray, velocity: NDArray) -> NDArray:
@@ -226,18 +191,11 @@ class ChannelGreen:
         """The collocation matrix (N, 2, N, 2) of an arc: velocity at node ``i`` per ``phi`` at
         node ``j`` (see :meth:`arc_forces`)."""
         n = x.shape[0]
-        t = chebyshev_nodes(n)
-        speed = np.linalg.norm(x_t, axis=1)
-        K = self.regular_matrix(x, x_t / speed[:, None])
-        same = np.eye(n, dtype=bool)
-        dt = np.where(same, 1.0, np.abs(t[:, None] - t[None, :]))
-        dx = np.where(same, 1.0, np.linalg.norm(x[:, None] - x[None], axis=2))
-        # K(t, t') = regular part + log(|t - t'| / |x - x'|) / (4 pi mu), -> -log|x_t| at t = t'
-        to_t = np.where(same, -np.log(speed)[:, None], np.log(dt / dx)) / (4 * np.pi * self.viscosity)
+        K = self.arcs_kernel(x, x_t, np.zeros(n, dtype=np.int64), chebyshev_nodes(n))
         A = (np.pi / n) * K.transpose(0, 2, 1, 3)
         log = chebyshev_log_matrix(n) / (4 * np.pi * self.viscosity)
         for c in range(2):
-            A[:, c, :, c] += (np.pi / n) * to_t + log
+            A[:, c, :, c] += log
         return A
 
     def arc_flux(self, x: NDArray, x_t: NDArray, velocity: NDArray) -> float:
@@ -256,3 +214,150 @@ def arc_at_nodes(polyline: NDArray, n: int) -> tuple[NDArray, NDArray]:
     at = 0.5 * s[-1] * (chebyshev_nodes(n) + 1.0)
     return spline(at), spline(at, 1) * 0.5 * s[-1]
 
+
+
+@kernel(inline=True)
+def _half_angles(x: NDArray, kappa: float) -> tuple[NDArray, NDArray, NDArray]:
+    """Per point: ``cos``, ``sin`` of ``kappa x / 2`` and ``exp(-kappa y)``."""
+    return np.cos(0.5 * kappa * x[:, 0]), np.sin(0.5 * kappa * x[:, 0]), np.exp(-kappa * x[:, 1])
+
+
+@kernel
+def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDArray, labels0: NDArray,
+               t: NDArray, t0: NDArray, by_parameter: bool, tangent: NDArray, speed: NDArray, out: NDArray) -> None:
+    """Add ``G_row`` (module docstring) for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
+    ``out`` (n, m, 2, 2), ``scale = 1 / (2 mu W)``.
+
+    For a pair on one arc (``labels[i] == labels0[j] >= 0``) the logarithm ``-log r / (4 pi mu)``
+    of the free-space Stokeslet is taken out: with ``by_parameter`` it is replaced by
+    ``-log|t_i - t0_j| / (4 pi mu)`` (in the arc's parameter), else left out. At ``r = 0`` the
+    limits: the log part ``-log(kappa) / kappa`` (``- log(speed_i) / kappa`` more with
+    ``by_parameter``), ``S1 -> tau_y^2 / kappa``, ``T1 -> tau_x tau_y / kappa`` (``tangent``).
+    Per pair ``D = (1 - q)^2 + 4 q sin^2(kappa xi / 2)`` from per-point half angles, free of
+    cancellation as ``r -> 0``.
+    """
+    ch, sh, e = _half_angles(x, kappa)
+    ch0, sh0, e0 = _half_angles(x0, kappa)
+    for i in range(x.shape[0]):
+        for j in range(x0.shape[0]):
+            xi, s = x[i, 0] - x0[j, 0], x[i, 1] - x0[j, 1]
+            own = labels[i] >= 0 and labels[i] == labels0[j]
+            if own and xi == 0.0 and s == 0.0:
+                log = -np.log(kappa) / kappa
+                if by_parameter:
+                    log -= np.log(speed[i]) / kappa
+                s1 = tangent[i, 1] ** 2 / kappa
+                t1 = tangent[i, 0] * tangent[i, 1] / kappa
+            else:
+                q = e[i] / e0[j] if s >= 0.0 else e0[j] / e[i]
+                half_sin = sh[i] * ch0[j] - ch[i] * sh0[j]
+                half_cos = ch[i] * ch0[j] + sh[i] * sh0[j]
+                sin2 = half_sin * half_sin
+                cos, sin = 1.0 - 2.0 * sin2, 2.0 * half_sin * half_cos
+                D = (1.0 - q) ** 2 + 4.0 * q * sin2
+                s1 = abs(s) * (q * cos - q * q) / D
+                t1 = s * q * sin / D
+                log = -0.5 * np.log(D) / kappa
+                if own:
+                    log += (np.log(abs(t[i] - t0[j])) if by_parameter else 0.5 * np.log(xi * xi + s * s)) / kappa
+            out[i, j, 0, 0] += scale * (log - s1)
+            out[i, j, 1, 1] += scale * (log + s1)
+            out[i, j, 0, 1] += scale * t1
+            out[i, j, 1, 0] += scale * t1
+
+
+@kernel
+def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, out: NDArray) -> None:
+    """Add the top wall's part of ``G_walls`` (``h - h_0``, module docstring), modes ``k = m kappa``
+    for ``m = 1 .. modes``, for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out``
+    (n, m, 2, 2), ``scale = 2 / (mu W)``.
+
+    A mode's ``h = sum_p e_p(y) c_p(y0)`` with ``e = (e^{-ky}, y e^{-ky}, e^{-k(H-y)}, (H - y)
+    e^{-k(H-y)})``; the four coefficients ``c`` (and their ``y0``-derivatives) make ``g_inf
+    + h`` vanish with its ``y``-derivative on both walls: one 4 x 4 matrix a mode (it does
+    not depend on ``y0``), inverted once; then ``h_0`` is taken out of ``c``. The velocity
+    components: ``G_xx = scale sum h_{y y0} cos``, ``G_xy = -scale sum k h_y sin``,
+    ``G_yx = scale sum k h_{y0} sin``, ``G_yy = scale sum k^2 h cos`` of ``k (x - x0)``.
+    """
+    n, m = x.shape[0], x0.shape[0]
+    c, c_y0 = np.empty((m, 4)), np.empty((m, 4))
+    e, e_y = np.empty(4), np.empty(4)
+    g, g_y0 = np.empty(4), np.empty(4)
+    A = np.empty((4, 4))
+    for mode in range(1, modes + 1):
+        k = mode * kappa
+        E = np.exp(-k * H)
+        A[0, 0], A[0, 1], A[0, 2], A[0, 3] = 1.0, 0.0, E, H * E  # h(0), h_y(0), h(H), h_y(H) in (a, b, c, d)
+        A[1, 0], A[1, 1], A[1, 2], A[1, 3] = -k, 1.0, k * E, (k * H - 1.0) * E
+        A[2, 0], A[2, 1], A[2, 2], A[2, 3] = E, H * E, 1.0, 0.0
+        A[3, 0], A[3, 1], A[3, 2], A[3, 3] = -k * E, (1.0 - k * H) * E, k, -1.0
+        A_inv = np.linalg.inv(A)
+        cos0, sin0 = np.cos(k * x0[:, 0]), np.sin(k * x0[:, 0])
+        for j in range(m):
+            y0 = x0[j, 1]
+            e0, eH, up = np.exp(-k * y0), np.exp(-k * (H - y0)), H - y0
+            g[0], g[1] = (1.0 + k * y0) * e0 / (4 * k**3), y0 * e0 / (4 * k)  # g_inf, g_inf_y on the walls
+            g[2], g[3] = (1.0 + k * up) * eH / (4 * k**3), -up * eH / (4 * k)
+            g_y0[0], g_y0[1] = -y0 * e0 / (4 * k), (1.0 - k * y0) * e0 / (4 * k)
+            g_y0[2], g_y0[3] = up * eH / (4 * k), (1.0 - k * up) * eH / (4 * k)
+            for p in range(4):
+                c[j, p] = -(A_inv[p, 0] * g[0] + A_inv[p, 1] * g[1] + A_inv[p, 2] * g[2] + A_inv[p, 3] * g[3])
+                c_y0[j, p] = -(A_inv[p, 0] * g_y0[0] + A_inv[p, 1] * g_y0[1] + A_inv[p, 2] * g_y0[2]
+                               + A_inv[p, 3] * g_y0[3])
+            # h_0 = -exp(-k (y + y0)) (1 + k (y + y0) + 2 k^2 y y0) / (4 k^3), the bottom wall's alone
+            c[j, 0] += (1.0 + k * y0) * e0 / (4 * k**3)
+            c[j, 1] += (1.0 + 2.0 * k * y0) * e0 / (4 * k**2)
+            c_y0[j, 0] -= y0 * e0 / (4 * k)
+            c_y0[j, 1] += (1.0 - 2.0 * k * y0) * e0 / (4 * k)
+        for i in range(n):
+            y = x[i, 1]
+            below, above = np.exp(-k * y), np.exp(-k * (H - y))
+            e[0], e[1], e[2], e[3] = below, y * below, above, (H - y) * above
+            e_y[0], e_y[1], e_y[2], e_y[3] = -k * below, (1.0 - k * y) * below, k * above, (k * (H - y) - 1.0) * above
+            cos, sin = np.cos(k * x[i, 0]), np.sin(k * x[i, 0])
+            for j in range(m):
+                h = h_y = h_y0 = h_yy0 = 0.0
+                for p in range(4):
+                    h += e[p] * c[j, p]
+                    h_y += e_y[p] * c[j, p]
+                    h_y0 += e[p] * c_y0[j, p]
+                    h_yy0 += e_y[p] * c_y0[j, p]
+                cos_d = cos * cos0[j] + sin * sin0[j]
+                sin_d = sin * cos0[j] - cos * sin0[j]
+                out[i, j, 0, 0] += scale * h_yy0 * cos_d
+                out[i, j, 0, 1] -= scale * k * h_y * sin_d
+                out[i, j, 1, 0] += scale * k * h_y0 * sin_d
+                out[i, j, 1, 1] += scale * k * k * h * cos_d
+
+
+@kernel
+def _bottom_wall_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDArray, labels0: NDArray,
+                       out: NDArray) -> None:
+    """Add ``G_0`` (module docstring) for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
+    ``out`` (n, m, 2, 2), ``scale = 1 / (2 mu W)``, except the pairs on one arc
+    (``labels[i] == labels0[j] >= 0``). With ``z = q e^{i kappa xi}`` and ``w = 1 - z``:
+    ``Re P_-1 = -log|w|``, ``P_0 = z / w``, ``P_1 = P_0 / w``, ``|w|^2 = (1 - q)^2 + 4 q
+    sin^2(kappa xi / 2)``."""
+    ch, sh, e = _half_angles(x, kappa)
+    ch0, sh0, e0 = _half_angles(x0, kappa)
+    for i in range(x.shape[0]):
+        y = x[i, 1]
+        for j in range(x0.shape[0]):
+            if labels[i] >= 0 and labels[i] == labels0[j]:
+                continue
+            y0 = x0[j, 1]
+            Y, yy0 = y + y0, y * y0
+            q = e[i] * e0[j]
+            half_sin = sh[i] * ch0[j] - ch[i] * sh0[j]
+            half_cos = ch[i] * ch0[j] + sh[i] * sh0[j]
+            sin2 = half_sin * half_sin
+            zr, zi = q * (1.0 - 2.0 * sin2), q * 2.0 * half_sin * half_cos
+            wr, wi = 1.0 - zr, -zi
+            w2 = (1.0 - q) ** 2 + 4.0 * q * sin2
+            p_1 = -0.5 * np.log(w2)
+            p0r, p0i = (zr * wr + zi * wi) / w2, (zi * wr - zr * wi) / w2  # z / w
+            p1r, p1i = (p0r * wr + p0i * wi) / w2, (p0i * wr - p0r * wi) / w2  # P_0 / w
+            out[i, j, 0, 0] -= scale * (p_1 / kappa - Y * p0r + 2.0 * yy0 * kappa * p1r)
+            out[i, j, 1, 1] -= scale * (p_1 / kappa + Y * p0r + 2.0 * yy0 * kappa * p1r)
+            out[i, j, 0, 1] += scale * ((y0 - y) * p0i - 2.0 * yy0 * kappa * p1i)
+            out[i, j, 1, 0] += scale * ((y0 - y) * p0i + 2.0 * yy0 * kappa * p1i)
