@@ -19,7 +19,10 @@ from magcilia.simulation import RunStopped, run_case
 from magcilia.timestepping import KINK_ISOLATION, ErrorEstimate
 
 ROOT = Path(__file__).resolve().parents[1]
-COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local"))
+#: the paper's method (point collocation, a fixed step), whose features most tests here are
+#: about; the boundary-integral coupling of the default has its own in test_arcs.py
+COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local",
+                            coupling="points", adaptive=False))
 
 
 def coarse_case(beats=0.02, **run):
@@ -97,7 +100,7 @@ def test_a_diverging_run_stops_cleanly_and_keeps_its_data(tmp_path):
         ({"field": {"phase": "2/1"}}, "p/q must be > 2"),
         ({"geometry": {"height": 100e-6}}, "height"),
         ({"geometry": {"spacing": 90e-6}}, "overlap"),
-        ({"numerics": {"fluid_elements": [8, 8]}}, "too coarse"),
+        ({"numerics": {"fluid_elements": [8, 8], "coupling": "points"}}, "too coarse"),
         ({"numerics": {"dt": 0}}, "numerics.dt"),
     ],
 )
@@ -154,7 +157,7 @@ def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance, **setup):
         summary = run_case(case, tmp_path / name, progress=False)
         return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
 
-    return run("fixed", dt=1e-6), run("adaptive", dt=1e-6, adaptive=True, tolerance=tolerance)
+    return run("fixed", dt=1e-6, adaptive=False), run("adaptive", dt=1e-6, adaptive=True, tolerance=tolerance)
 
 
 def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
@@ -178,7 +181,7 @@ def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_
     round-off (accept/reject and contact-switch decisions), so arithmetic that is equal to
     round-off moves the result by a few tenths of a percent; the bound of 1 % holds for
     all such variants measured."""
-    numerics = dict(beam_elements=20, fluid_elements=(15, 15))
+    numerics = dict(beam_elements=20, fluid_elements=(15, 15), coupling="points")
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
     assert n_adapt < 0.25 * n_fixed
     assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=1e-2)
@@ -193,7 +196,7 @@ def test_adaptive_first_beat_from_rest_follows_the_fixed_step_through_the_wall_c
     of dt = 1 us. A controller that keeps the step through the contact switches, or grows
     it over an estimate that misses a cilium, is 4 % off here and 20 % at the reference
     resolution."""
-    numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local")
+    numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local", coupling="points")
     (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 2e-2, field=dict(phase="8/1"))
     assert n_adapt < 0.25 * n_fixed
     assert float(adapt.net_flow[0]) == pytest.approx(float(fixed.net_flow[0]), rel=3e-2)
@@ -303,7 +306,8 @@ def test_six_cilia_at_forty_elements_settle_their_wall_contact():
     """40 elements per cilium on a 28-wide mesh: many nodes of several cilia on the wall in
     one step (an ill-conditioned contact response matrix once made this fail at t = 1 us)."""
     case = Case(name="six40", field=dict(phase="12/1"),
-                numerics=dict(beam_elements=40, fluid_elements=(28, 15), magnetics="local"), run=dict(beats=0.01))
+                numerics=dict(beam_elements=40, fluid_elements=(28, 15), magnetics="local", coupling="points",
+                              adaptive=False), run=dict(beats=0.01))
     model = CiliaModel(case)
     state = model.initial_state()
     for _ in range(20):
@@ -459,15 +463,18 @@ def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppa
 
 @pytest.mark.parametrize("cpus, several", [(1, 1), (2, 2), (8, 2)])
 def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia(monkeypatch, cpus, several):
-    """The CLI's default: one thread for one cilium, two for several where two CPUs are
-    free to the process (its CPU affinity set to ``cpus`` CPUs here)."""
+    """The CLI's default with the point collocation: one thread for one cilium, two for
+    several where two CPUs are free to the process (its CPU affinity set to ``cpus`` CPUs
+    here); one with the boundary-integral coupling."""
     import os
 
     from magcilia.simulation import default_threads
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
-    assert default_threads(Case()) == 1
-    assert default_threads(Case(field=dict(phase="12/1"))) == several
+    points = dict(coupling="points")
+    assert default_threads(Case(numerics=points)) == 1
+    assert default_threads(Case(field=dict(phase="12/1"), numerics=points)) == several
+    assert default_threads(Case(field=dict(phase="12/1"))) == 1  # the boundary integral: one thread
 
 
 def test_power_of_the_magnetic_load_is_the_couple_times_the_mean_element_spin():

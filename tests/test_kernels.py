@@ -307,20 +307,27 @@ _FIVE_STEPS = """
 import json
 from magcilia.config import Case
 from magcilia.model import CiliaModel
-case = Case(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6), field=dict(phase="6/1"))
+case = Case(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, coupling="points"),
+            field=dict(phase="6/1"))
 model = CiliaModel(case, threads=2)
 state = model.initial_state()
 for _ in range(5):
     state, out = model.step(state)
 model.close()
-print(json.dumps([state.q.ravel().tolist(), state.v.ravel().tolist(), out.flux]))
+arcs = CiliaModel(Case(numerics=dict(beam_elements=8, fluid_elements=(8, 8), dt=5e-6, coupling="boundary-integral")))
+arc_state = arcs.initial_state()
+for _ in range(2):
+    arc_state, arc_out = arcs.step(arc_state)
+print(json.dumps([state.q.ravel().tolist(), state.v.ravel().tolist(), out.flux,
+                  arc_state.q.ravel().tolist(), arc_out.forces.ravel().tolist(), arc_out.flux]))
 """
 
 
 def test_the_kernels_interpreted_give_the_steps_of_the_compiled_ones():
     """With ``MAGCILIA_JIT=0`` every kernel runs as plain Python: five coupled steps of
-    three cilia (integral magnetics, the fluid thread on) give the compiled run's shapes,
-    velocities and flux to round-off."""
+    three cilia (integral magnetics, the fluid thread on) and two of one cilium with the
+    boundary-integral coupling (the channel's Green's function) give the compiled run's
+    shapes, velocities, forces and flux to round-off."""
     import json
     import os
     import subprocess

@@ -54,12 +54,22 @@ def case_file(tmp_path, text, name="case.toml"):
     ("[run]\nbeats = true", "run.beats"),
     ("[numerics]\nfluid_elements = [10, 1000000000]", "fluid_elements"),
     ("a = " + "[" * 2000 + "]" * 2000, "nested"),
+    ("[numerics]\narc_nodes = 20", "numerics.arc_nodes"),                 # a singular nodal resistance
+    ("[numerics]\narc_nodes = 96\narc_fine_nodes = 64", "numerics.arc_fine_nodes"),
+    ('[numerics]\ncoupling = "mortar"', "coupling"),
 ])
 def test_bad_case_files_are_refused_before_any_work_naming_the_key(tmp_path, toml, key):
     out = tmp_path / "out"
     res = run_cli("run", case_file(tmp_path, toml), "--out", out, "--no-progress")
     assert res.exit_code == 2, res.output
     assert key in res.output.replace("\n", " ")
+    assert not (out / "results.nc").exists()
+
+
+def test_two_threads_for_the_boundary_integral_are_refused_before_any_work(tmp_path):
+    out = tmp_path / "out"
+    res = run_cli("run", case_file(tmp_path, COARSE), "--out", out, "--threads", "2", "--no-progress")
+    assert res.exit_code == 2 and "--threads" in res.output and "allowed: 1" in res.output.replace("\n", " ")
     assert not (out / "results.nc").exists()
 
 

@@ -22,7 +22,10 @@ from magcilia.post.study_figures import plot_study
 from magcilia.simulation import run_case
 from magcilia.study import Sweep, SweepSpec, run_sweep
 
-COARSE = {"beam_elements": 10, "fluid_elements": [10, 10], "dt": 5e-6, "magnetics": "local"}
+#: the paper's method (point collocation, a fixed step): the sweeps here test the machinery,
+#: the green cache of the point mobility and the fixed step counts with it
+COARSE = {"beam_elements": 10, "fluid_elements": [10, 10], "dt": 5e-6, "magnetics": "local", "coupling": "points",
+          "adaptive": False}
 
 
 def sweep_file(tmp_path: Path, axes: str, beats: float = 1.0, extra: str = "") -> Path:
@@ -34,6 +37,8 @@ beam_elements = 10
 fluid_elements = [10, 10]
 dt = 5e-6
 magnetics = "local"
+coupling = "points"
+adaptive = false
 [base.run]
 beats = {beats}
 output_every = 20

@@ -1,7 +1,10 @@
 """A case is data: a frozen, validated description of one simulation, loaded from TOML.
 
 All values in SI units. Every section and key is optional; the defaults are the
-reference in-phase case of Khaderi et al. (2011) at ``a / L = 1.67``. Unknown keys,
+reference in-phase case of Khaderi et al. (2011) at ``a / L = 1.67``, its numerics those
+of magcilia's accuracy (the boundary-integral coupling and the adaptive step; the paper's
+own, point collocation on the fluid mesh at a fixed step, is ``coupling = "points"``,
+``adaptive = false``). Unknown keys,
 non-finite numbers and values out of range are refused before any work starts, with the
 key and the allowed range. :func:`case_keys` lists every key with its unit, default and
 range (the documentation's reference of the case file is generated from it). The
@@ -13,7 +16,8 @@ sections and their keys::
     [fluid]      viscosity = 1e-3, pressure_gradient = 0.0
     [field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
     [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
-                 magnetics = "integral", adaptive = false, contact_gap = 1e-6, ...
+                 magnetics = "integral", coupling = "boundary-integral", adaptive = true,
+                 tolerance = 5e-3, contact_gap = 1e-6, ...
     [run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = [], ...
 """
 
@@ -107,7 +111,7 @@ class Numerics(_Section):
     beta: StrictFloat = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = key("integral", "", "magnetization model: the integral "
                                                   "equation over all cilia, or the local thin strip")
-    adaptive: StrictBool = key(False, "", "adapt dt to the local error estimate")
+    adaptive: StrictBool = key(True, "", "adapt dt to the local error estimate (false: a fixed step dt)")
     tolerance: StrictFloat = key(5e-3, "1", "adaptive: local velocity error per step, in units of L / t_beat",
                            gt=0, le=1.0)
     dt_min: StrictFloat = key(1e-8, "s", "adaptive: smallest step", gt=0)
@@ -119,6 +123,14 @@ class Numerics(_Section):
                                      "units of L (default 1.2: the sweep with a margin)", gt=0)
     mesh_x_strength: StrictFloat = key(20.0, "1", "element density in the refined zone minus 1", ge=0)
     mesh_y_strength: StrictFloat = key(1.5, "1", "element density at the bottom wall minus 1", ge=0)
+    coupling: Literal["points", "boundary-integral"] = key(
+        "boundary-integral", "", "beam-fluid coupling: the boundary integral of the cilia as arcs in the "
+        "channel's Green's function, or point collocation at the beam nodes on the fluid mesh (the paper's)")
+    arc_nodes: StrictInt | None = key(None, "1", "boundary-integral: Chebyshev nodes per cilium, at least 1.6 x "
+                                      "(beam_elements + 1) (default: 2 (beam_elements + 1), up to a multiple of "
+                                      "8)", le=4000)
+    arc_fine_nodes: StrictInt | None = key(None, "1", "boundary-integral: nodes of the wall image's quadrature, "
+                                           "at least arc_nodes (default: 4 arc_nodes)", le=16000)
 
     @field_validator("fluid_elements")
     @classmethod
@@ -170,6 +182,8 @@ class Case(_Section):
                 f"numerics.gamma = {nm.gamma} must be > 0.5 with numerics.adaptive = true: the error estimate "
                 "is the (gamma - 1/2) term of the Newmark velocity update (allowed: 0.5 < gamma <= 2)"
             )
+        if nm.coupling == "boundary-integral":
+            self._check_arc_nodes()
         if nm.adaptive and nm.dt_min >= nm.dt_max:
             raise ValueError(f"numerics.dt_min = {nm.dt_min} must be < numerics.dt_max = {nm.dt_max}")
         if not (0.25 * g.h0 <= nm.contact_gap <= g.h0):
@@ -196,7 +210,7 @@ class Case(_Section):
             raise ValueError(f"run.snapshots must lie in [0, run.beats * t_beat] = [0, {end}] s, got {late[:3]}")
         widest = self.widest_fluid_element_in_reach()
         spacing = g.length / nm.beam_elements
-        if widest > 4.0 * spacing:
+        if nm.coupling == "points" and widest > 4.0 * spacing:  # the point mobility's condition
             raise ValueError(
                 f"the fluid mesh is too coarse for the beam: elements up to {widest:.3e} m wide where the cilia "
                 f"move, more than 4 beam-node spacings ({4 * spacing:.3e} m); raise numerics.fluid_elements[0] "
@@ -204,7 +218,28 @@ class Case(_Section):
             )
         return self
 
+    def _check_arc_nodes(self) -> None:
+        nm = self.numerics
+        least = int(1.6 * (nm.beam_elements + 1))
+        if nm.arc_nodes is not None and nm.arc_nodes < least:
+            raise ValueError(f"numerics.arc_nodes = {nm.arc_nodes} must be >= 1.6 x (beam_elements + 1) = {least} "
+                             "(the nodal resistance is singular below), at most 4000")
+        if nm.arc_fine_nodes is not None and nm.arc_fine_nodes < self.arc_nodes[0]:
+            raise ValueError(f"numerics.arc_fine_nodes = {nm.arc_fine_nodes} must be >= numerics.arc_nodes = "
+                             f"{self.arc_nodes[0]}, at most 16000")
+
     # --- derived quantities -------------------------------------------------------------
+    @property
+    def arc_nodes(self) -> tuple[int, int]:
+        """The boundary-integral coupling's Chebyshev nodes per cilium and the nodes of its
+        wall-image quadrature (``numerics.arc_nodes``, ``numerics.arc_fine_nodes`` or their
+        defaults)."""
+        from .fluid.arcs import arc_nodes_for
+
+        nm = self.numerics
+        nodes = arc_nodes_for(nm.beam_elements) if nm.arc_nodes is None else nm.arc_nodes
+        return nodes, 4 * nodes if nm.arc_fine_nodes is None else nm.arc_fine_nodes
+
     @property
     def unit_cell(self) -> UnitCell:
         phase, a = self.field.phase, self.geometry.spacing

@@ -2,10 +2,11 @@
 
 ``magcilia converge CASE`` runs the case at four or more resolutions, the beam and the
 fluid refined together (``beam_elements = n``, ``fluid_elements`` scaled by ``n / n_case``,
-rounded up: :func:`level_elements`), with the time step of the case held (or, for an adaptive case, its
-tolerance). Each level is an ordinary run in ``out/cases/<id>`` (resumable, skipped once
-finished), run through the same local or dask machinery as a sweep
-(:func:`magcilia.study.run_cases`). Each of the net flow, effectiveness, ``Q_p`` and
+rounded up: :func:`level_elements`; the arcs' nodes of the boundary integral follow
+``n``, by their default or, where the case sets them, scaled alike), with the time step
+of the case held (or, for an adaptive case, its tolerance). Each level is an ordinary
+run in ``out/cases/<id>`` (resumable, skipped once finished), run through the same
+local or dask machinery as a sweep (:func:`magcilia.study.run_cases`). Each of the net flow, effectiveness, ``Q_p`` and
 ``Q_n`` of the last complete cycle is fitted with ``Q(h) = Q_inf + C h^p``, ``h = n_case / n``
 (:func:`magcilia.validation.orders.extrapolate`), and the results are written as
 ``converge.csv``, ``converge.nc``, ``converge.json`` and ``converge.png``.
@@ -54,6 +55,13 @@ def level_case(case: Case, factor: float) -> Case:
     data = case.model_dump()
     data["name"] = f"{case.name}:{level_id(n)}"
     data["numerics"].update(beam_elements=n, fluid_elements=mesh)
+    nm = case.numerics
+    if nm.arc_nodes is not None:  # the boundary integral's nodes set by the case: refined with the beam
+        nodes = max(math.ceil(nm.arc_nodes * n / nm.beam_elements - 1e-9), math.ceil(1.6 * (n + 1)))
+        data["numerics"]["arc_nodes"] = nodes
+        if nm.arc_fine_nodes is not None:
+            data["numerics"]["arc_fine_nodes"] = max(math.ceil(nm.arc_fine_nodes * n / nm.beam_elements - 1e-9),
+                                                     nodes)
     data["run"]["figures"] = False
     return Case(**data)
 

@@ -5,7 +5,9 @@ built once and tied together.
 * the beams (:mod:`magcilia.beam`): one tapered cilium per ``a``, clamped at ``contact_gap``
   above the wall, lying along +x at rest;
 * the fluid (:mod:`magcilia.fluid`): the graded Taylor-Hood channel, factorised once, and
-  the precomputed mobility (in :class:`~magcilia.coupling.CoupledStep`);
+  the precomputed point mobility (in :class:`~magcilia.coupling.CoupledStep`), or with
+  ``numerics.coupling = "boundary-integral"`` the arcs' mobility in the channel's Green's
+  function (:class:`~magcilia.fluid.ArcMobility`; the mesh then serves the flow fields);
 * the loads (:mod:`magcilia.coupling.loads`): the magnetic couple of the rotating field on
   the magnetization model of the case, and a mean pressure gradient where one is imposed.
 """
@@ -18,7 +20,7 @@ from .analytical import point_force_flux
 from .beam import CiliaBeams, CiliumGeometry, Newmark
 from .config import Case
 from .coupling import ChannelDrive, CoupledStep, MagneticCouple, StepOutput
-from .fluid import PeriodicChannel
+from .fluid import ArcMobility, ChannelGreen, PeriodicChannel
 from .magnetics import MagneticMaterial, RotatingField, magnetization_model
 
 
@@ -44,8 +46,13 @@ class CiliaModel(CoupledStep):
         if gradient != 0.0:
             loads.append(ChannelDrive(channel, lambda t: gradient))
         reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
+        mobility = None
+        if nm.coupling == "boundary-integral":
+            green = ChannelGreen(self.cell.width, g.height, case.fluid.viscosity)
+            mobility = ArcMobility(green, beams.bases, beams.s_nodes, *case.arc_nodes)
         super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, loads, reach, gap=nm.contact_gap,
-                         min_separation=nm.min_separation, threads=threads, green_cache=green_cache)
+                         min_separation=nm.min_separation, threads=threads, green_cache=green_cache,
+                         mobility=mobility)
 
     def flux_checks(self, output: StepOutput) -> tuple[float, float]:
         """The step's flux recomputed two other ways: from the reconstructed velocity field

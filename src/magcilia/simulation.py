@@ -36,9 +36,13 @@ def default_threads(case: Case) -> int:
     """The threads ``magcilia run`` gives one case: 2 for a cell of several cilia where
     this process may use two CPUs (the fluid thread of
     :class:`~magcilia.coupling.CoupledStep` takes the mobility and the Cholesky factor),
-    else 1. The results are the same either way, bit for bit; a sweep runs one case per
-    core at one thread."""
+    else 1 (always 1 with ``numerics.coupling = "boundary-integral"``, whose mobility is
+    formed in one thread). The results are the same either way, bit for bit; a sweep runs
+    one case per core at one thread."""
     import os
+
+    if case.numerics.coupling == "boundary-integral":
+        return 1
 
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return 2 if case.unit_cell.n_cilia > 1 and cpus >= 2 else 1
@@ -183,15 +187,18 @@ def memory_available() -> float:
 
 
 def check_memory(case: Case, limit_gib: float | None = None) -> None:
-    """Refuse, before any work, a case whose fluid precompute would not fit in memory:
+    """Refuse, before any work, a case whose fluid matrices would not fit in memory:
     ``limit_gib`` [GiB] (default: the memory available now, :func:`memory_available`)."""
     need = case_info(case)["estimated_memory_GiB"]
     limit = memory_available() / 2**30 if limit_gib is None else float(limit_gib)
     if need > limit:
+        what = (f"the fluid's Green's function of {case.unit_cell.n_cilia} cilia per cell at numerics.fluid_elements = "
+                f"{list(case.numerics.fluid_elements)}" if case.numerics.coupling == "points" else
+                f"the boundary integral's matrices of {case.unit_cell.n_cilia} cilia per cell at numerics.arc_nodes = "
+                f"{case.arc_nodes[0]}")
         raise ValueError(
-            f"the case needs about {need:.3g} GiB (the fluid's Green's function of {case.unit_cell.n_cilia} cilia per "
-            f"cell at numerics.fluid_elements = {list(case.numerics.fluid_elements)}), more than the {limit:.3g} GiB "
-            "available: use fewer cilia per cell (field.phase) or fluid elements, or --max-memory GIB to run anyway"
+            f"the case needs about {need:.3g} GiB ({what}), more than the {limit:.3g} GiB available: use fewer cilia "
+            "per cell (field.phase) or a coarser resolution, or --max-memory GIB to run anyway"
         )
 
 
@@ -218,6 +225,9 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     """
     wall0 = time.perf_counter()
     check_threads(threads)
+    if threads != 1 and case.numerics.coupling == "boundary-integral":
+        raise ValueError(f"threads (--threads) = {threads}: numerics.coupling = 'boundary-integral' runs in one "
+                         "thread (allowed: 1; the second thread serves numerics.coupling = 'points')")
     check_memory(case, max_memory_gib)
     out = Path(out)
     with _run_lock(out):
@@ -381,7 +391,6 @@ def case_info(case: Case) -> dict:
     velocity, kind = case.wave()
     nx, ny = case.numerics.fluid_elements
     dofs = 2 * (2 * nx * cell.n_cilia) * (2 * ny + 1) + nx * cell.n_cilia * (ny + 1)
-    green = 8 * (dofs * 0.5) * (dofs * 0.5 / cell.n_cilia)  # half the velocity DOFs in reach
     g, f = case.geometry, case.field
     return {
         "case": case.name,
@@ -395,20 +404,43 @@ def case_info(case: Case) -> dict:
         "wave_velocity_cilia_per_s": velocity,
         "wave_velocity_cilia_per_beat": velocity * case.beat_period,
         "wave_type": kind,
+        "coupling": case.numerics.coupling,
+        "arc_nodes": list(case.arc_nodes) if case.numerics.coupling == "boundary-integral" else None,
         "fluid_unknowns": dofs,
         "steps": case.n_steps,
         "adaptive": case.numerics.adaptive,
-        "estimated_memory_GiB": green / 2**30,
-        "estimated_wall_time_s": case.n_steps * _step_seconds(cell.n_cilia * (case.numerics.beam_elements + 1)),
+        "estimated_memory_GiB": _memory_bytes(case, dofs) / 2**30,
+        "estimated_wall_time_s": case.n_steps * _step_seconds(case),
     }
 
 
-def _step_seconds(nodes: int) -> float:
-    """A rough wall time of one coupled step [s] for ``nodes`` beam nodes in the cell at one
-    thread: a fixed part and the dense solves and products, which grow with the square of
-    the nodes. Fitted to the benchmark ``benchmarks/bench_coupled.py`` on a 2-core machine;
-    other machines differ by their speed."""
-    return 0.906e-3 + 1.75e-7 * nodes**2
+def _memory_bytes(case: Case, dofs: int) -> float:
+    """The largest arrays of a run [bytes]: the point mobility's precomputed Green's
+    function (half the velocity DOFs of all cells in reach, per those of one), or the
+    boundary integral's dense matrices (the kernel and the collocation matrix of the
+    ``c N`` nodes of a cell, and each arc's image on its fine nodes)."""
+    c = case.unit_cell.n_cilia
+    if case.numerics.coupling == "points":
+        return 8 * (dofs * 0.5) * (dofs * 0.5 / c)
+    nodes, fine = case.arc_nodes
+    return 8 * (8 * (c * nodes) ** 2 + 4 * nodes * fine)
+
+
+def _step_seconds(case: Case) -> float:
+    """A rough wall time of one coupled step [s] at one thread: a fixed part and the dense
+    solves and products. Point collocation: they grow with the square of the beam nodes of
+    the cell; the boundary integral: with the square of its ``c N`` nodes (the kernel) and
+    the cube (the collocation solve). Fitted to ``benchmarks/bench_coupled.py`` on a 2-core
+    machine; other machines differ by their speed."""
+    c, nm = case.unit_cell.n_cilia, case.numerics
+    if nm.coupling == "points":
+        return 0.906e-3 + 1.75e-7 * (c * (nm.beam_elements + 1)) ** 2
+    n = c * case.arc_nodes[0]
+    return ARC_STEP[0] + ARC_STEP[1] * n**2 + ARC_STEP[2] * n**3
+
+
+#: the fit of :func:`_step_seconds` for the boundary integral: fixed [s], per node^2, per node^3
+ARC_STEP = (1.09e-3, 6.23e-7, 2.71e-11)
 
 
 def format_info(info: dict) -> str:
@@ -427,6 +459,9 @@ def format_info(info: dict) -> str:
         f"unit cell: {n} {'cilium' if n == 1 else 'cilia'}, width {info['cell_width_m']:.4e} m, "
         f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
         f"metachronal wave: {wave}",
+        "coupling: " + ("point collocation on the fluid mesh" if info["coupling"] == "points" else
+                        f"boundary integral, {info['arc_nodes'][0]} nodes a cilium (wall image on "
+                        f"{info['arc_nodes'][1]})"),
         f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
         + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else ""),
         f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"

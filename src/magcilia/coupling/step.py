@@ -5,8 +5,11 @@ Per step, with the constraint geometry taken at the start of the step:
 1. loads at ``t_{n+1}`` in the current shape (:mod:`magcilia.coupling.loads`): the
    magnetic couple (field, magnetization, couple), an imposed flow;
 2. beam step relation ``S (v - v*) = r + f`` (:mod:`magcilia.beam.newmark`);
-3. fluid: point mobility ``M`` and flux weights ``w`` at the constrained nodes (all beam
-   nodes but the clamped ones, :class:`magcilia.fluid.PointMobility`);
+3. fluid: mobility ``M`` and flux weights ``w`` at the constrained nodes (all beam
+   nodes but the clamped ones): point collocation on the finite-element mesh
+   (:class:`magcilia.fluid.PointMobility`, where no mobility is given) or the boundary
+   integral of the cilia as arcs (:class:`magcilia.fluid.ArcMobility`, the default of a
+   case, :class:`magcilia.model.CiliaModel`);
 4. the coupled solve ``(M + T) lam = P v' - u_d`` with wall contact
    (:func:`magcilia.coupling.solve.coupled_solve`);
 5. Newmark update; flux ``q = w . lam + q_d``; power into the fluid ``lam . P v``, power of
@@ -25,7 +28,8 @@ product and the factorisation release the interpreter lock
 thread forms the last ``MAIN_THREAD_SHARE`` of the rows of ``M`` beside the fluid thread,
 which balances the two parts for six cilia. The arithmetic is the same with one thread
 or two, so the results are the same to the last bit (tested). Meant for one run of a
-cell of several cilia; a sweep that runs one case per core leaves it at one.
+cell of several cilia; a sweep that runs one case per core leaves it at one. The
+boundary-integral mobility runs in one thread.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from numpy.typing import NDArray
 
 from .._validate import first_outside
 from ..beam import BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
-from ..fluid import ChannelSolution, PeriodicChannel, PointMobility
+from ..fluid import ArcMobility, ChannelSolution, PeriodicChannel, PointMobility
 from ..linalg import factor_with_blocks
 from .contact import velocity_bounds
 from .loads import Load
@@ -58,7 +62,8 @@ class DivergenceError(RuntimeError):
 class StepOutput:
     """What one step produced: flux [m^2/s], power into the fluid [W/m], point forces on the
     fluid ``forces`` (k, 2) [N/m] at ``points`` (k, 2) [m] (the constraint geometry of the
-    step), power of the loads on the beams ``load_power`` [W/m]; of an imposed flow, its
+    step: the beam nodes, or the quadrature nodes of the arcs with the boundary-integral
+    mobility), power of the loads on the beams ``load_power`` [W/m]; of an imposed flow, its
     flux ``imposed_flux`` [m^2/s] (a part of ``flux``) and ``drive``, the channel's driving
     value that reconstructs it (:class:`~magcilia.coupling.FlowAtPoints`); 0 without one."""
 
@@ -87,7 +92,10 @@ class CoupledStep:
     ``min_separation``: the closest allowed approach of two beams [m]; ``threads``: 1, or 2
     for the fluid thread; ``green_cache``: a directory where the mobility's precomputed
     Green's function is kept for other cases with the same channel
-    (:class:`~magcilia.fluid.PointMobility`).
+    (:class:`~magcilia.fluid.PointMobility`); ``mobility``: an
+    :class:`~magcilia.fluid.ArcMobility` in place of the point collocation (one thread;
+    an imposed pressure gradient adds its Poiseuille flow to the arcs' disturbance, a
+    prescribed flux is refused).
 
     ``contact_set`` is the one piece of state the step keeps between calls: the last
     contact set, where the next step's active set starts. The contact problem has one
@@ -97,13 +105,18 @@ class CoupledStep:
 
     def __init__(self, beams: CiliaBeams, scheme: Newmark, channel: PeriodicChannel, loads: Sequence[Load],
                  reach: float, gap: float = -np.inf, min_separation: float = 0.0, threads: int = 1,
-                 green_cache: str | Path | None = None) -> None:
+                 green_cache: str | Path | None = None, mobility: ArcMobility | None = None) -> None:
         self.beams, self.scheme, self.channel = beams, scheme, channel
         self.loads = tuple(loads)
+        if mobility is not None and check_threads(threads) != 1:
+            raise ValueError(f"threads must be 1 with the boundary-integral mobility, got {threads!r}")
         self._pool = (ThreadPoolExecutor(max_workers=1, thread_name_prefix="magcilia-fluid")
                       if check_threads(threads) == 2 else None)
         self.reach, self.gap, self.min_separation = reach, gap, min_separation
-        self.mobility = PointMobility(channel, reach, green_cache=green_cache)
+        self.mobility = PointMobility(channel, reach, green_cache=green_cache) if mobility is None else mobility
+        if mobility is not None and channel.driving == "flux":
+            raise ValueError("a prescribed flux (driving = 'flux') needs the point-collocation mobility: the "
+                             "channel's Green's function of the boundary integral holds the mean pressure gradient")
         nodes = np.arange(beams.n_nodes - 1)
         #: the free DOFs of the node translations (x, y of each free node) (2n,)
         self.translations = np.stack([3 * nodes, 3 * nodes + 1], axis=1).reshape(-1)
@@ -152,9 +165,16 @@ class CoupledStep:
         t_new = state.t + sc.dt
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
-        rows = self.mobility.prepare(points)
+        if isinstance(self.mobility, ArcMobility):
+            try:
+                M, flux_weights = self.mobility.matrix_and_flux_weights(points)
+            except np.linalg.LinAlgError as err:
+                raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
+            rows = None
+        else:
+            rows = self.mobility.prepare(points)
+            M, flux_weights = np.empty((points.size, points.size)), rows.flux_weights
         k = points.size
-        M = np.empty((k, k))
         handoff: Future | None = None  # T's blocks, once this thread's rows of M are formed too
         task: Future | None = None
         if self._pool is not None:
@@ -165,7 +185,9 @@ class CoupledStep:
             unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
             Sinv_Pt = unloaded.unit_response(self.translations)  # S^-1 P^T
             T_blocks = Sinv_Pt[:, self.translations, :]  # T = P S^-1 P^T, one diagonal block per cilium
-            if handoff is None:
+            if rows is None:
+                L = self._factor(lambda: factor_with_blocks(M, T_blocks), t_new)
+            elif handoff is None:
                 L = self._factor(lambda: factor_with_blocks(self.mobility.upper_rows(rows, M, 0, k), T_blocks), t_new)
             else:
                 self.mobility.upper_rows(rows, M, split, k)  # this thread's rows
@@ -191,7 +213,7 @@ class CoupledStep:
             v, lam, contact = coupled_solve(L, Sinv_Pt, v_prime, u_d, bounds, self.translations, self.contact_set)
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
-        flux = float(rows.flux_weights @ lam) + q_d
+        flux = float(flux_weights @ lam) + q_d
         power = float(lam @ v[:, self.translations].reshape(-1))
         load_power = float(np.sum(external * v))
         new = advance(b, sc, state, v)
@@ -199,7 +221,8 @@ class CoupledStep:
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         self.contact_set = contact  # only with a step that completed: the state between steps
-        return new, StepOutput(flux, power, lam.reshape(-1, 2), points, load_power, q_d, drive)
+        at, forces = (points, lam.reshape(-1, 2)) if rows is not None else self.mobility.quadrature_forces(lam)
+        return new, StepOutput(flux, power, forces, at, load_power, q_d, drive)
 
     @staticmethod
     def _factor(factorise, t: float) -> NDArray:

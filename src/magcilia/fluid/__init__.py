@@ -4,17 +4,21 @@
 * :class:`ChannelSolution` -- a solved field: flux, point values, ParaView output;
 * :class:`PointMobility`   -- precomputed point-force mobility ``C A^-1 C^T`` and flux weights
   (:class:`PointRows`: the interpolation rows it prepares for its compiled product);
+* :class:`ArcMobility`     -- the same interface by the boundary integral of the cilia as arcs
+  in the channel's Green's function (:mod:`magcilia.fluid.arcs`), no mesh;
 * :class:`MeshGrading`, :class:`ChannelMesh` -- the structured graded mesh;
-* :class:`ChannelGreen` -- a second method with no mesh: the channel's Green's function as a
-  series, and the boundary-integral flux of a moving arc (:mod:`magcilia.fluid.green`).
+* :class:`ChannelGreen` -- the channel's Green's function as a series (no mesh), and the
+  boundary-integral flux of a moving arc (:mod:`magcilia.fluid.green`).
 """
 
+from .arcs import ArcMobility
 from .channel import ChannelSolution, PeriodicChannel, write_grid_fields
 from .green import ChannelGreen
 from .mesh import ChannelMesh, MeshGrading
 from .mobility import PointMobility, PointRows
 
 __all__ = [
+    "ArcMobility",
     "ChannelGreen",
     "ChannelMesh",
     "ChannelSolution",

@@ -1,4 +1,5 @@
-"""Convergence of the cilia model: the in-phase case at ``a / L = 1.67``.
+"""Convergence of the cilia model with the paper's method (point collocation on the fluid
+mesh, a fixed step): the in-phase case at ``a / L = 1.67``.
 
 Two families, each run as ordinary cases (``cases/<label>``, resumable, skipped when
 finished):
@@ -37,7 +38,8 @@ def convergence_case(label: str, beats: float = 3.0) -> Case:
     # mesh_x_strength has no effect here (at a / L = 1.67 the cell is uniform in x); it is
     # kept at the value of the documented runs, so that their case files are reused
     return Case(name=f"convergence-{label}",
-                numerics={"beam_elements": elements, "fluid_elements": mesh, "dt": dt, "mesh_x_strength": 10.0},
+                numerics={"coupling": "points", "adaptive": False, "beam_elements": elements, "fluid_elements": mesh,
+                          "dt": dt, "mesh_x_strength": 10.0},
                 run={"beats": beats, "output_every": max(1, int(round(1e-4 / dt))), "figures": False})
 
 
