@@ -1,6 +1,7 @@
-"""Benchmark: the adaptive step against fixed steps on the default case, in one run.
+"""Benchmark: the adaptive step against fixed steps on the reference case, in one run.
 
-The default case (in phase, a/L = 1.67, reference resolution) for ``--beats`` beats at
+The reference case with the paper's coupling (in phase, a/L = 1.67, point collocation at
+the reference resolution) for ``--beats`` beats at
 fixed dt = 1 us and 2 us and adaptive at the given tolerances, one after the other (BLAS
 on one thread, as in a run). Per run: accepted steps, coupled solves (accepted and
 rejected), wall time, and the net flow of every cycle. Steps and wall times are compared
@@ -35,7 +36,8 @@ class CountingModel(CiliaModel):
 
 
 def run(name: str, out: Path, beats: float, **numerics) -> dict:
-    case = Case(name=name, numerics=numerics,
+    """One run of the reference case with the paper's coupling (points on the mesh) and ``numerics``."""
+    case = Case(name=name, numerics={"coupling": "points", "adaptive": False, **numerics},
                 run=dict(beats=beats, output_every=10**6, checkpoint_every=10**6, figures=False))
     simulation.CiliaModel, CountingModel.solves = CountingModel, 0
     try:

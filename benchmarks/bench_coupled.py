@@ -7,8 +7,11 @@ the precomputed Green's function of the fluid and one small dense Cholesky solve
 are timed in the same process on the same state, and the beam velocities they give
 are compared (wall contact off for that comparison: the monolithic route has none).
 
-Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), reference
-resolution, the state ``--warm`` steps after rest. ``--json`` writes the results.
+Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), the paper's
+resolution with the point collocation, the state ``--warm`` steps after rest. The
+boundary-integral coupling's step is timed too (``--arcs``: cilia and beam elements of
+each case), and fitted for the cost estimate of ``magcilia info``. ``--json`` writes the
+results (the boundary integral's beside, ``*_arcs.json``).
 
 Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--warm 2000] [--json FILE]
 """
@@ -51,7 +54,7 @@ def monolithic_velocities(model: CiliaModel, state) -> np.ndarray:
 
 def measure(n_cilia: int, steps: int, warm: int, monolithic_steps: int = 3) -> dict:
     phase = "in-phase" if n_cilia == 1 else f"{2 * n_cilia}/1"
-    model = CiliaModel(Case(field=dict(phase=phase)), green_cache="out/green-cache")
+    model = CiliaModel(Case(field=dict(phase=phase), numerics=dict(coupling="points")), green_cache="out/green-cache")
     state = model.initial_state()
     for _ in range(warm):
         state, _ = model.step(state)
@@ -74,6 +77,23 @@ def measure(n_cilia: int, steps: int, warm: int, monolithic_steps: int = 3) -> d
             "velocity_difference": float(np.max(np.abs(fast_next.v - reference)) / np.max(np.abs(reference)))}
 
 
+def measure_arcs(n_cilia: int, beam_elements: int, steps: int, warm: int) -> dict:
+    """The boundary-integral coupling's step (no monolithic counterpart: its fluid has no mesh)."""
+    phase = "in-phase" if n_cilia == 1 else f"{2 * n_cilia}/1"
+    case = Case(field=dict(phase=phase), numerics=dict(beam_elements=beam_elements))
+    model = CiliaModel(case)
+    state = model.initial_state()
+    for _ in range(warm):
+        state, _ = model.step(state)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        state, _ = model.step(state)
+    step = (time.perf_counter() - t0) / steps
+    model.close()
+    return {"cilia": n_cilia, "case": phase, "beam_elements": beam_elements, "arc_nodes": case.arc_nodes[0],
+            "step_ms": 1e3 * step}
+
+
 if __name__ == "__main__":
     from threadpoolctl import threadpool_limits
 
@@ -81,13 +101,24 @@ if __name__ == "__main__":
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--warm", type=int, default=2000)
+    ap.add_argument("--arcs", default="1:20,1:40,1:80,6:40", help="boundary-integral steps timed, cilia:elements")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
         results = [measure(n, a.steps, a.warm) for n in a.cilia]
+        arcs = [measure_arcs(*map(int, spec.split(":")), a.steps, a.warm) for spec in a.arcs.split(",") if spec]
     for r in results:
         print(f"{r['cilia']} cilia ({r['case']}): step {r['step_ms']:.2f} ms, monolithic {r['monolithic_ms']:.0f} ms, "
               f"speed-up {r['speed_up']:.0f} x, velocity difference {r['velocity_difference']:.1e}")
+    for r in arcs:
+        print(f"{r['cilia']} cilia ({r['case']}), boundary integral, {r['beam_elements']} elements, "
+              f"{r['arc_nodes']} nodes: step {r['step_ms']:.2f} ms")
+    if arcs:  # the fit of magcilia.simulation.ARC_STEP: t = a + b n^2 + c n^3 over n = cilia x nodes
+        n = np.array([r["cilia"] * r["arc_nodes"] for r in arcs], dtype=float)
+        fit = np.linalg.lstsq(np.column_stack([np.ones_like(n), n**2, n**3]),
+                              1e-3 * np.array([r["step_ms"] for r in arcs]), rcond=None)[0]
+        print(f"ARC_STEP = ({fit[0]:.3g}, {fit[1]:.3g}, {fit[2]:.3g})")
     if a.json is not None:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(results, indent=2))
+        a.json.with_name(a.json.stem + "_arcs.json").write_text(json.dumps(arcs, indent=2))

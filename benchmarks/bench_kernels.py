@@ -1,8 +1,9 @@
 """Benchmark: what each compiled kernel of the coupled step gains over its plain form.
 
 For the state of a run (the reference case, one cilium, and n = 12, six cilia, each
-``--warm`` steps from rest), every kernel of the step is timed against its plain numpy or
-scipy form (``tests/reference_forms.py``, or scipy itself) on the same arrays, and the
+``--warm`` steps from rest; with the point collocation, and with the boundary-integral
+coupling for the kernels of the channel's Green's function), every kernel of the step is
+timed against its plain numpy or scipy form (``tests/reference_forms.py``, or scipy itself) on the same arrays, and the
 whole step is timed too. A kernel's gain on the whole step is ``(step + saved) / step``,
 where ``saved`` is the plain form's time less the kernel's, times the calls a step
 makes. ``--json`` writes the table for the performance page.
@@ -29,7 +30,14 @@ from magcilia.coupling import MagneticCouple  # noqa: E402
 from magcilia.magnetics import Strips, susceptibility_tensors  # noqa: E402
 from magcilia.model import CiliaModel  # noqa: E402
 
-from reference_forms import interaction_matrix, q2_weights, step_relation_dense  # noqa: E402
+from reference_forms import (  # noqa: E402
+    channel_bottom_wall,
+    channel_row,
+    channel_top_wall,
+    interaction_matrix,
+    q2_weights,
+    step_relation_dense,
+)
 
 
 def best(f, number: int = 20, repeat: int = 5) -> float:
@@ -62,7 +70,8 @@ def numpy_mobility(rows, buffer: np.ndarray) -> np.ndarray:
 
 
 def measure(phase: str, warm: int) -> dict:
-    model = CiliaModel(Case(field=dict(phase=phase)), green_cache="out/green-cache")
+    """The kernels of the point collocation's step (``numerics.coupling = "points"``)."""
+    model = CiliaModel(Case(field=dict(phase=phase), numerics=dict(coupling="points")), green_cache="out/green-cache")
     state = model.initial_state()
     for _ in range(warm):
         state, _ = model.step(state)
@@ -108,7 +117,61 @@ def measure(phase: str, warm: int) -> dict:
         kernels.append({"kernel": name, "compiled_ms": 1e3 * t_fast, "plain_ms": 1e3 * t_plain,
                         "whole_step_gain": (step + t_plain - t_fast) / step})
     model.close()
-    return {"case": phase, "n_cilia": b.n_cilia, "step_ms": 1e3 * step, "kernels": kernels}
+    return {"case": phase, "coupling": "points", "n_cilia": b.n_cilia, "step_ms": 1e3 * step, "kernels": kernels}
+
+
+def measure_arcs(phase: str, warm: int) -> dict:
+    """The kernels of the channel's Green's function in the boundary-integral step: the
+    row, the bottom wall (between arcs, and each arc's own image on its fine nodes) and
+    the top wall, against their numpy array forms on the same nodes."""
+    model = CiliaModel(Case(field=dict(phase=phase), numerics=dict(coupling="boundary-integral")))
+    state = model.initial_state()
+    for _ in range(warm):
+        state, _ = model.step(state)
+    arcs, green = model.mobility, model.mobility.green
+    X, x, x_t = arcs.arcs(model.constrained_points(state.q))
+    xf = arcs.fine_spline @ X
+    nodes, tangent = x.reshape(-1, 2), x_t.reshape(-1, 2)
+    labels, t = arcs._labels, arcs._t
+    modes = green.modes(nodes[:, 1].max())
+    n = nodes.shape[0]
+    step = best(lambda: model.step(state), number=10)
+
+    def compiled_bottom():
+        green._bottom_wall(nodes, nodes, np.zeros((n, n, 2, 2)))
+        for a in range(x.shape[0]):
+            green._bottom_wall(x[a], xf[a], np.zeros((x.shape[1], xf.shape[1], 2, 2)))
+
+    def plain_bottom():
+        channel_bottom_wall(green, nodes, nodes)
+        for a in range(x.shape[0]):
+            channel_bottom_wall(green, x[a], xf[a])
+
+    def plain_row():
+        with np.errstate(all="ignore"):  # the coincident pairs: left out by the kernel
+            channel_row(green, nodes, nodes)
+
+    pairs = {
+        "channel Green's function: row": (
+            lambda: green._row(nodes, nodes, np.zeros((n, n, 2, 2)), labels=labels,
+                               tangent=tangent / np.linalg.norm(tangent, axis=1)[:, None], t=t,
+                               speed=np.linalg.norm(tangent, axis=1)), plain_row),
+        "channel Green's function: bottom wall": (compiled_bottom, plain_bottom),
+        "channel Green's function: top wall": (
+            lambda: green._top_wall(nodes, nodes, modes, np.zeros((n, n, 2, 2))),
+            lambda: channel_top_wall(green, nodes, nodes, modes)),
+    }
+    kernels = []
+    for name, (fast, plain) in pairs.items():
+        t_fast, t_plain = best(fast, number=5), best(plain, number=5)
+        kernels.append({"kernel": name, "compiled_ms": 1e3 * t_fast, "plain_ms": 1e3 * t_plain,
+                        "whole_step_gain": (step + t_plain - t_fast) / step})
+    compiled, plain = (sum(k[key] for k in kernels) for key in ("compiled_ms", "plain_ms"))
+    kernels.append({"kernel": "channel Green's function: all three", "compiled_ms": compiled, "plain_ms": plain,
+                    "whole_step_gain": (1e3 * step + plain - compiled) / (1e3 * step)})
+    model.close()
+    return {"case": phase, "coupling": "boundary-integral", "n_cilia": model.beams.n_cilia, "step_ms": 1e3 * step,
+            "kernels": kernels}
 
 
 if __name__ == "__main__":
@@ -120,8 +183,9 @@ if __name__ == "__main__":
     a = ap.parse_args()
     with threadpool_limits(limits=1):
         results = [measure(phase, a.warm) for phase in ("in-phase", "12/1")]
+        results += [measure_arcs(phase, a.warm) for phase in ("in-phase", "12/1")]
     for r in results:
-        print(f"{r['n_cilia']} cilia ({r['case']}): step {r['step_ms']:.3f} ms")
+        print(f"{r['n_cilia']} cilia ({r['case']}, {r['coupling']}): step {r['step_ms']:.3f} ms")
         for k in r["kernels"]:
             print(f"  {k['kernel']:44s} {k['compiled_ms']:8.3f} ms against {k['plain_ms']:8.3f} ms: "
                   f"whole step {k['whole_step_gain']:.2f} x")

@@ -13,7 +13,8 @@ Run:
     python benchmarks/compare_step.py --cilia 6 --threads 2 --baseline-threads 1
            (this installation against itself: the fluid thread against one thread)
 
-Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), at the reference
+Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), with the point
+collocation (which the second thread serves; an older installation: its default) at the reference
 resolution, from the state ``--warm`` steps after rest. Threads: as ``magcilia run``
 chooses (one for one cilium, two for several) unless ``--threads`` and
 ``--baseline-threads`` say otherwise.
@@ -44,7 +45,11 @@ def worker(phase: str, threads: int, warm: int) -> None:
         from magcilia.coupling import CoupledModel as Model
 
     with threadpool_limits(limits=1):
-        model = Model(Case(field=dict(phase=phase)), threads=threads, green_cache="out/green-cache")
+        try:  # the point collocation, which the second thread serves
+            case = Case(field=dict(phase=phase), numerics=dict(coupling="points"))
+        except ValueError:  # an installation that has only the point collocation
+            case = Case(field=dict(phase=phase))
+        model = Model(case, threads=threads, green_cache="out/green-cache")
         state = model.initial_state()
         for _ in range(warm):
             state, _ = model.step(state)
