@@ -177,18 +177,27 @@ def write_performance_tables(source: Path, target: Path) -> None:
     rows += [f"| {_cilia(r['cilia'])} ({r['case']}) | {r['step_ms']:.2f} ms | {r['monolithic_ms']:.0f} ms | "
              f"{r['speed_up']:.0f} × | {r['velocity_difference']:.1e} |" for r in coupled]
     (target / "performance_coupled.md").write_text("\n".join(rows) + "\n")
+    arcs = source / "coupled_arcs.json"
+    if arcs.exists():
+        rows = ["| case | beam elements | nodes a cilium | step of the boundary integral |", "|---|---|---|---|"]
+        rows += [f"| {_cilia(r['cilia'])} ({r['case']}) | {r['beam_elements']} | {r['arc_nodes']} | "
+                 f"{r['step_ms']:.2f} ms |" for r in json.loads(arcs.read_text())]
+        (target / "performance_arcs.md").write_text("\n".join(rows) + "\n")
 
-    kernels = json.loads((source / "kernels.json").read_text())
-    names = [k["kernel"] for k in kernels[0]["kernels"]]
-    cells = (f"{_cilia(r['n_cilia'])}: compiled, plain form, whole step" for r in kernels)
-    head = "| kernel | " + " | ".join(cells) + " |"
-    rows = [head, "|---|" + "---|" * len(kernels)]
-    for i, name in enumerate(names):
-        cells = [f"{r['kernels'][i]['compiled_ms']:.3f} ms, {r['kernels'][i]['plain_ms']:.3f} ms, "
-                 f"**{r['kernels'][i]['whole_step_gain']:.2f} ×**" for r in kernels]
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
-    rows.append("| the whole step | " + " | ".join(f"{r['step_ms']:.3f} ms" for r in kernels) + " |")
-    (target / "performance_kernels.md").write_text("\n".join(rows) + "\n")
+    results = json.loads((source / "kernels.json").read_text())
+    for coupling, name in (("points", "performance_kernels.md"), ("boundary-integral", "performance_kernels_arcs.md")):
+        kernels = [r for r in results if r.get("coupling", "points") == coupling]
+        if not kernels:
+            continue
+        names = [k["kernel"] for k in kernels[0]["kernels"]]
+        cells = (f"{_cilia(r['n_cilia'])}: compiled, plain form, whole step" for r in kernels)
+        rows = ["| kernel | " + " | ".join(cells) + " |", "|---|" + "---|" * len(kernels)]
+        for i, kernel in enumerate(names):
+            cells = [f"{r['kernels'][i]['compiled_ms']:.3f} ms, {r['kernels'][i]['plain_ms']:.3f} ms, "
+                     f"**{r['kernels'][i]['whole_step_gain']:.2f} ×**" for r in kernels]
+            rows.append(f"| {kernel} | " + " | ".join(cells) + " |")
+        rows.append("| the whole step | " + " | ".join(f"{r['step_ms']:.3f} ms" for r in kernels) + " |")
+        (target / name).write_text("\n".join(rows) + "\n")
 
     threads = json.loads((source / "threads.json").read_text())
     rows = ["| case | blocks of steps | two threads against one, median (range) |", "|---|---|---|"]
@@ -294,3 +303,39 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
                         f"{r['order']:.2f} | {100 * r['case_error']:.1f} % ({100 * r['case_error_bound']:.1f} %) | "
                         f"{'yes' if r['asymptotic'] else 'no'} |")
         (target / f"accuracy_{name}.md").write_text("\n".join(rows) + "\n")
+    for name, defaults in (("arc-nodes", {"arc_nodes": 88, "arc_fine_nodes": 352}), ("tolerance", {"tolerance": 5e-3})):
+        _write_sweep_table(source / name / "study.csv", defaults, target / f"accuracy_{name}.md")
+    default_cost = HERE / "figures" / "accuracy" / "default_cost.json"
+    if default_cost.exists():
+        data = json.loads(default_cost.read_text())
+        names = {"paper": "the paper's method: points on the 28 × 30 mesh, dt = 1 μs",
+                 "default": "the default: boundary integral, adaptive step"}
+        rows = ["| numerics | wall time of the run [s] | steps | net flow |", "|---|---|---|---|"]
+        for k in range(len(data["ratios"])):
+            for key in ("paper", "default"):
+                r = data["runs"][key][k]
+                rows.append(f"| {names[key]} | {r['wall_s']:.1f} | {r['steps']} | {r['net_flow']:.5f} |")
+        rows += ["", f"Cost of a beat of the default over that of the paper's method: **{data['ratio_median']:.2f} ×** "
+                 f"(median of {len(data['ratios'])} pairs: " + ", ".join(f"{x:.2f}" for x in data["ratios"]) + ")."]
+        (target / "accuracy_default_cost.md").write_text("\n".join(rows) + "\n")
+
+
+def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
+    """A sweep over numerical keys of the default case: each case's keys, net flow and
+    effectiveness, and their deviations from the case at the ``defaults``."""
+    import csv
+
+    if not study_csv.exists():
+        return
+    with study_csv.open() as f:
+        cases = list(csv.DictReader(f))
+    keys = list(cases[0])[: list(cases[0]).index("net_flow")]
+    base = next(c for c in cases if all(float(c[k]) == v for k, v in defaults.items()))
+    rows = ["| " + " | ".join(f"`{k}`" for k in keys) + " | net flow | effectiveness | against the default |",
+            "|---" * (len(keys) + 3) + "|"]
+    for c in cases:
+        dev = (f"{_pct(float(c['net_flow']) / float(base['net_flow']) - 1)}, "
+               f"{_pct(float(c['effectiveness']) / float(base['effectiveness']) - 1)}") if c is not base else "–"
+        rows.append("| " + " | ".join(f"{float(c[k]):g}" for k in keys)
+                    + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} |")
+    target.write_text("\n".join(rows) + "\n")
