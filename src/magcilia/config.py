@@ -219,8 +219,10 @@ class Case(_Section):
         return self
 
     def _check_arc_nodes(self) -> None:
+        from .fluid.arcs import least_arc_nodes
+
         nm = self.numerics
-        least = int(1.6 * (nm.beam_elements + 1))
+        least = least_arc_nodes(nm.beam_elements)
         if nm.arc_nodes is not None and nm.arc_nodes < least:
             raise ValueError(f"numerics.arc_nodes = {nm.arc_nodes} must be >= 1.6 x (beam_elements + 1) = {least} "
                              "(the nodal resistance is singular below), at most 4000")

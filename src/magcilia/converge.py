@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import Case
+from .fluid.arcs import least_arc_nodes
 from .study import METRICS, SweepCase
 from .validation.orders import Extrapolation, extrapolate
 
@@ -57,7 +58,7 @@ def level_case(case: Case, factor: float) -> Case:
     data["numerics"].update(beam_elements=n, fluid_elements=mesh)
     nm = case.numerics
     if nm.arc_nodes is not None:  # the boundary integral's nodes set by the case: refined with the beam
-        nodes = max(math.ceil(nm.arc_nodes * n / nm.beam_elements - 1e-9), math.ceil(1.6 * (n + 1)))
+        nodes = max(math.ceil(nm.arc_nodes * n / nm.beam_elements - 1e-9), least_arc_nodes(n))
         data["numerics"]["arc_nodes"] = nodes
         if nm.arc_fine_nodes is not None:
             data["numerics"]["arc_fine_nodes"] = max(math.ceil(nm.arc_fine_nodes * n / nm.beam_elements - 1e-9),

@@ -35,6 +35,8 @@ the node spacing.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
@@ -42,6 +44,12 @@ from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
 
 from .._validate import positive_int
 from .green import ChannelGreen, chebyshev_log_matrix, chebyshev_nodes
+
+
+def least_arc_nodes(n_elements: int) -> int:
+    """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements for which the
+    nodal resistance is invertible: ``1.6 (n_elements + 1)``, rounded up."""
+    return math.ceil(1.6 * (positive_int("n_elements", n_elements) + 1) - 1e-9)
 
 
 def arc_nodes_for(n_elements: int) -> int:
@@ -82,8 +90,8 @@ class ArcMobility:
         self.knots = np.asarray(knots, dtype=float)
         self.nodes, self.fine = positive_int("nodes", nodes), positive_int("fine", fine)
         n_free = self.knots.size - 1
-        if self.nodes < int(1.6 * (n_free + 1)):
-            raise ValueError(f"nodes must be >= 1.6 x (beam nodes) = {int(1.6 * (n_free + 1))} for the "
+        if self.nodes < least_arc_nodes(n_free):
+            raise ValueError(f"nodes must be >= 1.6 x (beam nodes) = {least_arc_nodes(n_free)} for the "
                              f"resistance to be invertible, got {nodes}")
         t = chebyshev_nodes(self.nodes)
         self.spline, self.spline_t = spline_matrices(self.knots, t)
