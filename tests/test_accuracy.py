@@ -73,8 +73,8 @@ def test_levels_refine_beam_and_fluid_together():
     set_nodes = Case(numerics=dict(arc_nodes=100, arc_fine_nodes=300))  # nodes the case sets: refined alike
     fine_nodes = level_case(set_nodes, 1.5).numerics
     assert (fine_nodes.arc_nodes, fine_nodes.arc_fine_nodes) == (150, 450)
-    coarse_nodes = level_case(Case(numerics=dict(arc_nodes=66)), 0.5).numerics  # 33, raised to 1.6 (n + 1)
-    assert coarse_nodes.arc_nodes == 34
+    coarse_nodes = level_case(Case(numerics=dict(arc_nodes=41)), 0.5).numerics  # 20.5 up, at least n + 1
+    assert coarse_nodes.arc_nodes == 21
     with pytest.raises(ValueError, match="at least four"):
         levels(case, (0.5, 1.0, 1.5))
     with pytest.raises(ValueError, match="include 1"):

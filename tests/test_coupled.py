@@ -321,6 +321,7 @@ def test_wall_response_is_the_contact_response_of_the_coupled_system():
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
     ``(M + T) lam = T E^T mu``."""
     from magcilia.coupling import WallResponse
+    from magcilia.coupling.solve import CholeskyFactor
     from magcilia.linalg import block_diagonal, cholesky_in_place
 
     rng = np.random.default_rng(5)
@@ -328,10 +329,12 @@ def test_wall_response_is_the_contact_response_of_the_coupled_system():
     X = rng.normal(size=(nc * k, nc * k))
     Mob = X @ X.T + 1e-3 * np.eye(nc * k)
     B = rng.normal(size=(nc, k, k))
-    T = block_diagonal(B @ np.swapaxes(B, 1, 2) + k * np.eye(k))
+    T_blocks = B @ np.swapaxes(B, 1, 2) + k * np.eye(k)
+    T = block_diagonal(T_blocks)
     ydofs = np.arange(1, nc * k, 2)
     c = 1e-10 * np.max(np.diag(T))
-    resp = WallResponse(cholesky_in_place(Mob + T), T, ydofs, c)
+    resp = WallResponse(CholeskyFactor(cholesky_in_place(Mob + T), np.zeros((nc * k // 2, 2)), np.zeros(nc * k)),
+                        T_blocks, ydofs, c)
     W = np.linalg.inv(np.linalg.inv(T) + np.linalg.inv(Mob))[np.ix_(ydofs, ydofs)] + c * np.eye(ydofs.size)
     a = np.array([0, 3, 4, 9])
     mu = rng.random(a.size)

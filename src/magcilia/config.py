@@ -126,8 +126,8 @@ class Numerics(_Section):
     coupling: Literal["points", "boundary-integral"] = key(
         "boundary-integral", "", "beam-fluid coupling: the boundary integral of the cilia as arcs in the "
         "channel's Green's function, or point collocation at the beam nodes on the fluid mesh (the paper's)")
-    arc_nodes: StrictInt | None = key(None, "1", "boundary-integral: Chebyshev nodes per cilium, at least 1.6 x "
-                                      "(beam_elements + 1) (default: 2 (beam_elements + 1), up to a multiple of "
+    arc_nodes: StrictInt | None = key(None, "1", "boundary-integral: Chebyshev nodes per cilium, at least "
+                                      "beam_elements + 1 (default: 1.2 (beam_elements + 1), up to a multiple of "
                                       "8)", le=4000)
     arc_fine_nodes: StrictInt | None = key(None, "1", "boundary-integral: nodes of the wall image's quadrature, "
                                            "at least arc_nodes (default: 4 arc_nodes)", le=16000)
@@ -224,8 +224,8 @@ class Case(_Section):
         nm = self.numerics
         least = least_arc_nodes(nm.beam_elements)
         if nm.arc_nodes is not None and nm.arc_nodes < least:
-            raise ValueError(f"numerics.arc_nodes = {nm.arc_nodes} must be >= 1.6 x (beam_elements + 1) = {least} "
-                             "(the nodal resistance is singular below), at most 4000")
+            raise ValueError(f"numerics.arc_nodes = {nm.arc_nodes} must be >= beam_elements + 1 = {least} "
+                             "(with fewer the arcs do not see every beam node's motion), at most 4000")
         if nm.arc_fine_nodes is not None and nm.arc_fine_nodes < self.arc_nodes[0]:
             raise ValueError(f"numerics.arc_fine_nodes = {nm.arc_fine_nodes} must be >= numerics.arc_nodes = "
                              f"{self.arc_nodes[0]}, at most 16000")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..linalg import triangular_solve
+from ..linalg import block_diagonal
 
 #: The contact compliance relative to the largest diagonal entry of the beams' response
 #: ``T``. ``W`` is singular where more wall nodes share a fluid element than its quadratic
@@ -43,24 +43,26 @@ class WallResponse:
     contact forces ``mu`` in the coupled step, in the form
     :func:`~magcilia.beam.active_set_multipliers` asks for.
 
-    With ``M + T = L L^T`` (``L`` the lower Cholesky factor of the step,
-    :func:`magcilia.linalg.cholesky_in_place`) and ``Y = L^-1 T E^T``:
+    With the coupled system factorised as ``(M + T)^-1 = H^T H``
+    (:class:`~magcilia.coupling.solve.CoupledFactor`) and ``Y = H T E^T``:
     ``W = E T E^T - Y^T Y`` (+ the contact compliance on the diagonal), formed from the
     well-scaled ``T``, not the near-singular ``M``, so it is symmetric positive definite
-    to round-off. A contact force ``mu`` changes the net fluid forces by
-    ``(A^-1 T - I) E^T mu`` and the y-velocities by ``E T (E^T - A^-1 T E^T) mu = W mu``.
+    to round-off. A contact force ``mu`` adds ``Y mu`` to the half-solved forces, changes
+    the net forces on the beams by ``(H^T Y - I) E^T mu`` and the y-velocities by ``W mu``.
     Only the columns of ``Y`` of the nodes the active set visits are formed (one
-    triangular solve each); the response of all nodes to the active ones comes from one
-    more triangular solve and a product with ``T``, not from all of ``W``.
+    half-solve each); the response of all nodes to the active ones comes from one more
+    product with ``H^T`` and with ``T``, not from all of ``W``.
 
-    ``L`` (2k, 2k), ``T`` (2k, 2k) dense, ``ydofs`` (m,): the y-components of the node
-    forces among the 2k, ``compliance`` [m/(N s)].
+    ``factor``: the :class:`~magcilia.coupling.solve.CoupledFactor` of the step;
+    ``T_blocks`` (n_cilia, 2n, 2n): the diagonal blocks of ``T``; ``ydofs`` (m,): the
+    y-components of the node forces among the 2k; ``compliance`` [m/(N s)].
     """
 
-    def __init__(self, L: NDArray, T: NDArray, ydofs: NDArray, compliance: float) -> None:
-        self.L, self.T, self.ydofs, self.compliance = L, T, ydofs, compliance
+    def __init__(self, factor, T_blocks: NDArray, ydofs: NDArray, compliance: float) -> None:
+        self.factor, self.ydofs, self.compliance = factor, ydofs, compliance
+        self.T = block_diagonal(T_blocks)
         self.m = ydofs.size
-        self._Y = np.zeros((T.shape[0], self.m))
+        self._Y: NDArray | None = None  # columns of Y, allocated at the first one formed
         self._gram = np.zeros((self.m, self.m))  # Y^T Y, for the columns formed so far
         self._have = np.zeros(self.m, dtype=bool)
 
@@ -69,8 +71,9 @@ class WallResponse:
         missing = a[~self._have[a]]
         if missing.size == 0:
             return
-        rhs = self.T[:, self.ydofs[missing]]
-        Ynew = triangular_solve(self.L, rhs)
+        Ynew = self.factor.half(self.T[:, self.ydofs[missing]])
+        if self._Y is None:
+            self._Y = np.zeros((Ynew.shape[0], self.m))
         self._Y[:, missing] = Ynew
         self._have[missing] = True
         have = np.flatnonzero(self._have)
@@ -87,13 +90,16 @@ class WallResponse:
         W[np.diag_indices_from(W)] += self.compliance
         return W
 
-    def forces(self, a: NDArray, mu_a: NDArray) -> NDArray:
-        """Change of the net forces on the fluid, ``(A^-1 T - I) E^T mu``."""
+    def half_forces(self, a: NDArray, mu_a: NDArray) -> NDArray:
+        """``Y[:, a] mu_a``: the contact forces' part of the half-solved forces ``H b``."""
         self._form(a)
-        mu = np.zeros(self.m)
-        mu[a] = mu_a
-        d = triangular_solve(self.L, self._Y @ mu, transpose=True)
-        d[self.ydofs] -= mu
+        return self._Y[:, a] @ mu_a
+
+    def forces(self, a: NDArray, mu_a: NDArray) -> NDArray:
+        """Change of the net forces on the beams' nodes, ``(H^T Y - I) E^T mu``."""
+        f = self.factor
+        d = f.nodal(f.fluid_forces(self.half_forces(a, mu_a)))
+        d[self.ydofs[a]] -= mu_a
         return d
 
     def response(self, a: NDArray, mu_a: NDArray) -> NDArray:

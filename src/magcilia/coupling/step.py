@@ -44,11 +44,11 @@ from numpy.typing import NDArray
 
 from .._validate import first_outside
 from ..beam import BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
-from ..fluid import ArcMobility, ChannelSolution, PeriodicChannel, PointMobility
+from ..fluid import ArcFactor, ArcMobility, ChannelSolution, PeriodicChannel, PointMobility
 from ..linalg import factor_with_blocks
 from .contact import velocity_bounds
 from .loads import Load
-from .solve import coupled_solve
+from .solve import CholeskyFactor, coupled_solve
 
 #: The share of the rows of the mobility that the main thread forms in a two-thread step.
 MAIN_THREAD_SHARE = 0.2
@@ -165,15 +165,9 @@ class CoupledStep:
         t_new = state.t + sc.dt
         points = self.constrained_points(state.q)
         self._check_inside(points, state.t)
-        if isinstance(self.mobility, ArcMobility):
-            try:
-                M, flux_weights = self.mobility.matrix_and_flux_weights(points)
-            except np.linalg.LinAlgError as err:
-                raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
-            rows = None
-        else:
-            rows = self.mobility.prepare(points)
-            M, flux_weights = np.empty((points.size, points.size)), rows.flux_weights
+        arcs = isinstance(self.mobility, ArcMobility)
+        rows = None if arcs else self.mobility.prepare(points)
+        M = None if arcs else np.empty((points.size, points.size))
         k = points.size
         handoff: Future | None = None  # T's blocks, once this thread's rows of M are formed too
         task: Future | None = None
@@ -185,8 +179,8 @@ class CoupledStep:
             unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
             Sinv_Pt = unloaded.unit_response(self.translations)  # S^-1 P^T
             T_blocks = Sinv_Pt[:, self.translations, :]  # T = P S^-1 P^T, one diagonal block per cilium
-            if rows is None:
-                L = self._factor(lambda: factor_with_blocks(M, T_blocks), t_new)
+            if arcs:
+                factor = self._arc_factor(points, T_blocks, t_new)
             elif handoff is None:
                 L = self._factor(lambda: factor_with_blocks(self.mobility.upper_rows(rows, M, 0, k), T_blocks), t_new)
             else:
@@ -209,11 +203,14 @@ class CoupledStep:
             except BaseException:  # interrupted while waiting: the task must be done with the buffer
                 wait([task])
                 raise
+        if not arcs:
+            factor = CholeskyFactor(L, points, rows.flux_weights)
         try:
-            v, lam, contact = coupled_solve(L, Sinv_Pt, v_prime, u_d, bounds, self.translations, self.contact_set)
+            v, lam, forces, contact = coupled_solve(factor, Sinv_Pt, v_prime, u_d, bounds, self.translations,
+                                                    self.contact_set)
         except ContactError as err:
             raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
-        flux = float(flux_weights @ lam) + q_d
+        flux = float(factor.flux_weights @ forces) + q_d
         power = float(lam @ v[:, self.translations].reshape(-1))
         load_power = float(np.sum(external * v))
         new = advance(b, sc, state, v)
@@ -221,8 +218,15 @@ class CoupledStep:
             raise DivergenceError(f"the beam state became NaN/inf at t = {t_new:.6e} s")
         check_separation(new.q[..., :2], self.channel.width, self.min_separation, t_new)
         self.contact_set = contact  # only with a step that completed: the state between steps
-        at, forces = (points, lam.reshape(-1, 2)) if rows is not None else self.mobility.quadrature_forces(lam)
-        return new, StepOutput(flux, power, forces, at, load_power, q_d, drive)
+        return new, StepOutput(flux, power, forces.reshape(-1, 2), factor.points, load_power, q_d, drive)
+
+    def _arc_factor(self, points: NDArray, T_blocks: NDArray, t: float) -> ArcFactor:
+        """The arcs' coupled factor (:meth:`~magcilia.fluid.ArcMobility.coupled_factor`); a
+        collocation that is not positive definite stops the run with its time."""
+        try:
+            return self.mobility.coupled_factor(points, T_blocks)
+        except np.linalg.LinAlgError as err:
+            raise DivergenceError(f"{err} at t = {t:.6e} s") from err
 
     @staticmethod
     def _factor(factorise, t: float) -> NDArray:

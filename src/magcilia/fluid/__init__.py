@@ -11,13 +11,14 @@
   boundary-integral flux of a moving arc (:mod:`magcilia.fluid.green`).
 """
 
-from .arcs import ArcMobility
+from .arcs import ArcFactor, ArcMobility
 from .channel import ChannelSolution, PeriodicChannel, write_grid_fields
 from .green import ChannelGreen
 from .mesh import ChannelMesh, MeshGrading
 from .mobility import PointMobility, PointRows
 
 __all__ = [
+    "ArcFactor",
     "ArcMobility",
     "ChannelGreen",
     "ChannelMesh",

@@ -1,9 +1,7 @@
 """The boundary-integral mobility of beams in the periodic channel: cilia as moving arcs.
 
-The second coupling of beams and fluid, beside the point collocation on the finite-element
-mesh (:class:`~magcilia.fluid.PointMobility`), with the same interface: for forces ``F``
-(2k,) [N/m] at the ``k`` free beam nodes, their velocities ``v = M F`` and the bulk flux
-``q = w . F``. Each cilium is an open arc through its nodes (its clamped base first) and
+The default coupling of beams and fluid, beside the point collocation on the finite-element
+mesh (:class:`~magcilia.fluid.PointMobility`), the paper's. Each cilium is an open arc through its nodes (its clamped base first) and
 the fluid is the exact Green's function of the channel (:class:`~magcilia.fluid.ChannelGreen`),
 so there is no fluid mesh and no layer of elements under a cilium to resolve.
 
@@ -14,16 +12,18 @@ the same spline through the nodal velocities: at the ``N`` Chebyshev nodes ``t_i
 the fluid is ``f ds = phi(t) / sqrt(1 - t^2) dt`` (:mod:`magcilia.fluid.green`), and the
 collocation ``A phi = V`` over all arcs of the cell gives ``phi = A^{-1} B v``
 (``B = S`` without the base column, whose velocity is zero). The nodal forces that do the
-same work, ``F . v = int f . V ds = (pi / N) phi . B v``, are ``F = R v`` with the
-resistance
+same work, ``F . v = int f . V ds = (pi / N) phi . B v``, are ``F = (pi / N) B^T phi``.
 
-    R = (pi / N) B^T A^{-1} B,        M = R^{-1},
-
-symmetrised (the collocation's asymmetry is a discretisation error, spectrally small).
-``B`` has full column rank for ``N`` well above ``n``: :func:`arc_nodes_for` takes
-``N = 2 (n + 1)``, rounded up to a multiple of eight. The flux is ``q = (pi / N) sum_i
-w(y_i) phi_x,i`` with ``w(y) = y (H - y) / (2 mu W)``; per nodal force, ``w_F = M Z^T c``
-with ``Z = A^{-1} B``; the forces on the fluid at the nodes are ``(pi / N) Z M F``.
+In the coupled step the densities are the unknowns (:meth:`ArcMobility.coupled_factor`):
+with the beams' response ``T``, ``(A + (pi / N) B T B^T) phi = B b``, one symmetric
+positive definite system of the ``2 c N`` densities a step. Its nodal forces are those of
+``(M + T) F = b`` with the nodal mobility ``M = R^{-1}``, ``R = (pi / N) B^T A^{-1} B``
+(:meth:`ArcMobility.matrix_and_flux_weights`), but the step forms neither ``R`` nor an
+inverse, and ``N`` is set by accuracy, not by the invertibility of ``R``:
+:func:`arc_nodes_for` takes ``N = 1.2 (n + 1)``, rounded up to a multiple of eight, and
+at least ``n + 1`` are required (:func:`least_arc_nodes`). The flux is ``q = (pi / N)
+sum_i w(y_i) phi_x,i`` with ``w(y) = y (H - y) / (2 mu W)``; the forces on the fluid at
+the nodes are ``(pi / N) phi``.
 
 The bottom wall's image of an arc lying a gap ``g`` above the wall varies over the
 distance ``2 g``: at the Chebyshev node spacing (``pi L / 2N``, several times ``g`` in
@@ -40,22 +40,25 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
-from scipy.linalg import cho_factor, cho_solve, lu_factor, lu_solve
+from scipy.linalg import cho_factor, cho_solve
 
 from .._validate import positive_int
+from ..linalg import cholesky_in_place, triangular_solve
 from .green import ChannelGreen, chebyshev_log_matrix, chebyshev_nodes
 
 
 def least_arc_nodes(n_elements: int) -> int:
-    """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements for which the
-    nodal resistance is invertible: ``1.6 (n_elements + 1)``, rounded up."""
-    return math.ceil(1.6 * (positive_int("n_elements", n_elements) + 1) - 1e-9)
+    """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements: one per beam
+    node. With fewer, the arc's velocity does not see every node's motion; the flux of a
+    beat is then percents off."""
+    return positive_int("n_elements", n_elements) + 1
 
 
 def arc_nodes_for(n_elements: int) -> int:
     """The default number of Chebyshev nodes of an arc of ``n_elements`` beam elements:
-    ``2 (n_elements + 1)`` rounded up to a multiple of eight."""
-    return int(8 * np.ceil(2 * (positive_int("n_elements", n_elements) + 1) / 8))
+    ``1.2 (n_elements + 1)`` rounded up to a multiple of eight (the flux of a beat within
+    about 2e-4 of the limit of many nodes)."""
+    return int(8 * np.ceil(1.2 * (positive_int("n_elements", n_elements) + 1) / 8 - 1e-9))
 
 
 def chebyshev_interpolation(n: int, t: NDArray) -> NDArray:
@@ -78,49 +81,91 @@ def spline_matrices(knots: NDArray, t: NDArray) -> tuple[NDArray, NDArray]:
     return spline(s), spline(s, 1) * half
 
 
+class ArcFactor:
+    """The coupled system of one step with the arcs' mobility, factorised in the space of
+    the force densities (:meth:`ArcMobility.coupled_factor`), in the form of
+    :class:`~magcilia.coupling.solve.CoupledFactor`: with ``c = pi / N`` and
+    ``K = A + c B T B^T = L L^T``, ``H = sqrt(c) L^-1 B``, the forces on the fluid at the
+    quadrature nodes ``f = c phi = sqrt(c) L^-T y`` and the nodal forces ``B^T f``."""
+
+    def __init__(self, mobility: ArcMobility, L: NDArray, points: NDArray) -> None:
+        self.mobility, self.L, self.points = mobility, L, points
+        self.root = math.sqrt(np.pi / mobility.nodes)
+        y = points[:, 1]
+        g = mobility.green
+        self.flux_weights = np.zeros(points.size)
+        self.flux_weights[0::2] = y * (g.height - y) / (2 * g.viscosity * g.width)
+
+    def half(self, b: NDArray) -> NDArray:
+        return self.root * triangular_solve(self.L, self.mobility.to_nodes(b))
+
+    def fluid_forces(self, y: NDArray) -> NDArray:
+        return self.root * triangular_solve(self.L, y, transpose=True)
+
+    def nodal(self, f: NDArray) -> NDArray:
+        return self.mobility.to_beam(f)
+
+
 class ArcMobility:
-    """Mobility and flux weights of the free nodes of beams clamped at ``bases`` (c, 2) [m],
-    their nodes at the reference arc lengths ``knots`` (n + 1,) [m] (the base first), in the
-    channel ``green``: ``nodes`` Chebyshev nodes per arc, the wall's image integrated on
-    ``fine`` (module docstring)."""
+    """The boundary integral of beams clamped at ``bases`` (c, 2) [m], their nodes at the
+    reference arc lengths ``knots`` (n + 1,) [m] (the base first), in the channel ``green``:
+    ``nodes`` Chebyshev nodes per arc, the wall's image integrated on ``fine`` (module
+    docstring). :meth:`coupled_factor` is its part of the coupled step;
+    :meth:`matrix_and_flux_weights` the nodal mobility itself."""
 
     def __init__(self, green: ChannelGreen, bases: ArrayLike, knots: ArrayLike, nodes: int, fine: int) -> None:
         self.green = green
         self.bases = np.atleast_2d(np.asarray(bases, dtype=float))
         self.knots = np.asarray(knots, dtype=float)
         self.nodes, self.fine = positive_int("nodes", nodes), positive_int("fine", fine)
-        n_free = self.knots.size - 1
-        if self.nodes < least_arc_nodes(n_free):
-            raise ValueError(f"nodes must be >= 1.6 x (beam nodes) = {least_arc_nodes(n_free)} for the "
-                             f"resistance to be invertible, got {nodes}")
         t = chebyshev_nodes(self.nodes)
         self.spline, self.spline_t = spline_matrices(self.knots, t)
         self.fine_spline, _ = spline_matrices(self.knots, chebyshev_nodes(self.fine))
         self.to_fine = chebyshev_interpolation(self.nodes, chebyshev_nodes(self.fine))
-        c, N, n = self.bases.shape[0], self.nodes, n_free
+        c, N = self.bases.shape[0], self.nodes
         log = chebyshev_log_matrix(N) / (4 * np.pi * green.viscosity)
         self._log_blocks = np.kron(log, np.eye(2))  # (2N, 2N), interleaved components
         self._labels, self._t = np.repeat(np.arange(c), N), np.tile(t, c)
-        B = np.zeros((c, N, 2, c, n, 2))  # V at the nodes per free nodal velocity, one arc at a time
-        for a in range(c):
-            for k in range(2):
-                B[a, :, k, a, :, k] = self.spline[:, 1:]
-        self._B = B.reshape(2 * c * N, 2 * c * n)
         self.last: tuple | None = None  # (x at the nodes, Z M) of the last call
+
+    @property
+    def n_cilia(self) -> int:
+        return self.bases.shape[0]
 
     def arcs(self, points: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """The arcs through the free nodes ``points`` (c n, 2) and their bases: the nodal
         positions (c, n + 1, 2), and ``x``, ``x_t`` at the Chebyshev nodes (c, N, 2)."""
-        c = self.bases.shape[0]
+        c = self.n_cilia
         X = np.concatenate([self.bases[:, None, :], np.asarray(points, dtype=float).reshape(c, -1, 2)], axis=1)
         return X, self.spline @ X, self.spline_t @ X
 
+    def to_nodes(self, b: NDArray) -> NDArray:
+        """``B b``: the spline of nodal values ``b`` (2 c n,) or (2 c n, m) of the free nodes
+        (x, y per node, a zero base) at the Chebyshev nodes, (2 c N,) or (2 c N, m)."""
+        c, free = self.n_cilia, self.spline[:, 1:]
+        by_arc = b.reshape(c, free.shape[1], -1)  # (c, n, 2 m)
+        return np.matmul(free, by_arc).reshape((-1,) + b.shape[1:])
+
+    def to_beam(self, f: NDArray) -> NDArray:
+        """``B^T f``: the nodal values that do the work of ``f`` (2 c N,) or (2 c N, m) at the
+        Chebyshev nodes, (2 c n,) or (2 c n, m)."""
+        c, free = self.n_cilia, self.spline[:, 1:]
+        by_arc = f.reshape(c, self.nodes, -1)
+        return np.matmul(free.T, by_arc).reshape((-1,) + f.shape[1:])
+
     def collocation_matrix(self, X: NDArray, x: NDArray, x_t: NDArray) -> NDArray:
-        """``A`` (2 c N, 2 c N): velocity at node ``(a, i, alpha)`` per ``phi`` at node ``(b, j, beta)``,
-        for the arcs through ``X`` (c, n + 1, 2), at the nodes ``x`` (c, N, 2) with ``x_t`` (c, N, 2)."""
+        """``A`` (2 c N, 2 c N): velocity at node ``(a, i, alpha)`` per ``phi`` at node ``(b, j,
+        beta)``, for the arcs through ``X`` (c, n + 1, 2), at the nodes ``x`` (c, N, 2) with
+        ``x_t`` (c, N, 2); C-ordered, symmetric. The Green's function is reciprocal,
+        ``G(x, x0) = G(x0, x)^T``, and so is the collocation on the Gauss-Chebyshev nodes but
+        for the wall image's interpolation to its fine nodes: each arc's own block is
+        symmetrised (the asymmetry is that interpolation's error, spectrally small)."""
         g, N, c = self.green, self.nodes, x.shape[0]
-        out = g.arcs_kernel(x.reshape(-1, 2), x_t.reshape(-1, 2), self._labels, self._t, own_image=False)
-        A = (np.pi / N) * out.transpose(0, 2, 1, 3).reshape(2 * c * N, 2 * c * N)
+        A = np.zeros((c * N, 2, c * N, 2))
+        g.arcs_kernel(x.reshape(-1, 2), x_t.reshape(-1, 2), self._labels, self._t, own_image=False,
+                      out=A.transpose(0, 2, 1, 3))
+        A = A.reshape(2 * c * N, 2 * c * N)
+        A *= np.pi / N
         xf = self.fine_spline @ X  # (c, fine, 2)
         nf = self.fine
         for a in range(c):
@@ -128,29 +173,62 @@ class ArcMobility:
             g._bottom_wall(x[a], xf[a], image)
             # sum_f (pi / nf) G_0[i, f] P[f, j], as (N, 2, N, 2)
             fine = ((np.pi / nf) * image.transpose(0, 2, 3, 1).reshape(4 * N, nf) @ self.to_fine)
-            block = A[2 * a * N:2 * (a + 1) * N, 2 * a * N:2 * (a + 1) * N]
+            own = slice(2 * a * N, 2 * (a + 1) * N)
+            block = A[own, own]
             block += fine.reshape(N, 2, 2, N).transpose(0, 1, 3, 2).reshape(2 * N, 2 * N) + self._log_blocks
+            A[own, own] = 0.5 * (block + block.T)
         return A
+
+    def coupled_factor(self, points: ArrayLike, T_blocks: NDArray) -> ArcFactor:
+        """The coupled system ``M + T`` of the free nodes ``points`` (c n, 2) [m] and the beams'
+        response ``T_blocks`` (c, 2n, 2n) [m/(N s)], factorised in the force densities.
+
+        With the force density ``phi`` at the Chebyshev nodes, the nodal forces on the fluid
+        ``lam = c B^T phi`` and the node velocities ``w = b - T lam``, the collocation
+        ``A phi = B w`` reads ``(A + c B T B^T) phi = B b``: one symmetric positive definite
+        system of the 2 c N densities, the same solution as ``(M + T) lam = b`` with
+        ``M = R^-1`` (``(M + T)^-1 = c B^T K^-1 B`` by Woodbury), but with no inverse, no
+        nodal resistance and no second factorisation, and defined for any number of nodes.
+        Raises ``numpy.linalg.LinAlgError`` naming ``numerics.arc_fine_nodes`` where ``K`` is
+        not positive definite."""
+        X, x, x_t = self.arcs(points)
+        K = self.collocation_matrix(X, x, x_t)
+        c, N, n = self.n_cilia, self.nodes, X.shape[1] - 1
+        free = self.spline[:, 1:]
+        for a in range(c):
+            ST = np.tensordot(free, T_blocks[a].reshape(n, 2, n, 2), axes=(1, 0))  # (N, 2, n, 2)
+            BTB = np.tensordot(ST, free, axes=(2, 1)).transpose(0, 1, 3, 2).reshape(2 * N, 2 * N)
+            K[2 * a * N:2 * (a + 1) * N, 2 * a * N:2 * (a + 1) * N] += (np.pi / N) * BTB
+        try:
+            L = cholesky_in_place(K)
+        except np.linalg.LinAlgError as err:
+            raise np.linalg.LinAlgError(self._not_definite(err)) from err
+        return ArcFactor(self, L, x.reshape(-1, 2))
+
+    def _not_definite(self, err: Exception) -> str:
+        return (f"the arcs' collocation is not positive definite ({err}): the wall's image of an arc close "
+                f"to the wall is under-resolved on {self.fine} nodes; raise numerics.arc_fine_nodes")
 
     def matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """Mobility ``M`` (2k x 2k) [m/(N s)] and flux weights ``w`` (2k,) [m/(N s)] of the free
-        nodes ``points`` (k, 2) [m] (as :meth:`PointMobility.matrix_and_flux_weights`)."""
+        nodes ``points`` (k, 2) [m] (as :meth:`PointMobility.matrix_and_flux_weights`):
+        ``M = R^-1``, ``R = c B^T A^-1 B`` (for ``N`` at least the free nodes' count, where
+        ``R`` is invertible), ``w = M Z^T w_q`` with ``Z = A^-1 B``."""
         X, x, x_t = self.arcs(points)
-        N, B = self.nodes, self._B
-        Z = lu_solve(lu_factor(self.collocation_matrix(X, x, x_t), check_finite=False), B, check_finite=False)
-        R = (np.pi / N) * (B.T @ Z)
+        N = self.nodes
         try:
-            factor = cho_factor(0.5 * (R + R.T), check_finite=False)
+            factor = cho_factor(self.collocation_matrix(X, x, x_t), lower=True, check_finite=False)
         except np.linalg.LinAlgError as err:
-            raise np.linalg.LinAlgError(
-                f"the arcs' resistance is not positive definite ({err}): the wall's image of an arc close "
-                f"to the wall is under-resolved on {self.fine} nodes; raise numerics.arc_fine_nodes") from err
-        M = cho_solve(factor, np.eye(R.shape[0]), check_finite=False)
+            raise np.linalg.LinAlgError(self._not_definite(err)) from err
+        B = self.to_nodes(np.eye(np.asarray(points).size))
+        Z = cho_solve(factor, B, check_finite=False)
+        R = (np.pi / N) * (B.T @ Z)
+        M = np.linalg.inv(0.5 * (R + R.T))
         M = 0.5 * (M + M.T)
         y = x.reshape(-1, 2)[:, 1]
         weight = np.zeros((y.size, 2))
         weight[:, 0] = (np.pi / N) * y * (self.green.height - y) / (2 * self.green.viscosity * self.green.width)
-        ZM = Z @ M  # phi per nodal force, kept apart from M (which the caller may factorise in place)
+        ZM = Z @ M  # phi per nodal force
         self.last = (x.reshape(-1, 2), ZM)
         return M, ZM.T @ weight.reshape(-1)
 

@@ -143,14 +143,16 @@ class ChannelGreen:
         _row_pairs(x, x0, self.kappa, 1 / (2 * self.viscosity * self.width), targets, sources, t, t,
                    by_parameter, tangent, speed, out)
 
-    def arcs_kernel(self, x: NDArray, x_t: NDArray, labels: NDArray, t: NDArray, own_image: bool = True) -> NDArray:
+    def arcs_kernel(self, x: NDArray, x_t: NDArray, labels: NDArray, t: NDArray, own_image: bool = True,
+                    out: NDArray | None = None) -> NDArray:
         """The smooth kernel (n, n, 2, 2) [m/(N s)] of the boundary integral on the nodes ``x``
         (n, 2) of one or more arcs (``labels`` (n,): the arc of each node; ``t`` (n,): its
         parameter; ``x_t`` (n, 2): ``dx/dt``): ``G + log|t_i - t_j| I / (4 pi mu)`` between
         nodes of one arc (its limit at ``i = j``), ``G`` between arcs. ``own_image = False``
         leaves out the bottom wall's part between nodes of one arc (integrated apart,
-        :class:`~magcilia.fluid.ArcMobility`)."""
-        out = np.zeros((x.shape[0], x.shape[0], 2, 2))
+        :class:`~magcilia.fluid.ArcMobility`); ``out``: a zeroed array (n, n, 2, 2), or a
+        view of one, to add the kernel to."""
+        out = np.zeros((x.shape[0], x.shape[0], 2, 2)) if out is None else out
         self._mean(x, x, out)
         self._top_wall(x, x, self.modes(x[:, 1].max()), out)
         speed = np.linalg.norm(x_t, axis=1)
