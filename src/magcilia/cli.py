@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from . import __version__
 
@@ -185,6 +186,8 @@ def run(
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(2) from err
     console.print_json(json.dumps(summary))
+    verdict = summary["periodicity"]
+    console.print(escape(verdict["verdict"]), style="green" if verdict["periodic"] else "bold yellow")
 
 
 @app.command()
@@ -265,6 +268,11 @@ def converge(
         console.print(f"[red]error:[/red] {err}")
         raise typer.Exit(1) from err
     console.print(format_convergence(result))
+    if result.not_periodic:
+        console.print(escape(f"NOT PERIODIC: the last cycle of the levels of {list(result.not_periodic)} beam "
+                             "elements differs from the one before by more than run.periodic_tolerance; their "
+                             "difference mixes the transient with the discretisation error (run.beats = "
+                             "\"periodic\")"), style="bold yellow")
     console.print(f"wrote {out / 'converge.csv'}, converge.nc, converge.json, converge.png")
 
 

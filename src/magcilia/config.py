@@ -34,11 +34,13 @@ from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_f
 from .constants import MU0
 
 
-def key(default, unit: str, description: str, **constraints):
+def key(default, unit: str, description: str, allowed: str | None = None, **constraints):
     """A case key: its default, its SI unit (``"1"`` for a dimensionless number, ``""`` for
     a name or a switch), a one-line description, and the range (pydantic's ``gt``, ``ge``,
-    ``lt``, ``le``, ``max_length``). The reference of the case file is generated from these."""
-    return Field(default, description=description, json_schema_extra={"unit": unit}, **constraints)
+    ``lt``, ``le``, ``max_length``; ``allowed``: the range in words, for a key that a
+    validator checks). The reference of the case file is generated from these."""
+    extra = {"unit": unit} if allowed is None else {"unit": unit, "allowed": allowed}
+    return Field(default, description=description, json_schema_extra=extra, **constraints)
 
 
 # Numbers and switches of a case are strict: a number is not read from a string or from
@@ -143,7 +145,14 @@ class Numerics(_Section):
 class Run(_Section):
     """What a run does and writes."""
 
-    beats: StrictFloat = key(3.0, "1", "beat cycles to run (t_beat = t_ref / 2)", gt=0, le=1000)
+    beats: StrictFloat | Literal["periodic"] = key(
+        3.0, "1", "beat cycles to run (t_beat = t_ref / 2), a number in (0, 1000], or \"periodic\": until a "
+        "cycle repeats the one before to run.periodic_tolerance, at most run.max_beats",
+        allowed='> 0, <= 1000, or "periodic"')
+    max_beats: StrictInt = key(10, "1", "with beats = \"periodic\": the most beat cycles to run", ge=2, le=1000)
+    periodic_tolerance: StrictFloat = key(1e-3, "1", "a cycle is periodic when its Q_p, Q_n and net flow change "
+                                          "by less than this from the cycle before (relative) and its end shape "
+                                          "lies this close to its start shape (in units of L)", gt=0, lt=1)
     output_every: StrictInt = key(100, "1", "steps between recorded shapes and flux checks", ge=1)
     checkpoint_every: StrictInt = key(2000, "1", "steps between checkpoints", ge=1)
     snapshots: tuple[StrictFloat, ...] = key((), "s", "times of flow field snapshots (VTU, for ParaView), "
@@ -151,6 +160,23 @@ class Run(_Section):
     snapshot_every: StrictInt = key(0, "1", "steps between flow field snapshots, for animations and particle "
                               "paths (0: none)", ge=0)
     figures: StrictBool = key(True, "", "write flux.png, tips.png, shapes.png at the end")
+
+    @field_validator("beats")
+    @classmethod
+    def _beats(cls, v):
+        if v != "periodic" and not 0 < v <= 1000:
+            raise ValueError(f"run.beats must be a number in (0, 1000] or \"periodic\", got {v!r}")
+        return v
+
+    @property
+    def periodic(self) -> bool:
+        """Whether the run goes on until its cycle is periodic (``beats = "periodic"``)."""
+        return self.beats == "periodic"
+
+    @property
+    def most_beats(self) -> float:
+        """The beat cycles the run lasts at most: ``beats``, or ``max_beats`` when periodic."""
+        return float(self.max_beats) if self.periodic else self.beats
 
 
 class Case(_Section):
@@ -199,12 +225,12 @@ class Case(_Section):
                     f"numerics.{name} = {step} must be <= t_beat / 100 = {beat / 100} (t_beat = field.period / 2): "
                     "a beat needs at least a hundred steps"
                 )
-        if self.run.beats * beat < nm.dt:
+        if self.run.most_beats * beat < nm.dt:
             raise ValueError(
                 f"run.beats = {self.run.beats} is shorter than one time step (numerics.dt = {nm.dt} s, t_beat = "
                 f"{beat} s): allowed run.beats >= {nm.dt / beat}"
             )
-        end = self.run.beats * beat
+        end = self.run.most_beats * beat
         late = [t for t in self.run.snapshots if not (0.0 <= t <= end)]
         if late:
             raise ValueError(f"run.snapshots must lie in [0, run.beats * t_beat] = [0, {end}] s, got {late[:3]}")
@@ -258,7 +284,7 @@ class Case(_Section):
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.run.beats * self.beat_period / self.numerics.dt))
+        return int(round(self.run.most_beats * self.beat_period / self.numerics.dt))
 
     def dimensionless_groups(self) -> dict[str, float]:
         """The magneto-elastic number ``Mn = 12 B0^2 L^2 / (mu0 E h0^2)``, the fluid number
@@ -338,6 +364,8 @@ def _allowed(info) -> str:
     """The allowed range of a field, from its pydantic constraints and type."""
     import typing
 
+    if "allowed" in (info.json_schema_extra or {}):
+        return info.json_schema_extra["allowed"]
     bounds = []
     for meta in info.metadata:
         for attr, sign in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):

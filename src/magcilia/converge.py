@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .config import Case
 from .fluid.arcs import least_arc_nodes
-from .study import METRICS, SweepCase
+from .study import METRICS, SweepCase, summary_value
 from .validation.orders import Extrapolation, extrapolate
 
 # the refinement factors of the levels, relative to the case's own resolution: two coarser,
@@ -103,6 +103,8 @@ class Convergence:
     fits: dict[str, Extrapolation]
     wall_times: tuple[float, ...]
     memory_gib: tuple[float, ...]
+    #: the beam elements of the levels whose last cycle was not periodic to run.periodic_tolerance
+    not_periodic: tuple[int, ...] = ()
 
     @property
     def h(self) -> NDArray:
@@ -143,10 +145,11 @@ def convergence_of(case: Case, cases: list[SweepCase], results: dict[str, dict])
     from .simulation import case_info
 
     h = case.numerics.beam_elements / np.asarray(ns, dtype=float)
+    transient = tuple(n for n, c in zip(ns, cases) if not summary_value(results[c.id], "periodicity.periodic"))
     return Convergence(case, ns, tuple(c.case.numerics.fluid_elements for c in cases), values,
                        {q: extrapolate(h, values[q]) for q in QUANTITIES},
                        tuple(float(results[c.id].get("wall_time_s", np.nan)) for c in cases),
-                       tuple(float(case_info(c.case)["estimated_memory_GiB"]) for c in cases))
+                       tuple(float(case_info(c.case)["estimated_memory_GiB"]) for c in cases), transient)
 
 
 def run_converge(case: Case, out: str | Path, factors: tuple[float, ...] = DEFAULT_FACTORS,

@@ -37,6 +37,7 @@ class Recorder:
         self.shapes: list[NDArray] = []
         self.check_t: list[float] = []
         self.check_flux: list[tuple[float, float, float]] = []
+        self.cycle_shapes: list[NDArray] = []  # the shape at each beat boundary, from t = 0 on
 
     def record_step(self, step: int, t: float, out, q: NDArray, checks=None) -> None:
         """Record a step; at shape steps also the flux checks ``checks(out) -> (field, identity)``."""
@@ -54,6 +55,15 @@ class Recorder:
         self.shape_t.append(t)
         self.shapes.append(q[..., :2].copy())
 
+    def record_beat_boundary(self, t: float, q: NDArray, beat_period: float) -> bool:
+        """Keep the shape ``q`` if ``t`` [s] is the first recorded time at or past the next beat
+        boundary (``k t_beat``, to a millionth of a beat); whether it was one."""
+        k = len(self.cycle_shapes)
+        if t < k * beat_period - 1e-6 * beat_period:
+            return False
+        self.cycle_shapes.append(q[..., :2].copy())
+        return True
+
     # --- checkpoint round trip ---------------------------------------------------------
     def arrays(self) -> dict[str, NDArray]:
         return {
@@ -61,6 +71,7 @@ class Recorder:
             "rec_field_power": np.asarray(self.field_power), "rec_shape_t": np.asarray(self.shape_t),
             "rec_shapes": np.asarray(self.shapes), "rec_check_t": np.asarray(self.check_t),
             "rec_check_flux": np.asarray(self.check_flux).reshape(-1, 3),
+            "rec_cycle_shapes": np.asarray(self.cycle_shapes),
         }
 
     @classmethod
@@ -70,6 +81,7 @@ class Recorder:
         r.power, r.field_power = list(data["rec_power"]), list(data["rec_field_power"])
         r.shape_t, r.shapes = list(data["rec_shape_t"]), list(data["rec_shapes"])
         r.check_t, r.check_flux = list(data["rec_check_t"]), [tuple(x) for x in data["rec_check_flux"]]
+        r.cycle_shapes = list(data["rec_cycle_shapes"])
         return r
 
 
@@ -95,6 +107,36 @@ def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> 
     return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "net_flow_change": change}
 
 
+def periodicity(metrics: dict[str, NDArray], cycle_shapes: NDArray, length: float) -> dict[str, NDArray]:
+    """How far each complete cycle is from repeating the one before, (n_cycles,) each:
+
+    * ``flow_change``: the largest of the relative changes of ``Q_p``, ``Q_n`` and ``Q_p -
+      Q_n`` from the cycle before, each relative to its own size in this cycle, or to 1 % of
+      the flow moved ``Q_p + Q_n`` where that is larger (a flow near zero has no relative
+      change of its own); NaN for the first cycle;
+    * ``shape_change``: the largest distance of a beam node at the end of the cycle from
+      where it was at its start, in units of ``length`` [m].
+
+    ``metrics``: :func:`cycle_metrics`; ``cycle_shapes`` (n_cycles + 1, ..., 2) [m]: the
+    shapes at the beat boundaries, from the start."""
+    qp, qn = metrics["Q_p"], metrics["Q_n"]
+    n = qp.size
+    flow = np.full(n, np.nan)
+    floor = 0.01 * (qp + qn)
+    for key_values in (qp, qn, qp - qn):
+        change = np.abs(np.diff(key_values)) / np.maximum(np.abs(key_values[1:]), floor[1:])
+        flow[1:] = np.fmax(flow[1:], change)
+    shapes = np.asarray(cycle_shapes)[: n + 1]
+    moved = np.linalg.norm(np.diff(shapes, axis=0), axis=-1).reshape(shapes.shape[0] - 1, -1) if n else np.zeros((0, 1))
+    return {"flow_change": flow, "shape_change": moved.max(axis=1) / length}
+
+
+def periodic_cycles(changes: dict[str, NDArray], tolerance: float) -> NDArray:
+    """Mask (n_cycles,) of the cycles that repeat the one before within ``tolerance``
+    (:func:`periodicity`): flows and the end shape both."""
+    return (changes["flow_change"] < tolerance) & (changes["shape_change"] < tolerance)
+
+
 def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_time: float):
     """The results as an xarray Dataset (CF-style names and units)."""
     import xarray as xr
@@ -103,6 +145,7 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
     q = np.asarray(recorder.flux)
     shapes = np.asarray(recorder.shapes)
     metrics = cycle_metrics(t, q, case.beat_period, case.geometry.length)
+    changes = periodicity(metrics, recorder.cycle_shapes, case.geometry.length)
     ds = xr.Dataset(
         {
             "flux": ("time", q, {"long_name": "instantaneous flux int u_x dy (+x convention)", "units": "m2 s-1"}),
@@ -127,6 +170,12 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
                             "and the exact identity", "units": "m2 s-1"}),
             "net_flow_change": ("cycle", metrics["net_flow_change"],
                                 {"long_name": "change of net_flow from the previous cycle", "units": "1"}),
+            "flow_change": ("cycle", changes["flow_change"],
+                            {"long_name": "largest relative change of Q_p, Q_n, Q_p - Q_n from the previous cycle",
+                             "units": "1"}),
+            "shape_change": ("cycle", changes["shape_change"],
+                             {"long_name": "largest node distance between the cycle's end and start shapes / L",
+                              "units": "1"}),
         },
         coords={
             "time": ("time", t, {"units": "s"}),
@@ -176,7 +225,7 @@ class CheckpointError(ValueError):
 
 #: What every checkpoint holds (the adaptive step adds its own arrays).
 CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "config", "rec_t", "rec_flux", "rec_power", "rec_field_power",
-                   "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux")
+                   "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux", "rec_cycle_shapes")
 
 
 def load_checkpoint(path: Path) -> dict:

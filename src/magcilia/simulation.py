@@ -19,6 +19,9 @@ from .recording import (
     SNAPSHOT_DIR,
     CheckpointError,
     Recorder,
+    cycle_metrics,
+    periodic_cycles,
+    periodicity,
     load_checkpoint,
     results_dataset,
     save_checkpoint,
@@ -253,7 +256,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     out.mkdir(parents=True, exist_ok=True)
     stepper = time_stepper(case, model.channel)
     state, step, recorder = _start(case, model, stepper, out, resume)
-    t_end = case.run.beats * case.beat_period
+    t_end = case.run.most_beats * case.beat_period
     limit = None if max_steps is None else step + max_steps
 
     def checkpoint():
@@ -261,13 +264,16 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                         {**stepper.arrays(), "contact_set": model.contact_state()})
 
     error = None
+    periodic_now = case.run.periodic and _last_cycle_periodic(case, recorder)
     snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
     with _progress(progress, t_end, step, state.t) as advance, stops.between_steps() as stop:
         try:
-            while not stepper.finished(step, state.t) and (limit is None or step < limit):
+            while not (stepper.finished(step, state.t) or periodic_now) and (limit is None or step < limit):
                 state, output = stepper.step(model, state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
+                if recorder.record_beat_boundary(state.t, state.q, case.beat_period) and case.run.periodic:
+                    periodic_now = _last_cycle_periodic(case, recorder)
                 if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
                     write_snapshot(out / SNAPSHOT_DIR, snapshots.pop(0), model.flow_field(output), state.q)
                 elif case.run.snapshot_every and step % case.run.snapshot_every == 0:
@@ -281,7 +287,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
         except (KeyboardInterrupt, Terminated):
             checkpoint()
             raise
-    finished = error is None and stepper.finished(step, state.t)
+    finished = error is None and (stepper.finished(step, state.t) or periodic_now)
     if finished and (not recorder.shape_t or recorder.shape_t[-1] < state.t):
         recorder.record_shape(state.t, state.q)  # the final shape is always in the results
     checkpoint()
@@ -295,6 +301,16 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     if error is not None:
         raise RunStopped(f"run stopped: {error}; results up to t = {state.t:.6e} s are in {out}")
     return summary
+
+
+def _last_cycle_periodic(case: Case, recorder: Recorder) -> bool:
+    """Whether the last complete cycle recorded repeats the one before within
+    ``run.periodic_tolerance`` (:func:`~magcilia.recording.periodic_cycles`)."""
+    metrics = cycle_metrics(np.asarray(recorder.t), np.asarray(recorder.flux), case.beat_period, case.geometry.length)
+    if metrics["Q_p"].size < 2:
+        return False
+    changes = periodicity(metrics, recorder.cycle_shapes, case.geometry.length)
+    return bool(periodic_cycles(changes, case.run.periodic_tolerance)[-1])
 
 
 def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
@@ -327,6 +343,7 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
                          "it again")
     state = model.initial_state()
     recorder.record_shape(0.0, state.q)
+    recorder.record_beat_boundary(0.0, state.q, case.beat_period)
     return state, 0, recorder
 
 
@@ -350,9 +367,38 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
         "dimensionless": groups,
         "sign_convention": SIGN_CONVENTION,
         "status": "ok" if error is None else f"stopped: {error}",
+        "periodicity": periodicity_report(case, metrics, ds),
     }
     write_json(out / "summary.json", summary)
     return summary
+
+
+def periodicity_report(case: Case, metrics: dict, ds) -> dict:
+    """Whether the run's last cycle repeats the one before within ``run.periodic_tolerance``:
+    ``periodic``, the ``tolerance``, the last cycle's ``flow_change`` and ``shape_change``
+    (:func:`~magcilia.recording.periodicity`), the ``first_periodic_cycle`` (from 1; null
+    for none) and a plain ``verdict``."""
+    tol = case.run.periodic_tolerance
+    n = metrics["Q_p"].size
+    flow = ds["flow_change"].values if n else np.zeros(0)
+    shape = ds["shape_change"].values if n else np.zeros(0)
+    repeats = periodic_cycles({"flow_change": flow, "shape_change": shape}, tol)
+    first = int(np.argmax(repeats)) + 1 if repeats.any() else None
+    periodic = bool(n >= 2 and repeats[-1])
+    last_flow = float(flow[-1]) if n >= 2 else None
+    last_shape = float(shape[-1]) if n else None
+    if periodic:
+        verdict = (f"periodic: cycle {n} repeats cycle {n - 1} within {tol:g} (flows {last_flow:.1e}, "
+                   f"shape {last_shape:.1e} L)")
+    elif n < 2:
+        verdict = (f"NOT SHOWN PERIODIC: {n} complete cycle(s), two are needed to compare; the results may be a "
+                   "start-up transient (run.beats = \"periodic\" runs until they repeat)")
+    else:
+        verdict = (f"NOT PERIODIC: cycle {n} differs from cycle {n - 1} by {last_flow:.1e} in its flows and "
+                   f"{last_shape:.1e} L in its shape, more than run.periodic_tolerance = {tol:g}; the results "
+                   "are still a transient (run more beats, or run.beats = \"periodic\")")
+    return {"periodic": periodic, "tolerance": tol, "cycles": n, "flow_change": last_flow,
+            "shape_change": last_shape, "first_periodic_cycle": first, "verdict": verdict}
 
 
 class _progress:

@@ -369,8 +369,24 @@ METRICS = {
     "Q_p": ("Q_p_m2", "flow along the effective stroke per cycle", "m2"),
     "Q_n": ("Q_n_m2", "flow against the effective stroke per cycle", "m2"),
     "cycles": ("cycles_completed", "complete beat cycles run", "1"),
+    "steps": ("steps", "time steps taken", "1"),
+    "periodic": ("periodicity.periodic", "1 where the last cycle repeats the one before within "
+                 "run.periodic_tolerance, else 0", "1"),
+    "flow_change": ("periodicity.flow_change", "largest relative change of Q_p, Q_n, Q_p - Q_n from the cycle "
+                    "before, last cycle", "1"),
+    "shape_change": ("periodicity.shape_change", "largest node distance between the last cycle's end and start "
+                     "shapes / L", "1"),
     "wall_time": ("wall_time_s", "wall time of the case", "s"),
 }
+
+
+def summary_value(summary: dict, key: str):
+    """The value of ``key`` in a case's summary, ``a.b`` for ``summary[a][b]``; None where absent."""
+    for part in key.split("."):
+        if not isinstance(summary, dict):
+            return None
+        summary = summary.get(part)
+    return summary
 
 
 def study_dataset(sweep: Sweep, results: dict[str, dict]):
@@ -390,7 +406,7 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
         case_id[c.index] = c.id
         r = results.get(c.id, {})
         for name, (key, _, _) in METRICS.items():
-            value = r.get(key)
+            value = summary_value(r, key)
             data[name][c.index] = np.nan if value is None else float(value)
         velocity, wave_kind = c.case.wave()
         wave[c.index], kind[c.index] = velocity, wave_kind

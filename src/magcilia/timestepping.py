@@ -240,7 +240,7 @@ class AdaptiveSteps:
 
 def time_stepper(case, channel: PeriodicChannel) -> FixedSteps | AdaptiveSteps:
     """The stepper of a :class:`~magcilia.config.Case` (``numerics.adaptive``) for a model in ``channel``."""
-    nm, t_end = case.numerics, case.run.beats * case.beat_period
+    nm, t_end = case.numerics, case.run.most_beats * case.beat_period
     if not nm.adaptive:
         return FixedSteps(nm.dt, case.n_steps)
     estimate = ErrorEstimate(channel, nm.contact_gap, nm.gamma, case.geometry.length / case.beat_period)
