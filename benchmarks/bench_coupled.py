@@ -10,7 +10,8 @@ are compared (wall contact off for that comparison: the monolithic route has non
 Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), the paper's
 resolution with the point collocation, the state ``--warm`` steps after rest. The
 boundary-integral coupling's step is timed too (``--arcs``: cilia and beam elements of
-each case), and fitted for the cost estimate of ``magcilia info``. ``--json`` writes the
+each case), against the point collocation's step on the same states, and fitted for the
+cost estimate of ``magcilia info``. ``--json`` writes the
 results (the boundary integral's beside, ``*_arcs.json``).
 
 Run:  python benchmarks/bench_coupled.py [--cilia 1 6] [--steps 300] [--warm 2000] [--json FILE]
@@ -78,20 +79,32 @@ def measure(n_cilia: int, steps: int, warm: int, monolithic_steps: int = 3) -> d
 
 
 def measure_arcs(n_cilia: int, beam_elements: int, steps: int, warm: int) -> dict:
-    """The boundary-integral coupling's step (no monolithic counterpart: its fluid has no mesh)."""
+    """The boundary-integral coupling's step (no monolithic counterpart: its fluid has no
+    mesh), and the point collocation's step of the same case on the same states, alternating."""
     phase = "in-phase" if n_cilia == 1 else f"{2 * n_cilia}/1"
     case = Case(field=dict(phase=phase), numerics=dict(beam_elements=beam_elements))
     model = CiliaModel(case)
+    points = CiliaModel(case.model_copy(update={"numerics": case.numerics.model_copy(update={"coupling": "points"})}),
+                        green_cache="out/green-cache")
     state = model.initial_state()
     for _ in range(warm):
         state, _ = model.step(state)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        state, _ = model.step(state)
-    step = (time.perf_counter() - t0) / steps
+    states = [state]
+    for _ in range(steps - 1):
+        states.append(model.step(states[-1])[0])
+    times = {"arcs": 0.0, "points": 0.0}
+    for s in states:  # the same states, each method in turn
+        for name, m in (("arcs", model), ("points", points)):
+            contact = m.contact_set
+            t0 = time.perf_counter()
+            m.step(s)
+            times[name] += time.perf_counter() - t0
+            m.contact_set = contact
     model.close()
+    points.close()
     return {"cilia": n_cilia, "case": phase, "beam_elements": beam_elements, "arc_nodes": case.arc_nodes[0],
-            "step_ms": 1e3 * step}
+            "step_ms": 1e3 * times["arcs"] / steps, "points_step_ms": 1e3 * times["points"] / steps,
+            "ratio_to_points": times["arcs"] / times["points"]}
 
 
 if __name__ == "__main__":
@@ -101,7 +114,8 @@ if __name__ == "__main__":
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--warm", type=int, default=2000)
-    ap.add_argument("--arcs", default="1:20,1:40,1:80,6:40", help="boundary-integral steps timed, cilia:elements")
+    ap.add_argument("--arcs", default="1:20,1:40,1:80,2:40,3:40,6:40",
+                    help="boundary-integral steps timed, cilia:elements")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     with threadpool_limits(limits=1):  # as magcilia run does: one BLAS thread per case
@@ -112,7 +126,8 @@ if __name__ == "__main__":
               f"speed-up {r['speed_up']:.0f} x, velocity difference {r['velocity_difference']:.1e}")
     for r in arcs:
         print(f"{r['cilia']} cilia ({r['case']}), boundary integral, {r['beam_elements']} elements, "
-              f"{r['arc_nodes']} nodes: step {r['step_ms']:.2f} ms")
+              f"{r['arc_nodes']} nodes: step {r['step_ms']:.2f} ms, {r['ratio_to_points']:.2f} x the point "
+              f"collocation's on the same states ({r['points_step_ms']:.2f} ms)")
     if arcs:  # the fit of magcilia.simulation.ARC_STEP: t = a + b n^2 + c n^3 over n = cilia x nodes
         n = np.array([r["cilia"] * r["arc_nodes"] for r in arcs], dtype=float)
         fit = np.linalg.lstsq(np.column_stack([np.ones_like(n), n**2, n**3]),

@@ -179,9 +179,11 @@ def write_performance_tables(source: Path, target: Path) -> None:
     (target / "performance_coupled.md").write_text("\n".join(rows) + "\n")
     arcs = source / "coupled_arcs.json"
     if arcs.exists():
-        rows = ["| case | beam elements | nodes a cilium | step of the boundary integral |", "|---|---|---|---|"]
+        rows = ["| case | beam elements | nodes a cilium | step of the boundary integral | point collocation, "
+                "same states | ratio |", "|---|---|---|---|---|---|"]
         rows += [f"| {_cilia(r['cilia'])} ({r['case']}) | {r['beam_elements']} | {r['arc_nodes']} | "
-                 f"{r['step_ms']:.2f} ms |" for r in json.loads(arcs.read_text())]
+                 f"{r['step_ms']:.2f} ms | {r['points_step_ms']:.2f} ms | {r['ratio_to_points']:.1f} × |"
+                 for r in json.loads(arcs.read_text())]
         (target / "performance_arcs.md").write_text("\n".join(rows) + "\n")
 
     results = json.loads((source / "kernels.json").read_text())

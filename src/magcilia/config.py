@@ -18,7 +18,7 @@ sections and their keys::
     [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
                  magnetics = "integral", coupling = "boundary-integral", adaptive = true,
                  tolerance = 5e-3, contact_gap = 1e-6, ...
-    [run]        beats = 3, output_every = 100, checkpoint_every = 2000, snapshots = [], ...
+    [run]        beats = "periodic", max_beats = 10, output_every = 100, checkpoint_every = 2000, snapshots = [], ...
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ class Run(_Section):
     """What a run does and writes."""
 
     beats: StrictFloat | Literal["periodic"] = key(
-        3.0, "1", "beat cycles to run (t_beat = t_ref / 2), a number in (0, 1000], or \"periodic\": until a "
+        "periodic", "1", "beat cycles to run (t_beat = t_ref / 2), a number in (0, 1000], or \"periodic\": until a "
         "cycle repeats the one before to run.periodic_tolerance, at most run.max_beats",
         allowed='> 0, <= 1000, or "periodic"')
     max_beats: StrictInt = key(10, "1", "with beats = \"periodic\": the most beat cycles to run", ge=2, le=1000)

@@ -486,7 +486,7 @@ def _step_seconds(case: Case) -> float:
 
 
 #: the fit of :func:`_step_seconds` for the boundary integral: fixed [s], per node^2, per node^3
-ARC_STEP = (1.09e-3, 6.23e-7, 2.71e-11)
+ARC_STEP = (6.43e-4, 1.2e-7, 1.23e-10)
 
 
 def format_info(info: dict) -> str:
