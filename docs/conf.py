@@ -305,7 +305,12 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
                         f"{r['order']:.2f} | {100 * r['case_error']:.1f} % ({100 * r['case_error_bound']:.1f} %) | "
                         f"{'yes' if r['asymptotic'] else 'no'} |")
         (target / f"accuracy_{name}.md").write_text("\n".join(rows) + "\n")
-    for name, defaults in (("arc-nodes", {"arc_nodes": 88, "arc_fine_nodes": 352}), ("tolerance", {"tolerance": 5e-3})):
+    from magcilia.config import Case
+
+    default = Case()
+    nodes, fine = default.arc_nodes
+    for name, defaults in (("arc-nodes", {"arc_nodes": nodes, "arc_fine_nodes": fine}),
+                           ("tolerance", {"tolerance": default.numerics.tolerance})):
         _write_sweep_table(source / name / "study.csv", defaults, target / f"accuracy_{name}.md")
     default_cost = HERE / "figures" / "accuracy" / "default_cost.json"
     if default_cost.exists():
@@ -333,11 +338,13 @@ def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
         cases = list(csv.DictReader(f))
     keys = list(cases[0])[: list(cases[0]).index("net_flow")]
     base = next(c for c in cases if all(float(c[k]) == v for k, v in defaults.items()))
-    rows = ["| " + " | ".join(f"`{k}`" for k in keys) + " | net flow | effectiveness | against the default |",
-            "|---" * (len(keys) + 3) + "|"]
+    rows = ["| " + " | ".join(f"`{k}`" for k in keys) + " | net flow | effectiveness | against the default | "
+            "beats | steps |", "|---" * (len(keys) + 5) + "|"]
     for c in cases:
         dev = (f"{_pct(float(c['net_flow']) / float(base['net_flow']) - 1)}, "
                f"{_pct(float(c['effectiveness']) / float(base['effectiveness']) - 1)}") if c is not base else "–"
         rows.append("| " + " | ".join(f"{float(c[k]):g}" for k in keys)
-                    + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} |")
+                    + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} | "
+                    f"{int(float(c['cycles']))}{'' if c.get('periodic', '1') == '1' else ' (not periodic)'} | "
+                    f"{int(float(c['steps']))} |")
     target.write_text("\n".join(rows) + "\n")

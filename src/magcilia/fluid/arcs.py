@@ -1,9 +1,10 @@
 """The boundary-integral mobility of beams in the periodic channel: cilia as moving arcs.
 
-The default coupling of beams and fluid, beside the point collocation on the finite-element
-mesh (:class:`~magcilia.fluid.PointMobility`), the paper's. Each cilium is an open arc through its nodes (its clamped base first) and
-the fluid is the exact Green's function of the channel (:class:`~magcilia.fluid.ChannelGreen`),
-so there is no fluid mesh and no layer of elements under a cilium to resolve.
+The default coupling of beams and fluid, beside the paper's point collocation on the
+finite-element mesh (:class:`~magcilia.fluid.PointMobility`). Each cilium is an open arc
+through its nodes (its clamped base first) and the fluid is the exact Green's function of
+the channel (:class:`~magcilia.fluid.ChannelGreen`), so there is no fluid mesh and no
+layer of elements under a cilium to resolve.
 
 Per cilium, the arc is the cubic spline through its nodes in the reference arc length
 ``s`` (fixed knots: the beam barely stretches), ``t = 2 s / L - 1``, and its velocity is
