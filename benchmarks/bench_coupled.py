@@ -72,7 +72,6 @@ def measure(n_cilia: int, steps: int, warm: int, monolithic_steps: int = 3) -> d
     model.contact_set = None
     fast_next, _ = model.step(state)
     model.gap = gap
-    model.close()
     return {"cilia": n_cilia, "case": phase, "step_ms": 1e3 * fast, "monolithic_ms": 1e3 * slow,
             "speed_up": slow / fast,
             "velocity_difference": float(np.max(np.abs(fast_next.v - reference)) / np.max(np.abs(reference)))}
@@ -100,8 +99,6 @@ def measure_arcs(n_cilia: int, beam_elements: int, steps: int, warm: int) -> dic
             m.step(s)
             times[name] += time.perf_counter() - t0
             m.contact_set = contact
-    model.close()
-    points.close()
     return {"cilia": n_cilia, "case": phase, "beam_elements": beam_elements, "arc_nodes": case.arc_nodes[0],
             "step_ms": 1e3 * times["arcs"] / steps, "points_step_ms": 1e3 * times["points"] / steps,
             "ratio_to_points": times["arcs"] / times["points"]}

@@ -116,7 +116,6 @@ def measure(phase: str, warm: int) -> dict:
         t_fast, t_plain = best(fast), best(plain)
         kernels.append({"kernel": name, "compiled_ms": 1e3 * t_fast, "plain_ms": 1e3 * t_plain,
                         "whole_step_gain": (step + t_plain - t_fast) / step})
-    model.close()
     return {"case": phase, "coupling": "points", "n_cilia": b.n_cilia, "step_ms": 1e3 * step, "kernels": kernels}
 
 
@@ -169,7 +168,6 @@ def measure_arcs(phase: str, warm: int) -> dict:
     compiled, plain = (sum(k[key] for k in kernels) for key in ("compiled_ms", "plain_ms"))
     kernels.append({"kernel": "channel Green's function: all three", "compiled_ms": compiled, "plain_ms": plain,
                     "whole_step_gain": (1e3 * step + plain - compiled) / (1e3 * step)})
-    model.close()
     return {"case": phase, "coupling": "boundary-integral", "n_cilia": model.beams.n_cilia, "step_ms": 1e3 * step,
             "kernels": kernels}
 

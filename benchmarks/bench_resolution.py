@@ -32,7 +32,7 @@ def measure(case, factors, blocks: int, steps: int, warm: int) -> list[dict]:
     for f in factors:
         c = level_case(case, f)
         t0 = time.perf_counter()
-        model = CiliaModel(c, threads=1)
+        model = CiliaModel(c)
         precompute = time.perf_counter() - t0
         state = model.initial_state()
         for _ in range(warm):
@@ -61,8 +61,6 @@ def measure(case, factors, blocks: int, steps: int, warm: int) -> list[dict]:
     for lv in levels:
         lv["beat_ratio"] = lv["s_per_beat"] / levels[base]["s_per_beat"]
         lv["memory_ratio"] = lv["memory_GiB"] / levels[base]["memory_GiB"]
-    for model, _ in built:
-        model.close()
     return levels
 
 

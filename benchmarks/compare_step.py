@@ -10,14 +10,13 @@ to the same state.
 Run:
     python benchmarks/compare_step.py --baseline OTHER_VENV/bin/python [--cilia 1 6]
            [--blocks 12] [--steps 300] [--warm 3000] [--json FILE]
-    python benchmarks/compare_step.py --cilia 6 --threads 2 --baseline-threads 1
-           (this installation against itself: the fluid thread against one thread)
+    python benchmarks/compare_step.py --baseline OTHER_VENV/bin/python --cilia 6 --baseline-threads 2
+           (an older installation with its fluid thread)
 
 Cases: the in-phase reference case (one cilium) and n = 12 (six cilia), with the point
 collocation (which the second thread serves; an older installation: its default) at the reference
-resolution, from the state ``--warm`` steps after rest. Threads: as ``magcilia run``
-chooses (one for one cilium, two for several) unless ``--threads`` and
-``--baseline-threads`` say otherwise.
+resolution, from the state ``--warm`` steps after rest. ``--baseline-threads``: the
+threads of an older installation that had a fluid thread (its own default otherwise).
 """
 
 from __future__ import annotations
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 
-def worker(phase: str, threads: int, warm: int) -> None:
+def worker(phase: str, threads: int | None, warm: int) -> None:
     """Build the case, step ``warm`` steps, then answer ``N`` on stdin with the seconds of
     ``N`` more steps (from where the last block ended) and ``state`` with a checksum."""
     from threadpoolctl import threadpool_limits
@@ -49,7 +48,7 @@ def worker(phase: str, threads: int, warm: int) -> None:
             case = Case(field=dict(phase=phase), numerics=dict(coupling="points"))
         except ValueError:  # an installation that has only the point collocation
             case = Case(field=dict(phase=phase))
-        model = Model(case, threads=threads, green_cache="out/green-cache")
+        model = Model(case, green_cache="out/green-cache", **({} if threads is None else {"threads": threads}))
         state = model.initial_state()
         for _ in range(warm):
             state, _ = model.step(state)
@@ -64,10 +63,9 @@ def worker(phase: str, threads: int, warm: int) -> None:
             for _ in range(n):
                 state, _ = model.step(state)
             print(time.perf_counter() - t0, flush=True)
-        model.close()
 
 
-def start(python: str, phase: str, threads: int, warm: int) -> subprocess.Popen:
+def start(python: str, phase: str, threads: int | None, warm: int) -> subprocess.Popen:
     code = f"import sys; sys.path.insert(0, {sys.path[0]!r}); import compare_step; " \
            f"compare_step.worker({phase!r}, {threads}, {warm})"
     p = subprocess.Popen([python, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -82,12 +80,10 @@ def ask(p: subprocess.Popen, what: str) -> str:
     return p.stdout.readline().strip()
 
 
-def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int, threads: int | None = None,
+def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int,
             baseline_threads: int | None = None) -> dict:
-    phase, default = ("in-phase", 1) if n_cilia == 1 else (f"{2 * n_cilia}/1", 2)
-    threads = default if threads is None else threads
-    baseline_threads = threads if baseline_threads is None else baseline_threads
-    this, base = start(sys.executable, phase, threads, warm), start(baseline, phase, baseline_threads, warm)
+    phase = "in-phase" if n_cilia == 1 else f"{2 * n_cilia}/1"
+    this, base = start(sys.executable, phase, None, warm), start(baseline, phase, baseline_threads, warm)
     ratios, times = [], []
     for k in range(blocks):
         order = (this, base) if k % 2 == 0 else (base, this)
@@ -99,7 +95,7 @@ def compare(baseline: str, n_cilia: int, blocks: int, steps: int, warm: int, thr
         p.stdin.close()
         p.wait()
     r = np.array(ratios)
-    return {"cilia": n_cilia, "threads": threads, "baseline_threads": baseline_threads, "baseline": baseline,
+    return {"cilia": n_cilia, "baseline_threads": baseline_threads, "baseline": baseline,
             "blocks": blocks, "steps_per_block": steps,
             "ratio_median": float(np.median(r)), "ratio_min": float(r.min()), "ratio_max": float(r.max()),
             "ms_per_step_this_median": 1e3 * float(np.median([a for a, _ in times])),
@@ -111,7 +107,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default=sys.executable, help="the Python of the other installation "
                     "(default: this one)")
-    ap.add_argument("--threads", type=int, default=None, choices=(1, 2))
     ap.add_argument("--baseline-threads", type=int, default=None, choices=(1, 2))
     ap.add_argument("--json", type=Path, default=None, help="write the results to this file")
     ap.add_argument("--cilia", type=int, nargs="+", default=[1, 6])
@@ -121,7 +116,7 @@ if __name__ == "__main__":
     a = ap.parse_args()
     results = []
     for n in a.cilia:
-        results.append(compare(a.baseline, n, a.blocks, a.steps, a.warm, a.threads, a.baseline_threads))
+        results.append(compare(a.baseline, n, a.blocks, a.steps, a.warm, a.baseline_threads))
         print(json.dumps(results[-1]), flush=True)
     if a.json is not None:
         a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -202,7 +202,8 @@ def write_performance_tables(source: Path, target: Path) -> None:
         (target / name).write_text("\n".join(rows) + "\n")
 
     threads = json.loads((source / "threads.json").read_text())
-    rows = ["| case | blocks of steps | two threads against one, median (range) |", "|---|---|---|"]
+    rows = ["| case | blocks of steps | one thread against the fluid thread of the earlier version, median (range) |",
+            "|---|---|---|"]
     rows += [f"| {_cilia(r['cilia'])} | {r['blocks']} × {r['steps_per_block']} | {r['ratio_median']:.2f} "
              f"({r['ratio_min']:.2f}–{r['ratio_max']:.2f}); same bits: {'yes' if r['same_state'] else 'no'} |"
              for r in threads]

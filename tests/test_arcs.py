@@ -162,7 +162,7 @@ def test_an_under_resolved_wall_image_stops_the_coupled_step_with_its_time():
     state = model.initial_state()
     state = type(state)(state.q.copy(), state.v, state.a, state.t)
     state.q[..., 1] = 1.02e-6  # every node at the wall
-    with pytest.raises(DivergenceError, match=r"arc_fine_nodes.* at t = "):
+    with pytest.raises(DivergenceError, match=r"arc_fine_nodes \(at t = "):
         for _ in range(3):
             state, _ = model.step(state)
 
@@ -185,3 +185,41 @@ def test_a_resumed_run_of_the_default_numerics_gives_the_uninterrupted_result(tm
     assert resumed["steps"] == full["steps"] > 25
     assert np.array_equal(a.time.values, b.time.values) and np.array_equal(a.flux.values, b.flux.values)
     assert np.array_equal(a.nodes.values, b.nodes.values)
+
+
+def prescribed_flux(fluid, X: np.ndarray, velocities: np.ndarray) -> float:
+    """The flux [m^2/s] of the free nodes of ``X`` (n + 1, 2) moving at ``velocities``
+    (n, 2), through the fluid method's factor alone (``T = 0``: the nodes' motion is
+    prescribed) and the coupled solve of the step."""
+    from magcilia.coupling import coupled_solve
+
+    n = velocities.shape[0]
+    factor = fluid.factor(X[1:], np.zeros((1, 2 * n, 2 * n)))
+    v_prime = np.zeros((1, 3 * n))
+    translations = np.stack([3 * np.arange(n), 3 * np.arange(n) + 1], axis=1).reshape(-1)
+    v_prime[0, translations] = velocities.reshape(-1)
+    _, _, forces, _ = coupled_solve(factor, np.zeros((1, 3 * n, 2 * n)), v_prime, np.zeros(2 * n),
+                                    np.full(n, -np.inf), translations)
+    return float(factor.flux_weights @ forces)
+
+
+def test_the_two_fluid_methods_give_one_flux_for_a_prescribed_motion_up_to_the_points_error():
+    """The recovery shape sweeping back, at the paper's resolution (40 elements, the 28 x 30
+    graded mesh), through each fluid method's factor: lifted 10 um off the wall the point
+    collocation's flux lies within 1 % of the boundary integral's; a micrometre above the
+    wall it is about a tenth low, the error of the point constraint under the fluid's
+    elements there (the accuracy page: where the error comes from)."""
+    from magcilia.fluid import MeshGrading, PeriodicChannel, PointMobility
+
+    s = np.linspace(0, L, 41)
+    v = nodal_velocities(s)
+    differences = []
+    for lift in (10e-6, 0.0):
+        X = recovery_shape(s)
+        X[:, 1] += lift
+        arcs = ArcMobility(ChannelGreen(W, H, MU), X[:1], s, 56, 224)
+        channel = PeriodicChannel(W, H, 1, MU, (28, 30), grading=MeshGrading(x_center=X[0, 0] / W))
+        points = PointMobility(channel, 1.1 * L)
+        differences.append(prescribed_flux(points, X, v) / prescribed_flux(arcs, X, v) - 1)
+        assert not arcs.kinked_nodes(np.zeros((4, 1, 40, 2))).any()  # no mesh: no kink in the arcs' paths
+    assert abs(differences[0]) < 0.01 and -0.15 < differences[1] < -0.05

@@ -14,9 +14,10 @@ from magcilia.beam import BeamState
 from magcilia.cell import unit_cell_from_ratio, wave_velocity
 from magcilia.cli import app
 from magcilia.config import Case, load_case
+from magcilia.fluid.mobility import KINK_ISOLATION
 from magcilia.model import CiliaModel
 from magcilia.simulation import RunStopped, run_case
-from magcilia.timestepping import KINK_ISOLATION, ErrorEstimate
+from magcilia.timestepping import ErrorEstimate
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the paper's method (point collocation, a fixed step), whose features most tests here are
@@ -222,7 +223,7 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     |d^3x/dt^3| / U, and zero for a node held on the wall."""
     model = CiliaModel(coarse_case())
     U = model.case.geometry.length / model.case.beat_period
-    estimate = ErrorEstimate(model.channel, model.gap, model.scheme.gamma, U)
+    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, model.scheme.gamma, U)
     q0 = model.initial_state().q
     dt, A, w, B, h = 2e-6, 20e-6, 2 * np.pi / 0.01, 5e3, 30e-6
 
@@ -253,7 +254,7 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     their (smooth) paths."""
     model = CiliaModel(coarse_case())
     U = model.case.geometry.length / model.case.beat_period
-    estimate = ErrorEstimate(model.channel, model.gap, model.scheme.gamma, U)
+    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, model.scheme.gamma, U)
     q0 = model.initial_state().q
     xv = model.channel.mesh.x_vertices
     edge, width = xv[3], xv[3] - xv[2]
@@ -271,7 +272,7 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
         return BeamState(q, None, None, t)
 
     states = [state(n) for n in range(4)]
-    kinked = estimate.kinked_nodes(np.stack([s.q[:, 1:, :2] for s in states]))
+    kinked = model.mobility.kinked_nodes(np.stack([s.q[:, 1:, :2] for s in states]))
     expected = np.zeros_like(kinked)
     expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)
@@ -321,7 +322,7 @@ def test_wall_response_is_the_contact_response_of_the_coupled_system():
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
     ``(M + T) lam = T E^T mu``."""
     from magcilia.coupling import WallResponse
-    from magcilia.coupling.solve import CholeskyFactor
+    from magcilia.linalg import CholeskyFactor
     from magcilia.linalg import block_diagonal, cholesky_in_place
 
     rng = np.random.default_rng(5)
@@ -362,122 +363,22 @@ def test_contact_hint_changes_the_iterations_not_the_result():
     assert out_warm.flux == pytest.approx(out_cold.flux, rel=1e-9)
 
 
-def test_the_fluid_thread_gives_the_same_steps_bit_for_bit(tmp_path):
-    """``threads = 2`` only moves the mobility and the Cholesky factor of ``M + T`` to a
-    second thread: the same arithmetic, so three metachronal cilia with integral
-    magnetics take identical steps (through the wall contact of the start from rest)."""
-    numerics = dict(COARSE["numerics"], magnetics="integral")
-    case = Case(name="threads", numerics=numerics, field=dict(phase="6/1"),
-                run=dict(beats=0.01, output_every=5, checkpoint_every=100, figures=False))
-    assert case.unit_cell.n_cilia == 3
-    one = run_case(case, tmp_path / "one", progress=False)
-    two = run_case(case, tmp_path / "two", progress=False, threads=2)
-    a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("one", "two"))
-    assert one["steps"] == two["steps"] == case.n_steps
-    assert np.array_equal(a.flux.values, b.flux.values)
-    assert np.array_equal(a.nodes.values, b.nodes.values)
-    with pytest.raises(ValueError, match="threads must be 1 or 2"):
-        run_case(case, tmp_path / "three", progress=False, threads=3)
-    assert not (tmp_path / "three").exists()  # refused before any work
-
-
 @pytest.mark.parametrize("phase", ["in-phase", "6/1"])
 def test_steps_with_an_odd_number_of_constrained_nodes(phase):
     """11 elements a cilium: 22 constrained DOFs a cilium, so the mobility's rows do not
-    end on a block of four (one cilium: 22 rows; three: 66). One and two threads step, the
-    same to the last bit."""
+    end on a block of four (one cilium: 22 rows; three: 66): the mobility's upper triangle
+    is that of the direct sparse solves, and the step keeps the flux identity."""
     numerics = dict(COARSE["numerics"], beam_elements=11)
     case = Case(name="odd", numerics=numerics, field=dict(phase=phase), run=dict(beats=0.01))
-    one, two = CiliaModel(case), CiliaModel(case, threads=2)
-    s1 = s2 = one.initial_state()
+    model = CiliaModel(case)
+    s1 = model.initial_state()
     for _ in range(3):
-        s1, out1 = one.step(s1)
-        s2, out2 = two.step(s2)
-    two.close()
-    assert np.array_equal(s1.q, s2.q) and out1.flux == out2.flux
-    assert out1.flux == pytest.approx(one.flux_checks(out1)[1], rel=1e-9)
-
-
-@pytest.mark.parametrize("failing", ["loads", "main rows"])
-def test_a_two_thread_step_that_fails_in_the_main_thread_leaves_the_model_steppable(failing):
-    """An exception in the main thread's part waits for the fluid thread's product and
-    factor before it propagates, so that the next step's preparation never rewrites the
-    mobility's buffer under the product (the product is slowed down here, so that an
-    overlap would be seen); retried, the steps equal those of a one-thread model that never
-    failed. The failure comes after the main thread has handed ``T`` to the fluid thread
-    (the loads) or before (the main thread's rows of the mobility): then the fluid thread
-    must stop waiting for it, or the step would never return."""
-    import threading
-    import time
-
-    case = Case(name="retry", field=dict(phase="6/1"), **COARSE, run=dict(beats=0.01))
-    model, reference = CiliaModel(case, threads=2), CiliaModel(case)
-    loads, upper_rows, prepare = model._beam_loads, model.mobility.upper_rows, model.mobility.prepare
-    calls, busy, overlaps = [], threading.Event(), []
-
-    def fail_on_third_call():
-        calls.append(1)
-        if len(calls) == 3:
-            raise RuntimeError(f"{failing} failed")
-
-    def failing_loads(*args):
-        fail_on_third_call()
-        return loads(*args)
-
-    def slow_fluid_rows(rows, out, r0, r1):
-        if not threading.current_thread().name.startswith("magcilia-fluid"):
-            if failing == "main rows":
-                fail_on_third_call()
-            return upper_rows(rows, out, r0, r1)  # the main thread's own rows
-        busy.set()
-        time.sleep(0.05)
-        try:
-            return upper_rows(rows, out, r0, r1)
-        finally:
-            busy.clear()
-
-    def watched_prepare(points):
-        overlaps.append(busy.is_set())
-        return prepare(points)
-
-    if failing == "loads":
-        model._beam_loads = failing_loads
-    model.mobility.upper_rows, model.mobility.prepare = slow_fluid_rows, watched_prepare
-    states = [model.initial_state()]
-
-    def steps():
-        for _ in range(5):
-            try:
-                states.append(model.step(states[-1])[0])
-            except RuntimeError:
-                states.append(model.step(states[-1])[0])
-
-    runner = threading.Thread(target=steps, daemon=True)  # a step that never returns fails, not hangs
-    runner.start()
-    runner.join(timeout=120)
-    assert not runner.is_alive(), "a step never returned: the fluid thread still waits"
-    model.close()
-    r = reference.initial_state()
-    for _ in range(5):
-        r, _ = reference.step(r)
-    assert len(calls) == 6 and len(overlaps) == 6 and not any(overlaps)
-    assert np.array_equal(states[-1].q, r.q) and np.array_equal(states[-1].v, r.v)
-
-
-@pytest.mark.parametrize("cpus, several", [(1, 1), (2, 2), (8, 2)])
-def test_magcilia_run_gives_the_fluid_thread_to_cells_of_several_cilia(monkeypatch, cpus, several):
-    """The CLI's default with the point collocation: one thread for one cilium, two for
-    several where two CPUs are free to the process (its CPU affinity set to ``cpus`` CPUs
-    here); one with the boundary-integral coupling."""
-    import os
-
-    from magcilia.simulation import default_threads
-
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)), raising=False)
-    points = dict(coupling="points")
-    assert default_threads(Case(numerics=points)) == 1
-    assert default_threads(Case(field=dict(phase="12/1"), numerics=points)) == several
-    assert default_threads(Case(field=dict(phase="12/1"))) == 1  # the boundary integral: one thread
+        s1, out1 = model.step(s1)
+    points = model.constrained_points(s1.q)
+    M, _ = model.mobility.matrix_and_flux_weights(points)
+    Md, _ = model.mobility.direct_matrix_and_flux_weights(points)
+    assert np.allclose(np.triu(M), np.triu(Md), rtol=1e-9, atol=1e-9 * np.abs(Md).max())
+    assert out1.flux == pytest.approx(model.flux_checks(out1)[1], rel=1e-9)
 
 
 def test_power_of_the_magnetic_load_is_the_couple_times_the_mean_element_spin():
@@ -500,22 +401,21 @@ def test_power_of_the_magnetic_load_is_the_couple_times_the_mean_element_spin():
     assert out.load_power == pytest.approx(expected, rel=1e-12)
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_a_coupled_matrix_that_is_not_positive_definite_stops_the_step_with_its_time(monkeypatch, threads):
+def test_a_coupled_matrix_that_is_not_positive_definite_stops_the_step_with_its_time(monkeypatch):
     """The factor of ``M + T`` failing (here forced) is a divergence naming the step's end
-    time, whether the factor is formed in the main thread or in the fluid thread."""
-    from magcilia.coupling import DivergenceError, step
+    time."""
+    from magcilia.coupling import DivergenceError
+    from magcilia.fluid import mobility
 
     def not_definite(A, blocks):
         raise np.linalg.LinAlgError("leading minor 3 of the coupled matrix is not positive definite")
 
     case = Case(name="indefinite", **COARSE, run=dict(beats=0.01))
-    model = CiliaModel(case, threads=threads)
-    monkeypatch.setattr(step, "factor_with_blocks", not_definite)
+    model = CiliaModel(case)
+    monkeypatch.setattr(mobility, "factor_with_blocks", not_definite)
     state = model.initial_state()
-    with pytest.raises(DivergenceError, match=r"not positive definite at t = 5\.000000e-06 s.*leading minor 3"):
+    with pytest.raises(DivergenceError, match=r"not positive definite \(leading minor 3.*at t = 5\.000000e-06 s"):
         model.step(state)
-    model.close()
 
 
 @pytest.mark.parametrize("gamma, beta", [(1.0, 0.5), pytest.param(0.5, 0.25, marks=pytest.mark.slow)])

@@ -174,14 +174,13 @@ def test_mobility_buffer_follows_the_rows_and_regroups_without_changing_the_matr
         assert work <= (1.0 + mob.REGROUP_AFTER) * mob._grouped_work
 
 
-def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mobility):
-    """The coupled step forms the upper triangle of ``M`` in two row ranges, one per thread:
-    the same entries as the whole matrix, to the last bit, in either order; the split row
-    is a multiple of four, carries the asked share of the kernel's work (counted as in
-    :func:`_row_slots`), and a range that does not start at a block of four is refused. The
-    entries equal the direct sparse solves' (the independent reference), also for a row
-    count that does not end on a block of four, where the empty range starts at ``k``."""
-    from magcilia.fluid.mobility import PointMobility, _lowest_from
+def test_upper_rows_make_the_upper_triangle_of_the_matrix(small_mobility):
+    """The coupled step forms only the upper triangle of ``M``, in row ranges: the same
+    entries as the whole matrix, to the last bit, whatever the ranges (multiples of four;
+    another start is refused) and nothing below the diagonal. The entries equal the direct
+    sparse solves' (the independent reference), also for a row count that does not end on
+    a block of four."""
+    from magcilia.fluid.mobility import _lowest_from
 
     ch, mob = small_mobility
     pts = cilium_like_points(ch, 13)
@@ -190,21 +189,12 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
     M = mob.matrix(rows)
     k = M.shape[0]
     upper = np.triu(np.ones((k, k), dtype=bool))
-    n, slots = rows.n_slots, rows.slots
-    block_work = [(n - slots[i:].min() + k - i) * min(4, k - i) for i in range(0, k, 4)]
-    for share in (0.0, 0.2, 0.5, 1.0):
-        split = PointMobility.split_rows(rows, share)
-        assert split % 4 == 0 or split == k
-        later = sum(block_work[split // 4:])
-        assert later <= share * sum(block_work)
-        if split > 0:  # one block more would exceed the share
-            assert later + block_work[split // 4 - 1] > share * sum(block_work)
-        for ranges in (((0, split), (split, k)), ((split, k), (0, split))):
-            out = np.full((k, k), np.nan)
-            for r0, r1 in ranges:
-                mob.upper_rows(rows, out, r0, r1)
-            assert np.array_equal(out[upper], M[upper])
-            assert np.all(np.isnan(out[~upper]))  # nothing below the diagonal written
+    for split in (0, 8, 20, k):
+        out = np.full((k, k), np.nan)
+        for r0, r1 in ((split, k), (0, split)):
+            mob.upper_rows(rows, out, r0, r1)
+        assert np.array_equal(out[upper], M[upper])
+        assert np.all(np.isnan(out[~upper]))  # nothing below the diagonal written
     Md, _ = mob.direct_matrix_and_flux_weights(pts)
     assert np.max(np.abs(M[upper] - Md[upper])) <= 1e-10 * np.max(np.abs(Md))
     with pytest.raises(ValueError, match="multiples of 4"):
@@ -212,15 +202,8 @@ def test_upper_rows_in_two_ranges_make_the_upper_triangle_of_the_matrix(small_mo
     odd = pts[:-1]  # 2 (2 * 13 - 1) = 50 rows: the last block has two
     rows = mob.prepare(odd)
     k = 2 * len(odd)
-    n, slots = rows.n_slots, rows.slots
-    block_work = [(n - slots[i:].min() + k - i) * min(4, k - i) for i in range(0, k, 4)]
-    for share in (0.0, 0.01, 0.3, 1.0):
-        split = PointMobility.split_rows(rows, share)
-        later = sum(block_work[split // 4:]) if split < k else 0
-        assert (split % 4 == 0 or split == k) and later <= share * sum(block_work)
-        assert split == 0 or later + block_work[(split - 1) // 4] > share * sum(block_work)
     out = np.full((k, k), np.nan)
-    mob.upper_rows(rows, out, k, k)  # the empty range of a thread with no rows
+    mob.upper_rows(rows, out, k, k)  # an empty range
     assert np.all(np.isnan(out))
     mob.upper_rows(rows, out, 0, k)
     Md, _ = mob.direct_matrix_and_flux_weights(odd)

@@ -309,11 +309,10 @@ from magcilia.config import Case
 from magcilia.model import CiliaModel
 case = Case(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, coupling="points"),
             field=dict(phase="6/1"))
-model = CiliaModel(case, threads=2)
+model = CiliaModel(case)
 state = model.initial_state()
 for _ in range(5):
     state, out = model.step(state)
-model.close()
 arcs = CiliaModel(Case(numerics=dict(beam_elements=8, fluid_elements=(8, 8), dt=5e-6, coupling="boundary-integral")))
 arc_state = arcs.initial_state()
 for _ in range(2):

@@ -66,13 +66,6 @@ def test_bad_case_files_are_refused_before_any_work_naming_the_key(tmp_path, tom
     assert not (out / "results.nc").exists()
 
 
-def test_two_threads_for_the_boundary_integral_are_refused_before_any_work(tmp_path):
-    out = tmp_path / "out"
-    res = run_cli("run", case_file(tmp_path, COARSE), "--out", out, "--threads", "2", "--no-progress")
-    assert res.exit_code == 2 and "--threads" in res.output and "allowed: 1" in res.output.replace("\n", " ")
-    assert not (out / "results.nc").exists()
-
-
 def test_a_case_too_large_for_the_memory_is_refused_with_its_estimate(tmp_path):
     res = run_cli("run", case_file(tmp_path, '[field]\nphase = "1000/1"'), "--out", tmp_path / "out",
                   "--max-memory", "4", "--no-progress")

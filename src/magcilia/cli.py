@@ -127,9 +127,6 @@ def run(
     resume: Path | None = typer.Option(None, "--resume", help="Continue the interrupted run in this directory "
                                        "(its case is read from the checkpoint; CONFIG, if given, must match)."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
-    threads: int | None = typer.Option(None, min=1, max=2, help="2: form the fluid mobility and the Cholesky "
-                                       "factor in a second thread (same results). Default: 2 for several "
-                                       "cilia where two CPUs are free to this process, else 1."),
     green_cache: Path | None = typer.Option(None, help="Directory to keep the fluid's precomputed Green's "
                                             "function in, and load it from for a case with the same channel."),
     max_memory: float | None = typer.Option(None, min=0.0, help="Memory [GiB] the run may take (default: what "
@@ -147,7 +144,6 @@ def run(
         RunStopped,
         Terminated,
         case_info,
-        default_threads,
         format_info,
         run_case,
     )
@@ -169,13 +165,9 @@ def run(
         case = _load(config)
     _check_output_directory(out)
     console.print(format_info(case_info(case)))
-    if threads is None:
-        threads = default_threads(case)
-    console.print(f"threads: {threads}" + (" (mobility and Cholesky in a second thread; --threads 1 for one)"
-                                           if threads == 2 else ""))
     try:
-        summary = run_case(case, out, resume=resume is not None, progress=progress, threads=threads,
-                           green_cache=green_cache, max_memory_gib=max_memory, overwrite=overwrite)
+        summary = run_case(case, out, resume=resume is not None, progress=progress, green_cache=green_cache,
+                           max_memory_gib=max_memory, overwrite=overwrite)
     except RunStopped as err:
         console.print(f"[red]{err}[/red]")
         raise typer.Exit(3) from err

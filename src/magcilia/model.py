@@ -4,10 +4,11 @@ built once and tied together.
 * the unit cell (:mod:`magcilia.cell`): cilia per cell, width, phases;
 * the beams (:mod:`magcilia.beam`): one tapered cilium per ``a``, clamped at ``contact_gap``
   above the wall, lying along +x at rest;
-* the fluid (:mod:`magcilia.fluid`): the graded Taylor-Hood channel, factorised once, and
-  the precomputed point mobility (in :class:`~magcilia.coupling.CoupledStep`), or with
-  ``numerics.coupling = "boundary-integral"`` the arcs' mobility in the channel's Green's
-  function (:class:`~magcilia.fluid.ArcMobility`; the mesh then serves the flow fields);
+* the fluid (:mod:`magcilia.fluid`): the fluid method of ``numerics.coupling``, the arcs'
+  boundary integral in the channel's Green's function (:class:`~magcilia.fluid.ArcMobility`,
+  the default) or the precomputed point mobility on the graded Taylor-Hood channel
+  (:class:`~magcilia.fluid.PointMobility`); the channel, factorised once, reconstructs
+  the flow fields;
 * the loads (:mod:`magcilia.coupling.loads`): the magnetic couple of the rotating field on
   the magnetization model of the case, and a mean pressure gradient where one is imposed.
 """
@@ -20,16 +21,15 @@ from .analytical import point_force_flux
 from .beam import CiliaBeams, CiliumGeometry, Newmark
 from .config import Case
 from .coupling import ChannelDrive, CoupledStep, MagneticCouple, StepOutput
-from .fluid import ArcMobility, ChannelGreen, PeriodicChannel
+from .fluid import ArcMobility, ChannelGreen, PeriodicChannel, PointMobility
 from .magnetics import MagneticMaterial, RotatingField, magnetization_model
 
 
 class CiliaModel(CoupledStep):
-    """All parts of one magnetic-cilia case, built once. ``threads``: 1, or 2 for the fluid
-    thread (:class:`~magcilia.coupling.CoupledStep`); ``green_cache``: a directory for the
-    precomputed Green's function, shared by cases with the same channel."""
+    """All parts of one magnetic-cilia case, built once. ``green_cache``: a directory for the
+    point collocation's precomputed Green's function, shared by cases with the same channel."""
 
-    def __init__(self, case: Case, threads: int = 1, green_cache: str | Path | None = None) -> None:
+    def __init__(self, case: Case, green_cache: str | Path | None = None) -> None:
         g, m, nm = case.geometry, case.material, case.numerics
         self.case, self.cell = case, case.unit_cell
         self.geometry = CiliumGeometry(g.length, g.h0, g.h1, m.youngs_modulus, m.density)
@@ -45,14 +45,14 @@ class CiliaModel(CoupledStep):
         loads = [MagneticCouple(beams, self.magnetics, self.field)]
         if gradient != 0.0:
             loads.append(ChannelDrive(channel, lambda t: gradient))
-        reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
-        mobility = None
         if nm.coupling == "boundary-integral":
             green = ChannelGreen(self.cell.width, g.height, case.fluid.viscosity)
-            mobility = ArcMobility(green, beams.bases, beams.s_nodes, *case.arc_nodes)
-        super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), channel, loads, reach, gap=nm.contact_gap,
-                         min_separation=nm.min_separation, threads=threads, green_cache=green_cache,
-                         mobility=mobility)
+            fluid = ArcMobility(green, beams.bases, beams.s_nodes, *case.arc_nodes)
+        else:
+            reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
+            fluid = PointMobility(channel, reach, green_cache=green_cache)
+        super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), fluid, channel, loads, gap=nm.contact_gap,
+                         min_separation=nm.min_separation)
 
     def flux_checks(self, output: StepOutput) -> tuple[float, float]:
         """The step's flux recomputed two other ways: from the reconstructed velocity field

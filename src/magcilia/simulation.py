@@ -12,7 +12,7 @@ from . import __version__
 from ._atomic import remove_interrupted
 from .beam import BeamState, ContactError
 from .config import Case, changed_keys
-from .coupling import DivergenceError, check_threads
+from .coupling import DivergenceError
 from .model import CiliaModel
 from .recording import (
     SIGN_CONVENTION,
@@ -33,22 +33,6 @@ from .recording import (
 from .timestepping import AdaptiveSteps, time_stepper
 
 CHECKPOINT = "checkpoint.npz"
-
-
-def default_threads(case: Case) -> int:
-    """The threads ``magcilia run`` gives one case: 2 for a cell of several cilia where
-    this process may use two CPUs (the fluid thread of
-    :class:`~magcilia.coupling.CoupledStep` takes the mobility and the Cholesky factor),
-    else 1 (always 1 with ``numerics.coupling = "boundary-integral"``, whose mobility is
-    formed in one thread). The results are the same either way, bit for bit; a sweep runs
-    one case per core at one thread."""
-    import os
-
-    if case.numerics.coupling == "boundary-integral":
-        return 1
-
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return 2 if case.unit_cell.n_cilia > 1 and cpus >= 2 else 1
 
 
 #: What a run writes into its directory: all that ``overwrite`` clears.
@@ -206,17 +190,13 @@ def check_memory(case: Case, limit_gib: float | None = None) -> None:
 
 
 def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-             threads: int = 1, green_cache: str | Path | None = None, max_memory_gib: float | None = None,
-             overwrite: bool = False):
+             green_cache: str | Path | None = None, max_memory_gib: float | None = None, overwrite: bool = False):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
     ``checkpoint.npz``. With ``resume`` the run continues from the checkpoint in ``out``
     (the case must be the same). ``max_steps`` stops after that many steps of this call
-    (for tests of interruption). ``threads = 2`` forms the fluid mobility and the
-    Cholesky factor of the coupled matrix in a second thread, with the same results
-    (:class:`~magcilia.coupling.CoupledStep`; :func:`default_threads` is the CLI's choice).
-    ``green_cache``: a directory where the fluid's precomputed Green's function is kept
+    (for tests of interruption). ``green_cache``: a directory where the fluid's precomputed Green's function is kept
     and, for a case with the same channel, loaded instead of recomputed (the same
     numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
     :class:`RunStopped` after writing everything up to the last good step.
@@ -227,34 +207,27 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     refused naming it.
     """
     wall0 = time.perf_counter()
-    check_threads(threads)
-    if threads != 1 and case.numerics.coupling == "boundary-integral":
-        raise ValueError(f"threads (--threads) = {threads}: numerics.coupling = 'boundary-integral' runs in one "
-                         "thread (allowed: 1; the second thread serves numerics.coupling = 'points')")
     check_memory(case, max_memory_gib)
     out = Path(out)
     with _run_lock(out):
         _claim_directory(out, resume, overwrite)
-        return _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wall0)
+        return _run_locked(case, out, resume, progress, max_steps, green_cache, wall0)
 
 
-def _run_locked(case, out, resume, progress, max_steps, threads, green_cache, wall0):
+def _run_locked(case, out, resume, progress, max_steps, green_cache, wall0):
     from threadpoolctl import threadpool_limits
 
     # The dense matrices of one step are small (at most a few hundred rows): one BLAS
     # thread is faster than two at that size, and a sweep runs one case per core.
     with threadpool_limits(limits=1), _stop_signals() as stops:
-        model = CiliaModel(case, threads=threads, green_cache=green_cache)
-        try:
-            return _run_case(case, model, out, resume, progress, max_steps, wall0, stops)
-        finally:
-            model.close()
+        model = CiliaModel(case, green_cache=green_cache)
+        return _run_case(case, model, out, resume, progress, max_steps, wall0, stops)
 
 
 def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: bool, max_steps: int | None,
               wall0: float, stops: _stop_signals):
     out.mkdir(parents=True, exist_ok=True)
-    stepper = time_stepper(case, model.channel)
+    stepper = time_stepper(case, model.mobility.kinked_nodes)
     state, step, recorder = _start(case, model, stepper, out, resume)
     t_end = case.run.most_beats * case.beat_period
     limit = None if max_steps is None else step + max_steps

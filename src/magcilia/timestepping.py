@@ -15,14 +15,13 @@ Both save and restore what they need to continue exactly (:meth:`arrays`,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .beam import BeamState
 from .coupling import on_wall
-from .fluid import PeriodicChannel
 
 #: Step-size control: a safety factor, the largest growth and the least growth worth a
 #: change of the step (each change restarts the window of equal steps the estimate needs).
@@ -36,12 +35,6 @@ SETTLE = 2
 #: leave the wall every few steps it sees nothing, and a dt kept through that runs the
 #: first beat from rest with its net flow 15 % low.
 CONTACT_CUT = 0.5
-#: A node crossing a fluid element edge is an isolated kink of its path (left out of the
-#: estimate, :meth:`ErrorEstimate.kinked_nodes`) when it moves less than this fraction of
-#: the element's smaller side over the estimate's four states: it then takes a dozen steps
-#: or more to cross an element.
-KINK_ISOLATION = 0.25
-
 
 class ErrorEstimate:
     """The leading local error of the Newmark velocity update, per translational DOF of the
@@ -54,20 +47,22 @@ class ErrorEstimate:
     wall contact constrains positions, and under the trapezoidal position update the
     velocities of the nodes on and near the wall ring with period two, an oscillation that
     does not shrink with dt; the positions, ``x_{n+1} - x_n = dt (v_n + v_{n+1}) / 2``, do
-    not carry it. ``channel``: for the fluid elements the nodes lie in; ``gap`` [m]: the
-    wall contact's.
+    not carry it. ``kinks``: the fluid method's kinked nodes of paths
+    (:meth:`~magcilia.coupling.solve.FluidMethod.kinked_nodes`); ``gap`` [m]: the wall
+    contact's.
     """
 
-    def __init__(self, channel: PeriodicChannel, gap: float, gamma: float, velocity_scale: float) -> None:
-        self.channel, self.gap, self.gamma, self.velocity_scale = channel, gap, gamma, velocity_scale
+    def __init__(self, kinks: Callable[[NDArray], NDArray], gap: float, gamma: float, velocity_scale: float) -> None:
+        self.kinks, self.gap, self.gamma, self.velocity_scale = kinks, gap, gamma, velocity_scale
 
     def local_errors(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
         """The estimate (n_cilia, n_free nodes, 2) of the step to ``new`` from the last three
         accepted states ``history`` (oldest first, at equal steps). Zero for the nodes on
         the wall in any of the four states (a node landing on or leaving the wall has a
         velocity jump that the constraint makes exact, not a truncation error), and for a
-        node at an isolated crossing of a fluid element edge, with its neighbours on the
-        beam (:meth:`kinked_nodes`)."""
+        node whose path crosses a kink of the fluid method's mobility (with the point
+        collocation, an isolated crossing of a fluid element edge, with its neighbours on
+        the beam: :meth:`~magcilia.fluid.PointMobility.kinked_nodes`)."""
         t, x = self._window(history, new)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
@@ -79,8 +74,8 @@ class ErrorEstimate:
 
     def estimated_nodes(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
         """Mask (n_cilia, n_free nodes) of the nodes that :meth:`local_errors` estimates over
-        the window ``history`` + ``new``: off the wall in all four states and not at an
-        isolated kink. A cilium with none of them is not seen by the estimate at all."""
+        the window ``history`` + ``new``: off the wall in all four states and not at a
+        kink of the mobility. A cilium with none of them is not seen by the estimate at all."""
         return self._estimated(self._window(history, new)[1])
 
     @staticmethod
@@ -92,34 +87,7 @@ class ErrorEstimate:
         return np.array([s.t for s in states]), np.stack([s.q[:, 1:, :2] for s in states])
 
     def _estimated(self, x: NDArray) -> NDArray:
-        return ~(np.any(on_wall(x[..., 1], self.gap), axis=0) | self.kinked_nodes(x))
-
-    def kinked_nodes(self, paths: NDArray) -> NDArray:
-        """Mask (n_cilia, n_free nodes) of the nodes whose paths have an isolated kink within
-        ``paths``, the free nodes' positions in successive states (n_states, n_cilia, n_free
-        nodes, 2) [m]: a node that changes fluid element while it moves less than
-        :data:`KINK_ISOLATION` of that element's smaller side over the states, and its two
-        neighbours on the beam.
-
-        The Q2 velocity is only continuous across an element edge, so the mobility, and with
-        it the acceleration of a node, jumps where the node crosses one (its neighbours
-        follow through the beam's stiffness). A third divided difference across such a jump
-        ``[a]`` reads ``[a] / dt``: an estimate ``|gamma - 1/2| dt [a]`` of one step's
-        velocity error, where the error of the smooth path is ``O(dt^2)``. It does not
-        accumulate (one step per crossing, and the position error it leaves is
-        ``O(dt^2 [a])``), but a controller that heeds it cuts the step to a fraction of a
-        microsecond while the tip sweeps across the mesh in the fast flip of every beat.
-        A node that crosses an element in a few steps is not kinked at isolated steps: its
-        path is resolved too coarsely for the mesh, and it keeps its estimate."""
-        cells, size = self.channel.element_of(paths.reshape(-1, 2))
-        cells, size = cells.reshape(paths.shape[:-1]), size.reshape(paths.shape[:-1])
-        travel = np.hypot(*np.moveaxis(paths[-1] - paths[0], -1, 0))
-        isolated = travel < KINK_ISOLATION * np.minimum(size[0], size[-1])
-        crossed = np.any(cells[1:] != cells[0], axis=0) & isolated
-        kinked = crossed.copy()
-        kinked[:, 1:] |= crossed[:, :-1]
-        kinked[:, :-1] |= crossed[:, 1:]
-        return kinked
+        return ~(np.any(on_wall(x[..., 1], self.gap), axis=0) | self.kinks(x))
 
 
 class FixedSteps:
@@ -238,11 +206,12 @@ class AdaptiveSteps:
         return bool(np.all(np.any(self.estimate.estimated_nodes(self.history, new), axis=1)))
 
 
-def time_stepper(case, channel: PeriodicChannel) -> FixedSteps | AdaptiveSteps:
-    """The stepper of a :class:`~magcilia.config.Case` (``numerics.adaptive``) for a model in ``channel``."""
+def time_stepper(case, kinks: Callable[[NDArray], NDArray]) -> FixedSteps | AdaptiveSteps:
+    """The stepper of a :class:`~magcilia.config.Case` (``numerics.adaptive``) for a model whose
+    fluid method gives the kinked nodes of paths ``kinks`` (:class:`ErrorEstimate`)."""
     nm, t_end = case.numerics, case.run.most_beats * case.beat_period
     if not nm.adaptive:
         return FixedSteps(nm.dt, case.n_steps)
-    estimate = ErrorEstimate(channel, nm.contact_gap, nm.gamma, case.geometry.length / case.beat_period)
+    estimate = ErrorEstimate(kinks, nm.contact_gap, nm.gamma, case.geometry.length / case.beat_period)
     return AdaptiveSteps(estimate, nm.tolerance, nm.dt, nm.dt_min, nm.dt_max, case.beat_period, t_end,
                          case.run.snapshots)

@@ -1,8 +1,9 @@
 """Where beams, magnetics and fluid meet: the coupled step, its solve, contact and loads.
 
 * :class:`CoupledStep` -- one step of beams in the channel under loads (:mod:`.step`);
-* :func:`coupled_solve` -- the fictitious-domain solve of one step, plain arrays in,
-  velocities and forces out (:mod:`.solve`);
+* :func:`coupled_solve` -- the solve of one step, plain arrays in, velocities and forces
+  out, through the fluid method's factor (:class:`FluidMethod`, :class:`CoupledFactor`;
+  :mod:`.solve`);
 * :class:`WallResponse`, :func:`velocity_bounds` -- wall contact (:mod:`.contact`);
 * :class:`Load`, :class:`MagneticCouple`, :class:`ChannelDrive` -- loads (:mod:`.loads`).
 
@@ -12,23 +13,23 @@ The physics packages (:mod:`magcilia.fluid`, :mod:`magcilia.beam`,
 
 from .contact import CONTACT_COMPLIANCE, WallResponse, on_wall, velocity_bounds
 from .loads import ChannelDrive, FlowAtPoints, Load, MagneticCouple
-from .solve import CoupledSolution, apply_blocks, coupled_solve
-from .step import MAIN_THREAD_SHARE, CoupledStep, DivergenceError, StepOutput, check_threads
+from .solve import CoupledFactor, CoupledSolution, FluidMethod, apply_blocks, coupled_solve
+from .step import CoupledStep, DivergenceError, StepOutput
 
 __all__ = [
     "CONTACT_COMPLIANCE",
-    "MAIN_THREAD_SHARE",
     "ChannelDrive",
+    "CoupledFactor",
     "CoupledSolution",
     "CoupledStep",
     "DivergenceError",
     "FlowAtPoints",
+    "FluidMethod",
     "Load",
     "MagneticCouple",
     "StepOutput",
     "WallResponse",
     "apply_blocks",
-    "check_threads",
     "coupled_solve",
     "on_wall",
     "velocity_bounds",

@@ -30,7 +30,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..beam import active_set_multipliers
-from ..linalg import triangular_solve
 from .contact import CONTACT_COMPLIANCE, WallResponse
 
 
@@ -56,22 +55,29 @@ class CoupledFactor(Protocol):
     def nodal(self, f: NDArray) -> NDArray: ...
 
 
-class CholeskyFactor:
-    """:class:`CoupledFactor` of a mobility at the beam nodes: ``M + T = L L^T``, ``H = L^-1``
-    (``L`` the lower factor of :func:`magcilia.linalg.cholesky_in_place`), the forces at
-    the nodes themselves (``points`` (k, 2) [m]) with flux weights ``w`` (2k,)."""
+class FluidMethod(Protocol):
+    """A coupling of the beams to the fluid, as the coupled step
+    (:class:`~magcilia.coupling.CoupledStep`) uses it: the point collocation on the mesh
+    (:class:`~magcilia.fluid.PointMobility`) or the boundary integral of the arcs
+    (:class:`~magcilia.fluid.ArcMobility`).
 
-    def __init__(self, L: NDArray, points: NDArray, flux_weights: NDArray) -> None:
-        self.L, self.points, self.flux_weights = L, points, flux_weights
+    * ``factor(points, T_blocks)``: the coupled system ``M + T`` of the free nodes
+      ``points`` (k, 2) [m] and the beams' response ``T_blocks`` (c, 2n, 2n), factorised
+      (:class:`CoupledFactor`); ``numpy.linalg.LinAlgError`` where it is not positive
+      definite, saying why;
+    * ``kinked_nodes(paths)``: the nodes (c, n) whose paths ``paths`` (states, c, n, 2) [m]
+      cross a kink of the method's mobility, which the error estimate of the adaptive step
+      must not read as a truncation error;
+    * ``reach`` [m]: the highest a node may lie; ``drivings``: the channel drivings
+      (:class:`~magcilia.fluid.PeriodicChannel`) it couples to.
+    """
 
-    def half(self, b: NDArray) -> NDArray:
-        return triangular_solve(self.L, b)
+    reach: float
+    drivings: tuple[str, ...]
 
-    def fluid_forces(self, y: NDArray) -> NDArray:
-        return triangular_solve(self.L, y, transpose=True)
+    def factor(self, points: NDArray, T_blocks: NDArray) -> CoupledFactor: ...
 
-    def nodal(self, f: NDArray) -> NDArray:
-        return f
+    def kinked_nodes(self, paths: NDArray) -> NDArray: ...
 
 
 class CoupledSolution(NamedTuple):

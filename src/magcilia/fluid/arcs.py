@@ -15,7 +15,7 @@ collocation ``A phi = V`` over all arcs of the cell gives ``phi = A^{-1} B v``
 (``B = S`` without the base column, whose velocity is zero). The nodal forces that do the
 same work, ``F . v = int f . V ds = (pi / N) phi . B v``, are ``F = (pi / N) B^T phi``.
 
-In the coupled step the densities are the unknowns (:meth:`ArcMobility.coupled_factor`):
+In the coupled step the densities are the unknowns (:meth:`ArcMobility.factor`):
 with the beams' response ``T``, ``(A + (pi / N) B T B^T) phi = B b``, one symmetric
 positive definite system of the ``2 c N`` densities a step. Its nodal forces are those of
 ``(M + T) F = b`` with the nodal mobility ``M = R^{-1}``, ``R = (pi / N) B^T A^{-1} B``
@@ -84,7 +84,7 @@ def spline_matrices(knots: NDArray, t: NDArray) -> tuple[NDArray, NDArray]:
 
 class ArcFactor:
     """The coupled system of one step with the arcs' mobility, factorised in the space of
-    the force densities (:meth:`ArcMobility.coupled_factor`), in the form of
+    the force densities (:meth:`ArcMobility.factor`), in the form of
     :class:`~magcilia.coupling.solve.CoupledFactor`: with ``c = pi / N`` and
     ``K = A + c B T B^T = L L^T``, ``H = sqrt(c) L^-1 B``, the forces on the fluid at the
     quadrature nodes ``f = c phi = sqrt(c) L^-T y`` and the nodal forces ``B^T f``."""
@@ -111,8 +111,12 @@ class ArcMobility:
     """The boundary integral of beams clamped at ``bases`` (c, 2) [m], their nodes at the
     reference arc lengths ``knots`` (n + 1,) [m] (the base first), in the channel ``green``:
     ``nodes`` Chebyshev nodes per arc, the wall's image integrated on ``fine`` (module
-    docstring). :meth:`coupled_factor` is its part of the coupled step;
-    :meth:`matrix_and_flux_weights` the nodal mobility itself."""
+    docstring): the fluid method of the boundary integral (:meth:`factor`,
+    :meth:`kinked_nodes`); :meth:`matrix_and_flux_weights` the nodal mobility itself."""
+
+    #: the channel drivings the arcs couple to: the Green's function holds the mean pressure
+    #: gradient, so an imposed one adds its Poiseuille flow; a prescribed flux does not
+    drivings = ("none", "pressure_gradient")
 
     def __init__(self, green: ChannelGreen, bases: ArrayLike, knots: ArrayLike, nodes: int, fine: int) -> None:
         self.green = green
@@ -132,6 +136,16 @@ class ArcMobility:
     @property
     def n_cilia(self) -> int:
         return self.bases.shape[0]
+
+    @property
+    def reach(self) -> float:
+        """The highest a node may lie [m]: the top wall."""
+        return self.green.height
+
+    def kinked_nodes(self, paths: NDArray) -> NDArray:
+        """None: the arcs' mobility is smooth in the nodes' positions (no mesh), so every
+        node's path keeps its error estimate; (n_cilia, n_free nodes) False."""
+        return np.zeros(paths.shape[1:-1], dtype=bool)
 
     def arcs(self, points: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """The arcs through the free nodes ``points`` (c n, 2) and their bases: the nodal
@@ -180,7 +194,7 @@ class ArcMobility:
             A[own, own] = 0.5 * (block + block.T)
         return A
 
-    def coupled_factor(self, points: ArrayLike, T_blocks: NDArray) -> ArcFactor:
+    def factor(self, points: ArrayLike, T_blocks: NDArray) -> ArcFactor:
         """The coupled system ``M + T`` of the free nodes ``points`` (c n, 2) [m] and the beams'
         response ``T_blocks`` (c, 2n, 2n) [m/(N s)], factorised in the force densities.
 

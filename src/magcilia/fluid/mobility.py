@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._atomic import atomic_path
 from .._validate import first_outside, positive
 from ..accel import kernel
+from ..linalg import CholeskyFactor, factor_with_blocks
 from .channel import PeriodicChannel
 
 GREEN_FORMAT = 1  # raised whenever what the stored columns mean changes
@@ -55,13 +56,24 @@ class PointRows(NamedTuple):
     first: NDArray
 
 
+#: A node crossing a fluid element edge is an isolated kink of its path (left out of the
+#: error estimate, :meth:`PointMobility.kinked_nodes`) when it moves less than this
+#: fraction of the element's smaller side over the estimate's four states: it then takes a
+#: dozen steps or more to cross an element.
+KINK_ISOLATION = 0.25
+
+
 class PointMobility:
-    """Fast mobility and flux weights for point forces below ``reach_height`` [m].
+    """Fast mobility and flux weights for point forces below ``reach_height`` [m]; the fluid
+    method of the point collocation (:meth:`factor`, :meth:`kinked_nodes`).
 
     Precompute cost: one solve per velocity DOF of one cell below the reach (in chunks
     of ``chunk`` right-hand sides); memory ``nbytes`` = 8 x (region DOFs of all cells) x
     (region DOFs of one cell).
     """
+
+    #: the channel drivings the point collocation couples to: all
+    drivings = ("none", "pressure_gradient", "flux")
 
     def __init__(self, channel: PeriodicChannel, reach_height: float, chunk: int = 256,
                  green_cache: str | Path | None = None) -> None:
@@ -281,60 +293,76 @@ class PointMobility:
     def prepare(self, points: ArrayLike) -> PointRows:
         """The interpolation rows of ``points`` in the buffer's slots, the Green's function
         entries they touch gathered into the buffer, and the flux weights ``w`` (2k,): all
-        of :meth:`matrix_and_flux_weights` but the compiled product :meth:`matrix`. The
-        coupled step prepares in its main thread (interpreter-bound numpy calls) and
-        multiplies in the fluid thread; the buffer must not be prepared for other points
-        before :meth:`matrix` of these has returned."""
+        of :meth:`matrix_and_flux_weights` but the compiled product :meth:`matrix`."""
         cols, vals = self._region_rows(points)
         slots, n_slots, first = self._slots_for(cols)  # the buffer now holds G at the DOFs C touches
         return PointRows(slots, vals, n_slots, _flux_weights(cols, vals, self.g), first)
 
     def matrix(self, rows: PointRows) -> NDArray:
         """``M = C G C^T`` (2k x 2k) [m/(N s)] for the rows of :meth:`prepare`: one compiled
-        pass (:func:`congruence`) that releases the interpreter lock."""
+        pass (:func:`congruence`)."""
         return congruence(rows.slots, rows.weights, self._buffer, rows.n_slots)
 
     def upper_rows(self, rows: PointRows, out: NDArray, r0: int, r1: int) -> NDArray:
         """Rows ``r0 .. r1 - 1`` of the upper triangle (``j >= i``) of :meth:`matrix` into
         ``out`` (2k, 2k), nothing else of it written; returns ``out``. ``r0`` and ``r1`` are
-        multiples of four, or 2k. Two threads may form disjoint row ranges of one
-        ``out`` at once (:func:`congruence_rows`, compiled, without the interpreter lock):
-        the coupled step needs only the upper triangle, for its Cholesky factor."""
+        multiples of four, or 2k (:func:`congruence_rows`, compiled): the coupled step needs
+        only the upper triangle, for its Cholesky factor."""
         congruence_rows(rows.slots, rows.weights, self._buffer, rows.n_slots, rows.first, r0, r1, out)
         return out
 
-    @staticmethod
-    def split_rows(rows: PointRows, share: float) -> int:
-        """The row ``r`` (a multiple of four) from which the rows carry about ``share`` (0..1)
-        of the work of :meth:`upper_rows` for all rows: its block of four rows from ``i``
-        forms ``n_slots - first[i]`` entries of ``h`` and ``2k - i`` sums a row, nine products
-        each (:func:`congruence_rows`). Compiled (:func:`_split_row`): it is on the way to
-        the fluid thread's start."""
-        return int(_split_row(rows.first, rows.n_slots, float(share)))
+    def factor(self, points: ArrayLike, T_blocks: NDArray) -> CholeskyFactor:
+        """The coupled system ``M + T`` at ``points`` (k, 2) [m] with the beams' response
+        ``T_blocks`` (c, 2n, 2n) [m/(N s)], Cholesky factorised
+        (:class:`~magcilia.coupling.solve.FluidMethod`); ``numpy.linalg.LinAlgError`` where it
+        is not positive definite (the time step too large for the shape)."""
+        rows = self.prepare(points)
+        k = rows.flux_weights.size
+        M = self.upper_rows(rows, np.empty((k, k)), 0, k)
+        try:
+            L = factor_with_blocks(M, T_blocks)
+        except np.linalg.LinAlgError as err:
+            raise np.linalg.LinAlgError(f"the coupled system is not positive definite ({err}); the time step is "
+                                        "too large for this shape") from err
+        return CholeskyFactor(L, np.asarray(points, dtype=float), rows.flux_weights)
+
+    @property
+    def reach(self) -> float:
+        """The highest a point may lie [m]: ``reach_height``."""
+        return self.reach_height
+
+    def kinked_nodes(self, paths: NDArray) -> NDArray:
+        """Mask (n_cilia, n_free nodes) of the nodes whose paths have an isolated kink within
+        ``paths``, the free nodes' positions in successive states (n_states, n_cilia, n_free
+        nodes, 2) [m]: a node that changes fluid element while it moves less than
+        :data:`KINK_ISOLATION` of that element's smaller side over the states, and its two
+        neighbours on the beam.
+
+        The Q2 velocity is only continuous across an element edge, so the mobility, and with
+        it the acceleration of a node, jumps where the node crosses one (its neighbours
+        follow through the beam's stiffness). A third divided difference across such a jump
+        ``[a]`` reads ``[a] / dt``: an estimate ``|gamma - 1/2| dt [a]`` of one step's
+        velocity error, where the error of the smooth path is ``O(dt^2)``. It does not
+        accumulate (one step per crossing, and the position error it leaves is
+        ``O(dt^2 [a])``), but a controller that heeds it cuts the step to a fraction of a
+        microsecond while the tip sweeps across the mesh in the fast flip of every beat.
+        A node that crosses an element in a few steps is not kinked at isolated steps: its
+        path is resolved too coarsely for the mesh, and it keeps its estimate."""
+        cells, size = self.channel.element_of(paths.reshape(-1, 2))
+        cells, size = cells.reshape(paths.shape[:-1]), size.reshape(paths.shape[:-1])
+        travel = np.hypot(*np.moveaxis(paths[-1] - paths[0], -1, 0))
+        isolated = travel < KINK_ISOLATION * np.minimum(size[0], size[-1])
+        crossed = np.any(cells[1:] != cells[0], axis=0) & isolated
+        kinked = crossed.copy()
+        kinked[:, 1:] |= crossed[:, :-1]
+        kinked[:, :-1] |= crossed[:, 1:]
+        return kinked
 
     def direct_matrix_and_flux_weights(self, points: ArrayLike) -> tuple[NDArray, NDArray]:
         """The same as :meth:`matrix_and_flux_weights` by a sparse solve per point DOF
         (the reference the fast route is tested against,
         :meth:`~magcilia.fluid.PeriodicChannel.point_mobility`)."""
         return self.channel.point_mobility(points)
-
-
-@kernel
-def _split_row(first: NDArray, n_slots: int, share: float) -> int:
-    """:meth:`PointMobility.split_rows`: the lowest block start ``i`` (a multiple of four) whose
-    blocks from ``i`` on carry at most ``share`` of all the work, ``size * ((n_slots -
-    first[i]) + (k - i))`` a block of ``size`` rows from ``i``; ``k`` where none does."""
-    k = first.size
-    total = 0
-    for i in range(0, k, 4):
-        total += min(4, k - i) * ((n_slots - first[i]) + (k - i))
-    split, later = k, 0
-    for i in range((k - 1) // 4 * 4, -1, -4):  # the blocks from the last one back: the work from i on grows
-        later += min(4, k - i) * ((n_slots - first[i]) + (k - i))
-        if later > share * total:
-            break
-        split = i
-    return split
 
 
 @kernel

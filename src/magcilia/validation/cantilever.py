@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from ..beam import CiliaBeams, CiliumGeometry, Newmark
 from ..coupling import ChannelDrive, CoupledStep
-from ..fluid import MeshGrading, PeriodicChannel
+from ..fluid import MeshGrading, PeriodicChannel, PointMobility
 from .orders import observed_order, order_from_differences
 
 
@@ -67,8 +67,8 @@ class PulsatingCantilever(CoupledStep):
         grading = MeshGrading(x_center=0.5, x_width=0.25, x_strength=3.0, y_width=0.8, y_strength=1.0)
         channel = PeriodicChannel(p.width, p.height, 1, p.viscosity, p.fluid_elements, top="free-slip",
                                   grading=grading, driving="flux")
-        super().__init__(beams, Newmark(p.period / p.steps_per_period), channel, [ChannelDrive(channel, p.flux)],
-                         reach=0.9 * p.height)
+        super().__init__(beams, Newmark(p.period / p.steps_per_period), PointMobility(channel, 0.9 * p.height),
+                         channel, [ChannelDrive(channel, p.flux)])
 
 
 @dataclass(frozen=True)
