@@ -322,8 +322,7 @@ def test_wall_response_is_the_contact_response_of_the_coupled_system():
     ``W = E (T^-1 + M^-1)^-1 E^T``, and the forces it returns against a direct solve of
     ``(M + T) lam = T E^T mu``."""
     from magcilia.coupling import WallResponse
-    from magcilia.linalg import CholeskyFactor
-    from magcilia.linalg import block_diagonal, cholesky_in_place
+    from magcilia.linalg import CholeskyFactor, block_diagonal, cholesky_in_place
 
     rng = np.random.default_rng(5)
     nc, k = 3, 8
