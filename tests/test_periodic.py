@@ -84,3 +84,59 @@ def test_periodic_keys_are_checked():
     with pytest.raises(ValueError, match="periodic_tolerance"):
         Case(run=dict(periodic_tolerance=0.0))
     assert Case(run=dict(beats="periodic", max_beats=5)).run.most_beats == 5.0
+
+
+def test_phase_samples_are_the_motion_at_evenly_spaced_times_whatever_the_steps():
+    """A motion linear in time within each step, ``q(t) = q_a + t q_b``, sampled through
+    uneven steps: the samples are ``q`` at ``k t_beat / PHASES`` exactly, and a cycle's
+    samples become the last cycle's when the next cycle starts."""
+    from magcilia.recording import PHASES, Recorder
+
+    T = 0.01
+    qa, qb = np.random.default_rng(1).normal(size=(2, 1, 4, 3))
+    times = np.sort(np.concatenate([[0.0, T, 2 * T], np.random.default_rng(2).uniform(0, 2 * T, 357)]))
+    r = Recorder(10)
+    r.record_phases(0.0, qa, 0.0, qa, T)
+    for t0, t1 in zip(times, times[1:]):
+        r.record_phases(t0, qa + t0 * qb, t1, qa + t1 * qb, T)
+    expected = qa + (T + T * np.arange(PHASES) / PHASES)[:, None, None, None] * qb  # the second cycle
+    assert r.last_cycle_states.shape == (PHASES, 1, 4, 3)
+    assert np.allclose(r.last_cycle_states, expected, rtol=0, atol=1e-12)
+    assert list(r.phase_states) == [0] and np.allclose(r.phase_states[0], qa + 2 * T * qb, atol=1e-12)
+
+
+def test_a_warm_start_from_the_in_phase_beat_shortens_the_transient(tmp_path):
+    """Two cilia a quarter-beat apart (``4/1``) started from the in-phase case's last cycle:
+    each cilium in the in-phase shape at its own phase (the second at mid-cycle), and the
+    second cycle's net flow within 1 % of the periodic value, where from rest it is a
+    fifth off (the coarse case's net flow per cycle from rest: 0.559, 0.586, 0.4894;
+    started warm: 0.523, 0.4901)."""
+    from magcilia.recording import PHASES
+
+    source = run_case(coarse(beats=2.0), tmp_path / "source", progress=False)
+    assert source["cycles_completed"] == 2
+    cell = dict(field=dict(phase="4/1"))
+    rest = run_case(coarse(beats=3.0).model_copy(update={"field": Case(**cell).field}), tmp_path / "rest",
+                    progress=False)
+    warm_case = Case(name="warm", **COARSE, **cell, run=dict(beats=2.0, figures=False,
+                                                             start_from=str(tmp_path / "source")))
+    warm = run_case(warm_case, tmp_path / "warm", progress=False)
+    states = xr.open_dataset(tmp_path / "source" / "results.nc").cycle_states.values[:, 0]
+    start = xr.open_dataset(tmp_path / "warm" / "results.nc").nodes.values[0]  # (cilium, node, xy)
+    bases = start[:, 0, 0]
+    for i, sample in enumerate((0, PHASES // 2)):
+        expected = states[sample, :, :2].copy()
+        expected[:, 0] += bases[i] - expected[0, 0]
+        assert np.allclose(start[i], expected, rtol=0, atol=1e-12)
+    periodic = rest["net_flow_normalised"]  # the third cycle from rest
+    second_rest = float(xr.open_dataset(tmp_path / "rest" / "results.nc").net_flow[1])
+    assert abs(second_rest / periodic - 1) > 0.1
+    assert abs(warm["net_flow_normalised"] / periodic - 1) < 0.01
+
+
+def test_a_start_from_a_run_that_is_not_there_is_refused_before_any_work(tmp_path):
+    case = tmp_path / "case.toml"
+    case.write_text(f'[run]\nstart_from = "{tmp_path / "nothing"}"\n')
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert res.exit_code == 2 and "run.start_from" in res.output and "results.nc" in res.output
+    assert not (tmp_path / "out" / "results.nc").exists()

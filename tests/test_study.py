@@ -95,7 +95,9 @@ def test_bad_sweeps_are_refused_before_any_work(tmp_path):
 def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     """Two worker processes; the cases at B0 = 0.5 T fail (the step is too large for so strong
     a field) and are recorded as failed while the others finish; the table holds what the
-    cases' own files say; the cases of one channel share its Green's function."""
+    cases' own files say; the cases of one channel share its Green's function; the 4/1 case
+    starts from the beat of the in-phase case of its field, once that has finished, and
+    from rest where that one failed."""
     path = sweep_file(tmp_path, '"field.phase" = ["in-phase", "4/1"]\n"field.amplitude" = [22.6e-3, 0.5]', beats=1.0)
     sweep = Sweep.load(path)
     out = tmp_path / "out"
@@ -112,6 +114,9 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
             assert ds.net_flow.values[i, 0] == pytest.approx(float(r.net_flow.values[-1]), rel=1e-12)
         assert ds.effectiveness.values[i, 0] == pytest.approx(summary["effectiveness"], rel=1e-12)
     assert list(ds.wave_type.values[:, 0]) == ["in-phase", "standing"]
+    starts = [Case.model_validate_json(json.loads((out / "cases" / str(ds.case_id.values[1, j]) / "summary.json")
+                                                  .read_text())["config_json"]).run.start_from for j in range(2)]
+    assert starts == [str(out / "cases" / str(ds.case_id.values[0, 0])), None]
     assert list(ds.n_cilia.values[:, 0]) == [1, 2]
     # one precomputed Green's function per channel (1 and 2 cilia per cell), shared by the
     # two field amplitudes of each, and kept: two cases failed, a re-run will retry them

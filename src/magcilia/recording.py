@@ -24,6 +24,11 @@ SIGN_CONVENTION = (
 )
 
 
+#: configurations kept per beat cycle, evenly spaced in time (:meth:`Recorder.record_phases`):
+#: the start of another run (``run.start_from``, :mod:`magcilia.warm_start`)
+PHASES = 64
+
+
 class Recorder:
     """Collects per-step scalars and, every ``shape_every`` steps, the beam shapes."""
 
@@ -38,6 +43,10 @@ class Recorder:
         self.check_t: list[float] = []
         self.check_flux: list[tuple[float, float, float]] = []
         self.cycle_shapes: list[NDArray] = []  # the shape at each beat boundary, from t = 0 on
+        #: the configurations (n_cilia, n_nodes, 3) at PHASES evenly spaced times of the cycle
+        #: under way (``phase_states``, by phase index) and of the last complete one
+        self.phase_states: dict[int, NDArray] = {}
+        self.last_cycle_states: NDArray | None = None
 
     def record_step(self, step: int, t: float, out, q: NDArray, checks=None) -> None:
         """Record a step; at shape steps also the flux checks ``checks(out) -> (field, identity)``."""
@@ -64,6 +73,23 @@ class Recorder:
         self.cycle_shapes.append(q[..., :2].copy())
         return True
 
+    def record_phases(self, t0: float, q0: NDArray, t1: float, q1: NDArray, beat_period: float) -> None:
+        """Keep the configuration at each of the :data:`PHASES` evenly spaced times of a beat
+        in ``(t0, t1]`` [s] (and at ``t0 = 0``), linearly interpolated between the states
+        ``q0`` at ``t0`` and ``q1`` at ``t1`` (n_cilia, n_nodes, 3); the samples of a cycle
+        become :attr:`last_cycle_states` when the next cycle's first one is taken. Second
+        order in the step, and the same whatever the steps' sizes."""
+        h = beat_period / PHASES
+        first = 0 if t0 == 0.0 and not self.phase_states and self.last_cycle_states is None else \
+            int(np.floor(t0 / h * (1 + 1e-12) + 1e-9)) + 1
+        for j in range(first, int(np.floor(t1 / h * (1 + 1e-12) + 1e-9)) + 1):
+            w = 1.0 if t1 == t0 else min(max((j * h - t0) / (t1 - t0), 0.0), 1.0)
+            sample = (1.0 - w) * q0 + w * q1
+            if j % PHASES == 0 and j > 0:
+                self.last_cycle_states = np.array([self.phase_states[k] for k in range(PHASES)])
+                self.phase_states = {}
+            self.phase_states[j % PHASES] = sample
+
     # --- checkpoint round trip ---------------------------------------------------------
     def arrays(self) -> dict[str, NDArray]:
         return {
@@ -72,6 +98,9 @@ class Recorder:
             "rec_shapes": np.asarray(self.shapes), "rec_check_t": np.asarray(self.check_t),
             "rec_check_flux": np.asarray(self.check_flux).reshape(-1, 3),
             "rec_cycle_shapes": np.asarray(self.cycle_shapes),
+            "rec_phase_index": np.array(sorted(self.phase_states), dtype=np.int64),
+            "rec_phase_states": np.array([self.phase_states[k] for k in sorted(self.phase_states)]),
+            "rec_last_cycle_states": np.zeros(0) if self.last_cycle_states is None else self.last_cycle_states,
         }
 
     @classmethod
@@ -82,6 +111,9 @@ class Recorder:
         r.shape_t, r.shapes = list(data["rec_shape_t"]), list(data["rec_shapes"])
         r.check_t, r.check_flux = list(data["rec_check_t"]), [tuple(x) for x in data["rec_check_flux"]]
         r.cycle_shapes = list(data["rec_cycle_shapes"])
+        r.phase_states = {int(k): q for k, q in zip(data["rec_phase_index"], data["rec_phase_states"])}
+        last = data["rec_last_cycle_states"]
+        r.last_cycle_states = None if last.size == 0 else last
         return r
 
 
@@ -173,6 +205,10 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
             "flow_change": ("cycle", changes["flow_change"],
                             {"long_name": "largest relative change of Q_p, Q_n, Q_p - Q_n from the previous cycle",
                              "units": "1"}),
+            **({} if recorder.last_cycle_states is None else {"cycle_states": (
+                ("phase", "cilium", "node", "dof"), recorder.last_cycle_states,
+                {"long_name": "beam configuration (x [m], y [m], angle [rad]) at evenly spaced times of the last "
+                 "complete cycle, from its start"})}),
             "shape_change": ("cycle", changes["shape_change"],
                              {"long_name": "largest node distance between the cycle's end and start shapes / L",
                               "units": "1"}),
@@ -225,7 +261,8 @@ class CheckpointError(ValueError):
 
 #: What every checkpoint holds (the adaptive step adds its own arrays).
 CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "config", "rec_t", "rec_flux", "rec_power", "rec_field_power",
-                   "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux", "rec_cycle_shapes")
+                   "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux", "rec_cycle_shapes",
+                   "rec_phase_index", "rec_phase_states", "rec_last_cycle_states")
 
 
 def load_checkpoint(path: Path) -> dict:

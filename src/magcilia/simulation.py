@@ -31,6 +31,7 @@ from .recording import (
     write_snapshot,
 )
 from .timestepping import AdaptiveSteps, time_stepper
+from .warm_start import source_cycle, start_state
 
 CHECKPOINT = "checkpoint.npz"
 
@@ -207,6 +208,8 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     refused naming it.
     """
     wall0 = time.perf_counter()
+    if case.run.start_from is not None and not resume:
+        source_cycle(case.run.start_from)  # refused before any work where it holds no beat
     check_memory(case, max_memory_gib)
     out = Path(out)
     with _run_lock(out):
@@ -242,9 +245,11 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     with _progress(progress, t_end, step, state.t) as advance, stops.between_steps() as stop:
         try:
             while not (stepper.finished(step, state.t) or periodic_now) and (limit is None or step < limit):
+                previous = state
                 state, output = stepper.step(model, state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
+                recorder.record_phases(previous.t, previous.q, state.t, state.q, case.beat_period)
                 if recorder.record_beat_boundary(state.t, state.q, case.beat_period) and case.run.periodic:
                     periodic_now = _last_cycle_periodic(case, recorder)
                 if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
@@ -314,9 +319,10 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
         why = " (a checkpoint write was interrupted before it finished)" if interrupted else ""
         raise ValueError(f"--resume: no complete checkpoint in {out}{why}; run the case without --resume to start "
                          "it again")
-    state = model.initial_state()
+    state = model.initial_state() if case.run.start_from is None else start_state(case, model.beams)
     recorder.record_shape(0.0, state.q)
     recorder.record_beat_boundary(0.0, state.q, case.beat_period)
+    recorder.record_phases(0.0, state.q, 0.0, state.q, case.beat_period)
     return state, 0, recorder
 
 

@@ -65,6 +65,8 @@ class SweepSpec(BaseModel):
     base: dict[str, Any] = Field(default_factory=dict)
     axes: dict[str, tuple[Any, ...]] = Field(..., description="dotted case key -> values")
     error_bars: ErrorBars | None = None
+    warm_start: bool = Field(True, description="start each case with a phase lag from the beat of the sweep's "
+                             "in-phase case that differs from it in field.phase alone (run.start_from)")
 
     @field_validator("axes")
     @classmethod
@@ -136,6 +138,23 @@ class Sweep:
                 raise ValueError(f"sweep case {cid}:\n{describe_validation_error(err)}") from err
             self.cases.append(SweepCase(cid, index, values, case))
         self.levels = self._error_bar_levels(spec.error_bars)
+        self.sources = self._beat_sources() if spec.warm_start else {}
+
+    def _beat_sources(self) -> dict[str, str]:
+        """Per case id, the id of the sweep's in-phase case that differs from it in
+        ``field.phase`` alone (and whose beat it starts from, :mod:`magcilia.warm_start`),
+        for the cases that have one and set no ``run.start_from`` of their own."""
+        def without_phase(case: Case) -> str:
+            data = case.model_dump()
+            data["field"].pop("phase")
+            data.pop("name")
+            return json.dumps(data, sort_keys=True, default=list)
+
+        in_phase = {without_phase(c.case): c.id for c in self.all_cases if c.case.unit_cell.n_cilia == 1
+                    and c.case.unit_cell.phase_difference == 0.0}
+        return {c.id: in_phase[without_phase(c.case)] for c in self.all_cases
+                if c.case.run.start_from is None and c.id not in in_phase.values()
+                and without_phase(c.case) in in_phase}
 
     def _error_bar_levels(self, spec: ErrorBars | None) -> dict[str, list[SweepCase]]:
         """Per case with error bars, its levels (the case itself at factor 1), ids ``<case>__<level>``."""
@@ -279,12 +298,13 @@ def run_sweep(sweep: Sweep, out: str | Path, address: str | None = None, workers
     (out / CASES_DIR).mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps(sweep.spec.model_dump(), indent=2, default=list))
-    results = run_cases(sweep.all_cases, out, address, workers, progress, green_cache)
+    results = run_cases(sweep.all_cases, out, address, workers, progress, green_cache, sweep.sources)
     return write_study(sweep, out, results)
 
 
 def run_cases(cases: list[SweepCase], out: str | Path, address: str | None = None, workers: int | None = None,
-              progress: bool = True, green_cache: bool = True) -> dict[str, dict]:
+              progress: bool = True, green_cache: bool = True,
+              sources: dict[str, str] | None = None) -> dict[str, dict]:
     """Run ``cases`` into ``out/cases/<id>`` as tasks of a dask cluster; their summaries by id.
 
     ``address``: a running dask scheduler (``tcp://host:8786``); otherwise a local cluster
@@ -293,6 +313,9 @@ def run_cases(cases: list[SweepCase], out: str | Path, address: str | None = Non
     cases with the same channel (same cilia per cell and spacing, mesh, viscosity); the
     directory is removed once every case has finished ok, and kept for the re-run
     otherwise. A case that fails is recorded with its error; the others go on.
+    ``sources``: per case id, the id of a case whose beat it starts from
+    (``run.start_from``, :attr:`Sweep.sources`): it is submitted when that case has
+    finished, from rest where that case failed or completed no beat.
     """
     from distributed import Client, as_completed
 
@@ -306,20 +329,38 @@ def run_cases(cases: list[SweepCase], out: str | Path, address: str | None = Non
         client = Client(address)
     results: dict[str, dict] = {}
     cache = str(out / GREEN_CACHE_DIR) if green_cache else None
+    sources = sources or {}
+    waiting: dict[str, list[SweepCase]] = {}
+    for c in cases:
+        if c.id in sources:
+            waiting.setdefault(sources[c.id], []).append(c)
+
+    def submit(c: SweepCase, cost: int, source: str | None = None):
+        case = c.case
+        done = results.get(source, {}) if source is not None else {}
+        if done.get("status") == "ok" and (done.get("cycles_completed") or 0) >= 1:  # it has a beat to give
+            case = case.model_copy(update={"run": case.run.model_copy(
+                update={"start_from": str(out / CASES_DIR / source)})})
+        return client.submit(run_sweep_case, case.model_dump_json(), str(out / CASES_DIR / c.id), cache,
+                             key=f"magcilia-{c.id}", pure=False, priority=cost)
+
     try:
-        futures = {
-            client.submit(run_sweep_case, c.case.model_dump_json(), str(out / CASES_DIR / c.id), cache,
-                          key=f"magcilia-{c.id}", pure=False, priority=cost): c.id
-            for c, cost in longest_first(cases)
-        }
-        with _CaseProgress(progress, len(futures)) as bar:
-            for future in as_completed(futures):
+        ordered = longest_first(cases)
+        costs = {c.id: cost for c, cost in ordered}
+        futures = {submit(c, cost): c.id for c, cost in ordered if c.id not in sources}
+        pending = as_completed(futures)
+        with _CaseProgress(progress, len(cases)) as bar:
+            for future in pending:
                 cid = futures[future]
                 try:
                     results[cid] = future.result()
                 except Exception as err:  # noqa: BLE001 - e.g. a worker killed: recorded, resumable
                     results[cid] = {"status": f"failed: {type(err).__name__}: {err}"}
                 bar.update(results[cid])
+                for c in waiting.pop(cid, []):  # the cases that start from this one's beat
+                    follower = submit(c, costs[c.id], cid)
+                    futures[follower] = c.id
+                    pending.add(follower)
     finally:
         client.close()
         if cluster is not None:

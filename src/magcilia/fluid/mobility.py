@@ -318,7 +318,7 @@ class PointMobility:
         is not positive definite (the time step too large for the shape)."""
         rows = self.prepare(points)
         k = rows.flux_weights.size
-        M = self.upper_rows(rows, np.empty((k, k)), 0, k)
+        M = self.upper_rows(rows, np.zeros((k, k)), 0, k)  # the lower triangle is not read, but added to
         try:
             L = factor_with_blocks(M, T_blocks)
         except np.linalg.LinAlgError as err:

@@ -1,0 +1,87 @@
+"""A run's start from the periodic beat of another run (``run.start_from``).
+
+From rest, a case takes two or three beats before its cycle repeats (the cilium first
+has to lift off the wall and find its beat). A related case that has run already knows
+the beat: its results hold the configurations at :data:`~magcilia.recording.PHASES`
+evenly spaced times of its last complete cycle (``cycle_states``). The field turns every
+cilium ``i`` of a cell by ``a_i(t) = w t - phi_i`` (:class:`~magcilia.magnetics.RotatingField`),
+so, the cilia's interaction aside, cilium ``i`` beats as the source's first cilium does a
+time ``(phi_i - phi_src) / w`` later; the couple of the super-paramagnetic cilia is even
+in ``B``, so the beat's period ``t_beat`` is a half-turn and cilium ``i`` starts in the
+source's shape at the fraction ``frac(-(phi_i - phi_src) / pi)`` of its cycle, moved to
+its own base and interpolated linearly between the two nearest kept times. It starts at
+rest: the inertia of the cilia is small (``In``), and the fluid sets their velocities
+within a few steps.
+
+Only the geometry of the beams must agree with the source's (their nodes and bases'
+height); the field, the fluid and the numerics may differ: the source gives a start, not
+a result, and the run's periodicity report says when its own cycle repeats.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .beam import BeamState, CiliaBeams
+
+
+def source_cycle(directory: str | Path) -> tuple[NDArray, float, dict]:
+    """The last complete cycle of the finished run in ``directory``: configurations
+    (phases, n_cilia, n_nodes, 3), the phase ``phi`` [rad] of its first cilium, and its
+    case (a dict); ``ValueError`` naming ``run.start_from`` where there is none."""
+    import xarray as xr
+
+    path = Path(directory) / "results.nc"
+    if not path.is_file():
+        raise ValueError(f"run.start_from = {str(directory)!r}: no results.nc there (the directory of a finished "
+                         "run is needed)")
+    try:
+        with xr.open_dataset(path) as ds:
+            if "cycle_states" not in ds:
+                raise ValueError(f"run.start_from = {str(directory)!r}: its results hold no complete beat cycle "
+                                 "(cycle_states); run that case for at least one beat")
+            states = ds["cycle_states"].values
+            config = json.loads(ds.attrs["config_json"])
+    except (OSError, KeyError) as err:
+        raise ValueError(f"run.start_from = {str(directory)!r}: {path} cannot be read ({err})") from err
+    from .config import Case
+
+    source = Case.model_validate(config)
+    return states, float(source.unit_cell.phases[0]), config
+
+
+def start_state(case, beams: CiliaBeams) -> BeamState:
+    """The state at rest (t = 0) in which ``case``'s beams ``beams`` start from the beat of
+    the run in ``case.run.start_from`` (module docstring); ``ValueError`` naming the key
+    where that run's beams do not match."""
+    states, phase0, config = source_cycle(case.run.start_from)
+    n_phases = states.shape[0]
+    if states.shape[2] != beams.n_nodes:
+        raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia have {states.shape[2]} nodes, this "
+                         f"case's {beams.n_nodes} (numerics.beam_elements must agree)")
+    source_geometry = config.get("geometry", {})
+    for key in ("length", "h0", "h1"):
+        theirs = source_geometry.get(key, getattr(case.geometry, key))
+        if not np.isclose(theirs, getattr(case.geometry, key), rtol=1e-12, atol=0.0):
+            raise ValueError(f"run.start_from = {case.run.start_from!r}: its geometry.{key} = {theirs}, this case's "
+                             f"{getattr(case.geometry, key)} (the cilia must be the same)")
+    source = states[:, 0]  # (phases, n_nodes, 3): the source's first cilium
+    if not np.allclose(source[:, 0, 1], beams.bases[0, 1], rtol=0.0, atol=1e-12):
+        raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia are clamped at another height "
+                         "(numerics.contact_gap must agree)")
+    q = beams.q_rest.copy()
+    for i, phase in enumerate(case.unit_cell.phases):
+        fraction = (-(phase - phase0) / np.pi) % 1.0
+        k = fraction * n_phases
+        j = int(np.floor(k)) % n_phases
+        w = k - np.floor(k)
+        shape = (1.0 - w) * source[j] + w * source[(j + 1) % n_phases]
+        shape = shape.copy()
+        shape[:, 0] += beams.bases[i, 0] - shape[0, 0]
+        q[i] = shape
+    z = np.zeros((beams.n_cilia, beams.n_free))
+    return BeamState(q, z, z.copy(), 0.0)
