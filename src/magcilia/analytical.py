@@ -24,15 +24,24 @@ def poiseuille_velocity(y: ArrayLike, height: float, viscosity: float, gradient:
     return gradient * y * (2.0 * height - y) / (2.0 * viscosity)
 
 
+def point_force_flux_weights(points: ArrayLike, width: float, height: float, viscosity: float) -> NDArray:
+    """The flux [m^2/s] per point force [N/m] at ``points`` (k, 2) [m] in a periodic channel
+    between two no-slip walls, for the forces flattened (2k,): ``y_k (H - y_k) / (2 mu W)``
+    on the x-components, 0 on the y-components (:func:`point_force_flux`)."""
+    y = np.asarray(points, dtype=float)[:, 1]
+    w = np.zeros(2 * y.size)
+    w[0::2] = y * (height - y) / (2.0 * viscosity * width)
+    return w
+
+
 def point_force_flux(points: ArrayLike, forces: ArrayLike, width: float, height: float, viscosity: float) -> float:
     """Flux [m^2/s] of point forces in a periodic channel between two no-slip walls.
 
     Reciprocal theorem with the Poiseuille field of a unit body force:
     ``q = sum_k F_x,k y_k (H - y_k) / (2 mu W)``.
     """
-    p = np.asarray(points, dtype=float)
-    f = np.asarray(forces, dtype=float)
-    return float(np.sum(f[:, 0] * p[:, 1] * (height - p[:, 1])) / (2.0 * viscosity * width))
+    f = np.asarray(forces, dtype=float).reshape(-1)
+    return float(point_force_flux_weights(points, width, height, viscosity) @ f)
 
 
 class ManufacturedStokes:

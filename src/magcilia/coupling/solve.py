@@ -15,11 +15,12 @@ alone is nearly singular. Wall contact adds multipliers ``mu >= 0`` on the node
 y-velocities (:mod:`magcilia.coupling.contact`): ``lam = lam~ + E^T mu`` with
 ``z(mu) = z0 + W mu >= bounds``.
 
-The fluid method gives the solve as a :class:`CoupledFactor`: a factor ``H`` with
-``(M + T)^-1 = H^T H`` and ``H^T = N F``, ``F`` the map from the half-solved ``y = H b``
-to the forces on the fluid at the method's own points (the beam nodes of the point
-collocation, the quadrature nodes of the arcs) and ``N`` the nodal forces that do the
-same work. The solve, the contact response and the flux all go through it.
+The fluid method (:class:`FluidMethod`) gives the solve as a :class:`CoupledFactor`: a
+factor ``H`` with ``(M + T)^-1 = H^T H``, where ``H^T y`` is found in two maps: from the
+half-solved ``y = H b`` to the forces on the fluid at the method's own points (the beam
+nodes of the point collocation, the quadrature nodes of the arcs), and from those to the
+nodal forces that do the same work. The solve, the contact response and the flux all go
+through it.
 """
 
 from __future__ import annotations

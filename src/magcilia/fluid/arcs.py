@@ -44,6 +44,7 @@ from scipy.interpolate import CubicSpline
 from scipy.linalg import cho_factor, cho_solve
 
 from .._validate import positive_int
+from ..analytical import point_force_flux_weights
 from ..linalg import cholesky_in_place, triangular_solve
 from .green import ChannelGreen, chebyshev_log_matrix, chebyshev_nodes
 
@@ -92,10 +93,8 @@ class ArcFactor:
     def __init__(self, mobility: ArcMobility, L: NDArray, points: NDArray) -> None:
         self.mobility, self.L, self.points = mobility, L, points
         self.root = math.sqrt(np.pi / mobility.nodes)
-        y = points[:, 1]
         g = mobility.green
-        self.flux_weights = np.zeros(points.size)
-        self.flux_weights[0::2] = y * (g.height - y) / (2 * g.viscosity * g.width)
+        self.flux_weights = point_force_flux_weights(points, g.width, g.height, g.viscosity)
 
     def half(self, b: NDArray) -> NDArray:
         return self.root * triangular_solve(self.L, self.mobility.to_nodes(b))
@@ -240,12 +239,11 @@ class ArcMobility:
         R = (np.pi / N) * (B.T @ Z)
         M = np.linalg.inv(0.5 * (R + R.T))
         M = 0.5 * (M + M.T)
-        y = x.reshape(-1, 2)[:, 1]
-        weight = np.zeros((y.size, 2))
-        weight[:, 0] = (np.pi / N) * y * (self.green.height - y) / (2 * self.green.viscosity * self.green.width)
+        g = self.green
+        weight = (np.pi / N) * point_force_flux_weights(x.reshape(-1, 2), g.width, g.height, g.viscosity)
         ZM = Z @ M  # phi per nodal force
         self.last = (x.reshape(-1, 2), ZM)
-        return M, ZM.T @ weight.reshape(-1)
+        return M, ZM.T @ weight
 
     def quadrature_forces(self, forces: ArrayLike) -> tuple[NDArray, NDArray]:
         """The Chebyshev nodes (c N, 2) [m] of the last call's arcs and the forces on the fluid
