@@ -432,6 +432,9 @@ def case_info(case: Case) -> dict:
         "coupling": case.numerics.coupling,
         "arc_nodes": list(case.arc_nodes) if case.numerics.coupling == "boundary-integral" else None,
         "fluid_unknowns": dofs,
+        "beats": case.run.beats,
+        "most_beats": case.run.most_beats,
+        "periodic_tolerance": case.run.periodic_tolerance,
         "steps": case.n_steps,
         "adaptive": case.numerics.adaptive,
         "estimated_memory_GiB": _memory_bytes(case, dofs) / 2**30,
@@ -487,8 +490,12 @@ def format_info(info: dict) -> str:
         "coupling: " + ("point collocation on the fluid mesh" if info["coupling"] == "points" else
                         f"boundary integral, {info['arc_nodes'][0]} nodes a cilium (wall image on "
                         f"{info['arc_nodes'][1]})"),
+        ("beats: until a cycle repeats the one before to "
+         f"{info['periodic_tolerance']:g}, at most {info['most_beats']:g} (run.beats = \"periodic\")"
+         if info["beats"] == "periodic" else f"beats: {info['beats']:g}"),
         f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
-        + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else ""),
+        + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else "")
+        + (", over the most beats" if info["beats"] == "periodic" else ""),
         f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"
         + (" at the first dt" if info["adaptive"] else ""),
         "discretisation error: not estimated by one run; magcilia converge runs the case at more resolutions "
