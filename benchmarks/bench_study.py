@@ -17,7 +17,7 @@ from pathlib import Path
 
 
 def main(sweep_file: Path, out: Path, workers: int | None) -> dict:
-    from magcilia.study import CASES_DIR, Sweep, collect_results, run_sweep
+    from magcilia.study import CASES_DIR, Sweep, run_sweep
 
     cases = out / CASES_DIR
     if cases.is_dir() and any(cases.iterdir()):
@@ -25,13 +25,24 @@ def main(sweep_file: Path, out: Path, workers: int | None) -> dict:
     sweep = Sweep.load(sweep_file)
     t0 = time.perf_counter()
     run_sweep(sweep, out, workers=workers, progress=True)
-    wall = time.perf_counter() - t0
-    per_case = {cid: r.get("wall_time_s") for cid, r in collect_results(sweep, out).items()}
-    result = {"sweep": str(sweep_file), "cases": len(sweep.cases), "workers": workers,
-              "wall_time_min": wall / 60.0, "case_wall_time_s": per_case,
-              "case_wall_time_sum_min": sum(v for v in per_case.values() if v) / 60.0}
+    result = summarise(sweep_file, out, workers, time.perf_counter() - t0)
     (out / "bench_study.json").write_text(json.dumps(result, indent=2))
     return result
+
+
+def summarise(sweep_file: Path, out: Path, workers: int | None, wall: float) -> dict:
+    """The sweep's elapsed time ``wall`` [s] and each case's wall time, steps, cycles and
+    net flow, from the cases' summaries in ``out``."""
+    from magcilia.study import Sweep, collect_results
+
+    sweep = Sweep.load(sweep_file)
+    results = collect_results(sweep, out)
+    per_case = {cid: r.get("wall_time_s") for cid, r in results.items()}
+    cases = {cid: {key: r.get(key) for key in ("wall_time_s", "steps", "cycles_completed", "net_flow_normalised",
+                                               "status")} for cid, r in results.items()}
+    return {"sweep": str(sweep_file), "cases": len(sweep.cases), "workers": workers,
+            "wall_time_min": wall / 60.0, "case_wall_time_s": per_case, "per_case": cases,
+            "case_wall_time_sum_min": sum(v for v in per_case.values() if v) / 60.0}
 
 
 if __name__ == "__main__":

@@ -201,6 +201,21 @@ def write_performance_tables(source: Path, target: Path) -> None:
         rows.append("| the whole step | " + " | ".join(f"{r['step_ms']:.3f} ms" for r in kernels) + " |")
         (target / name).write_text("\n".join(rows) + "\n")
 
+    default, points = source / "study_subset_default.json", source / "study_subset_points.json"
+    if default.exists() and points.exists():
+        d, p = json.loads(default.read_text())["per_case"], json.loads(points.read_text())["per_case"]
+        rows = ["| case | default: beats, steps, wall time | the study's numerics: beats, steps, wall time | ratio |",
+                "|---|---|---|---|"]
+        for cid in sorted(d):
+            a, b = d[cid], p[cid]
+            rows.append(f"| `{cid}` | {a['cycles_completed']}, {a['steps']}, {a['wall_time_s']:.0f} s | "
+                        f"{b['cycles_completed']}, {b['steps']}, {b['wall_time_s']:.0f} s | "
+                        f"{a['wall_time_s'] / b['wall_time_s']:.2f} |")
+        total_a, total_b = (sum(x["wall_time_s"] for x in r.values()) for r in (d, p))
+        rows.append(f"| all | {total_a / 60:.1f} core-minutes | {total_b / 60:.1f} core-minutes | "
+                    f"**{total_a / total_b:.2f}** |")
+        (target / "performance_study_subset.md").write_text("\n".join(rows) + "\n")
+
     threads = json.loads((source / "threads.json").read_text())
     rows = ["| case | blocks of steps | one thread against the fluid thread of the earlier version, median (range) |",
             "|---|---|---|"]
