@@ -140,3 +140,29 @@ def test_a_start_from_a_run_that_is_not_there_is_refused_before_any_work(tmp_pat
     res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out"), "--no-progress"])
     assert res.exit_code == 2 and "run.start_from" in res.output and "results.nc" in res.output
     assert not (tmp_path / "out" / "results.nc").exists()
+
+
+def test_snapshots_do_not_steer_the_adaptive_step_and_lie_between_its_steps(tmp_path):
+    """The default coupling and adaptive step with snapshots asked for at times no step
+    lands on: the same steps and fluxes, to the last bit, as without them; each snapshot's
+    beams lie on the line between the two accepted states around its time."""
+    from magcilia.post.flow import FieldSeries
+
+    numerics = dict(beam_elements=10, fluid_elements=(10, 10), magnetics="local")
+    run = dict(beats=0.2, output_every=1, checkpoint_every=1000, figures=False)
+    times = (0.00071, 0.00133)
+    plain = run_case(Case(name="plain", numerics=numerics, run=run), tmp_path / "plain", progress=False)
+    shot = run_case(Case(name="shot", numerics=numerics, run=dict(run, snapshots=times)), tmp_path / "shot",
+                    progress=False)
+    a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("plain", "shot"))
+    assert plain["steps"] == shot["steps"] and np.array_equal(a.time.values, b.time.values)
+    assert np.array_equal(a.flux.values, b.flux.values)
+    series = FieldSeries.load(tmp_path / "shot")
+    assert np.allclose(series.times, times, rtol=1e-6)
+    t = b.shape_time.values
+    for when, beams in zip(times, series.beams):
+        k = int(np.searchsorted(t, when))  # t[k - 1] < when <= t[k]
+        w = (when - t[k - 1]) / (t[k] - t[k - 1])
+        assert 0 < w < 1
+        expected = (1 - w) * b.nodes.values[k - 1] + w * b.nodes.values[k]
+        assert np.allclose(beams, expected, rtol=0, atol=1e-12)

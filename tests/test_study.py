@@ -389,3 +389,20 @@ def test_a_sweep_runs_error_bars_on_the_cases_it_names_and_its_table_carries_the
 
     rows = study_table(ds).splitlines()
     assert "in-phase" in rows[2] and rows[2].count("≤") == 2 and "≤" not in rows[3]
+
+
+def test_case_ids_are_faithful_to_their_values_and_a_repeated_value_is_refused(tmp_path):
+    """Values that printed alike at six digits, or with the sign of the exponent lost
+    (``1e6`` and ``1e-6``), get distinct case directories; a value given twice on an axis
+    is refused before any work, through the CLI, naming the axis."""
+    from typer.testing import CliRunner
+
+    from magcilia.cli import app
+
+    path = sweep_file(tmp_path, '"fluid.pressure_gradient" = [1e-6, 1e6, 1.0000001, 1.0000002]')
+    ids = [c.id for c in Sweep.load(path).cases]
+    assert len(set(ids)) == 4 and "pressure_gradient-1000000.0" in ids and "pressure_gradient-1e-06" in ids
+    path = sweep_file(tmp_path, '"field.amplitude" = [0.02, 0.02]')
+    res = CliRunner().invoke(app, ["sweep", str(path), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert res.exit_code == 2 and "field.amplitude" in res.output and "twice" in res.output
+    assert not (tmp_path / "out" / "cases").exists()

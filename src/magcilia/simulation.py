@@ -12,7 +12,7 @@ from . import __version__
 from ._atomic import remove_interrupted
 from .beam import BeamState, ContactError
 from .config import Case, changed_keys
-from .coupling import DivergenceError
+from .coupling import DivergenceError, StepOutput
 from .model import CiliaModel
 from .recording import (
     SIGN_CONVENTION,
@@ -231,17 +231,17 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
               wall0: float, stops: _stop_signals):
     out.mkdir(parents=True, exist_ok=True)
     stepper = time_stepper(case, model.mobility.kinked_nodes)
-    state, step, recorder = _start(case, model, stepper, out, resume)
+    state, step, recorder, last_output = _start(case, model, stepper, out, resume)
     t_end = case.run.most_beats * case.beat_period
     limit = None if max_steps is None else step + max_steps
 
     def checkpoint():
         save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json(),
-                        {**stepper.arrays(), "contact_set": model.contact_state()})
+                        {**stepper.arrays(), "contact_set": model.contact_state(), **_output_arrays(last_output)})
 
     error = None
     periodic_now = case.run.periodic and _last_cycle_periodic(case, recorder)
-    snapshots = sorted(t for t in case.run.snapshots if t > state.t + 0.5 * case.numerics.dt)
+    snapshots = sorted(t for t in case.run.snapshots if t > state.t * (1 + 1e-12))
     with _progress(progress, t_end, step, state.t) as advance, stops.between_steps() as stop:
         try:
             while not (stepper.finished(step, state.t) or periodic_now) and (limit is None or step < limit):
@@ -252,9 +252,12 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 recorder.record_phases(previous.t, previous.q, state.t, state.q, case.beat_period)
                 if recorder.record_beat_boundary(state.t, state.q, case.beat_period) and case.run.periodic:
                     periodic_now = _last_cycle_periodic(case, recorder)
-                if snapshots and state.t >= snapshots[0] - 0.5 * case.numerics.dt:
-                    write_snapshot(out / SNAPSHOT_DIR, snapshots.pop(0), model.flow_field(output), state.q)
-                elif case.run.snapshot_every and step % case.run.snapshot_every == 0:
+                while snapshots and snapshots[0] <= state.t * (1 + 1e-12):
+                    when = snapshots.pop(0)
+                    field, q = _between(model, previous, last_output, state, output, when)
+                    write_snapshot(out / SNAPSHOT_DIR, when, field, q)
+                last_output = output
+                if case.run.snapshot_every and step % case.run.snapshot_every == 0:
                     write_snapshot(out / SNAPSHOT_DIR, state.t, model.flow_field(output), state.q)
                 if step % case.run.checkpoint_every == 0:
                     checkpoint()
@@ -281,6 +284,36 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     return summary
 
 
+def _output_arrays(output: StepOutput | None) -> dict:
+    """What a checkpoint keeps of the last step's output, for the snapshots interpolated in
+    the next step: its forces on the fluid, their points and the imposed flow's drive."""
+    if output is None:
+        return {"last_forces": np.zeros((0, 2)), "last_points": np.zeros((0, 2)), "last_drive": np.float64(0.0)}
+    return {"last_forces": output.forces, "last_points": output.points, "last_drive": np.float64(output.drive)}
+
+
+def _output_from(data) -> StepOutput | None:
+    """The last step's output as :func:`_output_arrays` kept it (None where it kept none)."""
+    if "last_forces" not in data or data["last_forces"].size == 0:
+        return None
+    return StepOutput(0.0, 0.0, data["last_forces"], data["last_points"], 0.0, drive=float(data["last_drive"]))
+
+
+def _between(model: CiliaModel, s0: BeamState, out0, s1: BeamState, out1, t: float):
+    """The flow field and the beams' configuration at ``t`` [s] between the accepted states
+    ``s0`` and ``s1`` with the steps' outputs ``out0`` (None: taken as ``out1``) and ``out1``,
+    linearly interpolated: the Stokes field is linear in the forces on the fluid, so the
+    field of the forces of both steps, weighted, is the interpolated field (the same at
+    ``s1``'s own time as that step's). Output times do not steer the steps."""
+    w = 1.0 if s1.t == s0.t else min(max((t - s0.t) / (s1.t - s0.t), 0.0), 1.0)
+    if out0 is None or w == 1.0:
+        return model.flow_field(out1), s1.q if w == 1.0 else (1.0 - w) * s0.q + w * s1.q
+    mixed = StepOutput(0.0, 0.0, np.concatenate([(1.0 - w) * out0.forces, w * out1.forces]),
+                       np.concatenate([out0.points, out1.points]), 0.0,
+                       drive=(1.0 - w) * out0.drive + w * out1.drive)
+    return model.flow_field(mixed), (1.0 - w) * s0.q + w * s1.q
+
+
 def _last_cycle_periodic(case: Case, recorder: Recorder) -> bool:
     """Whether the last complete cycle recorded repeats the one before within
     ``run.periodic_tolerance`` (:func:`~magcilia.recording.periodic_cycles`)."""
@@ -293,7 +326,8 @@ def _last_cycle_periodic(case: Case, recorder: Recorder) -> bool:
 
 def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
     """State, step count and recorder: at rest, or as the checkpoint in ``out`` left them
-    (the stepper and the model's contact set restored too)."""
+    (the stepper and the model's contact set restored too), and the last step's output
+    as the checkpoint kept it (None at the start)."""
     recorder = Recorder(case.run.output_every)
     path = out / CHECKPOINT
     interrupted = remove_interrupted(path)
@@ -314,7 +348,7 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
             stepper.restore(data, state)
         if "contact_set" in data:
             model.restore_contact_state(data["contact_set"])
-        return state, int(data["step"]), recorder
+        return state, int(data["step"]), recorder, _output_from(data)
     if resume:
         why = " (a checkpoint write was interrupted before it finished)" if interrupted else ""
         raise ValueError(f"--resume: no complete checkpoint in {out}{why}; run the case without --resume to start "
@@ -323,7 +357,7 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
     recorder.record_shape(0.0, state.q)
     recorder.record_beat_boundary(0.0, state.q, case.beat_period)
     recorder.record_phases(0.0, state.q, 0.0, state.q, case.beat_period)
-    return state, 0, recorder
+    return state, 0, recorder, None
 
 
 def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: float, error: str | None) -> dict:

@@ -78,6 +78,10 @@ class SweepSpec(BaseModel):
                 raise ValueError(f"axes: {key!r} must be a dotted case key 'section.key', e.g. 'field.phase'")
             if not values:
                 raise ValueError(f"axes: {key!r} has no values")
+            seen = [repr(x) for x in values]
+            repeated = next((values[i] for i, x in enumerate(seen) if x in seen[:i]), None)
+            if repeated is not None:
+                raise ValueError(f"axes: {key!r} gives the value {repeated!r} twice; each value once")
         return v
 
 
@@ -101,7 +105,10 @@ def _merge(base: dict, overrides: dict) -> dict:
 
 
 def _slug(value: Any) -> str:
-    text = f"{value:.6g}" if isinstance(value, float) else str(value)
+    """A value as it stands in a case id: a float by its shortest repr that reads back to
+    it (``1e-06``, ``1000000.0``, ``1e20``), other values as text; characters other than
+    letters, digits, ``.`` and ``-`` become ``-``."""
+    text = repr(value).replace("+", "") if isinstance(value, float) else str(value)
     return "".join(c if c.isalnum() or c in ".-" else "-" for c in text)
 
 
@@ -130,6 +137,10 @@ class Sweep:
             values = tuple(self.axes[k][i] for k, i in zip(self.axes, index))
             overrides = dict(zip(self.axes, values))
             cid = "__".join(f"{axis_dim(k)}-{_slug(v)}" for k, v in overrides.items())
+            same = next((c for c in self.cases if c.id == cid), None)
+            if same is not None:
+                raise ValueError(f"axes: the cases {dict(zip(self.axes, same.values))} and {overrides} would share the "
+                                 f"directory cases/{cid}; give the values of an axis distinct text")
             data = _merge(base, overrides)
             data["name"] = f"{spec.name}:{cid}"
             try:

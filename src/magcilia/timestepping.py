@@ -7,7 +7,8 @@ A stepper advances a model (anything with ``step(state, dt) -> (state, output)``
 * :class:`FixedSteps` -- ``n_steps`` steps of ``dt``;
 * :class:`AdaptiveSteps` -- the step size controlled by :class:`ErrorEstimate`, the leading
   local error of the Newmark velocity update; steps land on every beat boundary (the
-  cycle integrals need no interpolation), on the snapshot times and on the end time.
+  cycle integrals need no interpolation) and on the end time; output times do not steer
+  them (snapshots are interpolated between steps, :mod:`magcilia.simulation`).
 
 Both save and restore what they need to continue exactly (:meth:`arrays`,
 :meth:`restore`), so that a resumed run repeats the same steps.
@@ -133,16 +134,16 @@ class AdaptiveSteps:
 
     ``estimate``: the :class:`ErrorEstimate`; ``dt`` the first step, ``dt_min``, ``dt_max``
     [s]; ``beat`` [s]: the beat period, whose boundaries the steps land on, as on the
-    ``snapshots`` times [s] and the end ``t_end`` [s].
+    the end ``t_end`` [s]. Output times do not steer the steps: snapshots are interpolated
+    between accepted steps (:mod:`magcilia.simulation`).
     """
 
     def __init__(self, estimate: ErrorEstimate, tolerance: float, dt: float, dt_min: float, dt_max: float,
-                 beat: float, t_end: float, snapshots: Sequence[float] = ()) -> None:
+                 beat: float, t_end: float) -> None:
         self.estimate = estimate
         self.tol, self.dt_min, self.dt_max = tolerance, dt_min, dt_max
         self.dt = self.dt_floor = min(dt, dt_max)
         self.beat, self.t_end = beat, t_end
-        self.snapshots = np.sort(np.asarray(snapshots, dtype=float))
         self.history: list[BeamState] = []  # the last three accepted states, for the error estimate
         self.steady = 0  # accepted steps since the last change of dt or contact switch
         self.rejected = 0
@@ -166,10 +167,9 @@ class AdaptiveSteps:
         self.steady = int(data["steady"])
 
     def _landing(self, t: float) -> float:
-        """The next beat boundary, snapshot time or the end after ``t``."""
+        """The next beat boundary or the end after ``t``."""
         k = np.floor(t / self.beat * (1.0 + 1e-12)) + 1.0
-        later = self.snapshots[self.snapshots > t * (1.0 + 1e-12) + 1e-15]
-        return min(k * self.beat, self.t_end, *later[:1])
+        return min(k * self.beat, self.t_end)
 
     def step(self, model, state: BeamState):
         if not self.history or self.history[-1] is not state:
@@ -213,5 +213,4 @@ def time_stepper(case, kinks: Callable[[NDArray], NDArray]) -> FixedSteps | Adap
     if not nm.adaptive:
         return FixedSteps(nm.dt, case.n_steps)
     estimate = ErrorEstimate(kinks, nm.contact_gap, nm.gamma, case.geometry.length / case.beat_period)
-    return AdaptiveSteps(estimate, nm.tolerance, nm.dt, nm.dt_min, nm.dt_max, case.beat_period, t_end,
-                         case.run.snapshots)
+    return AdaptiveSteps(estimate, nm.tolerance, nm.dt, nm.dt_min, nm.dt_max, case.beat_period, t_end)
