@@ -335,3 +335,14 @@ def test_a_stop_signal_in_the_middle_of_a_step_is_acted_on_only_after_it(sig, ra
     with simulation._stop_signals(), pytest.raises(expected):
         os.kill(os.getpid(), getattr(signal, sig))
         time.sleep(1.0)  # interrupted by the handler's exception
+
+
+def test_bracketed_text_reaches_the_console_as_written(tmp_path):
+    """Console messages are not read as markup: a case named like a markup tag runs `info`,
+    and a refusal that quotes a range in brackets keeps it."""
+    res = run_cli("info", case_file(tmp_path, 'name = "[/red]"'))
+    assert res.exit_code == 0, res.output
+    assert "[/red]" in res.output
+    res = run_cli("run", case_file(tmp_path, "[numerics]\ncontact_gap = 1e-12"), "--out", tmp_path / "out",
+                  "--no-progress")
+    assert res.exit_code == 2 and "[h0 / 4, h0] = [5e-07, 2e-06]" in " ".join(res.output.split())

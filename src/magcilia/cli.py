@@ -65,7 +65,7 @@ def static(
         shape = static_shape(geometry, field, np.deg2rad(angle), elements, material, model,
                              clamp_angle=np.deg2rad(clamp_angle), wall=wall, gap=gap)
     except (ValueError, ContactError) as err:
-        console.print(f"[red]error:[/red] {err}")
+        console.print(f"[red]error:[/red] {escape(str(err))}")
         raise typer.Exit(2) from err
     if as_json:
         print(json.dumps(shape.as_dict()))
@@ -90,7 +90,8 @@ def _check_output_directory(out: Path) -> None:
         with tempfile.NamedTemporaryFile(dir=out, prefix=".magcilia-write-test-"):
             pass
     except OSError as err:
-        console.print(f"[red]error:[/red] --out {out} cannot be written: {err.strerror or err}")
+        console.print(f"[red]error:[/red] --out {escape(str(out))} cannot be written: "
+                      f"{escape(str(err.strerror or err))}")
         raise typer.Exit(2) from err
 
 
@@ -102,13 +103,15 @@ def _load(config: Path | None):
     try:
         return load_case(config)
     except ValidationError as err:
-        console.print(f"[red]invalid case[/red] {config or '(defaults)'}:\n{describe_validation_error(err)}")
+        console.print(f"[red]invalid case[/red] {escape(str(config or '(defaults)'))}:\n"
+                      f"{escape(describe_validation_error(err))}")
         raise typer.Exit(2) from err
     except RecursionError as err:
-        console.print(f"[red]invalid case[/red] {config}: its tables or arrays are nested too deeply to read")
+        console.print(f"[red]invalid case[/red] {escape(str(config))}: its tables or arrays are nested too deeply "
+                      "to read")
         raise typer.Exit(2) from err
     except (ValueError, OSError) as err:
-        console.print(f"[red]invalid case[/red] {config}: {err}")
+        console.print(f"[red]invalid case[/red] {escape(str(config))}: {escape(str(err))}")
         raise typer.Exit(2) from err
 
 
@@ -117,7 +120,7 @@ def info(config: Path | None = typer.Argument(None, help="Case TOML file (defaul
     """Dimensionless groups, unit cell, metachronal wave, mesh size and a cost estimate."""
     from .simulation import case_info, format_info
 
-    console.print(format_info(case_info(_load(config))))
+    console.print(escape(format_info(case_info(_load(config)))))
 
 
 @app.command()
@@ -154,28 +157,29 @@ def run(
             try:
                 case = Case.model_validate_json(str(load_checkpoint(resume / CHECKPOINT)["config"]))
             except FileNotFoundError as err:
-                console.print(f"[red]error:[/red] --resume: no checkpoint in {resume}")
+                console.print(f"[red]error:[/red] --resume: no checkpoint in {escape(str(resume))}")
                 raise typer.Exit(2) from err
             except (CheckpointError, ValidationError) as err:
-                console.print(f"[red]error:[/red] --resume: {err}")
+                console.print(f"[red]error:[/red] --resume: {escape(str(err))}")
                 raise typer.Exit(2) from err
         else:
             case = _load(config)
     else:
         case = _load(config)
     _check_output_directory(out)
-    console.print(format_info(case_info(case)))
+    console.print(escape(format_info(case_info(case))))
     try:
         summary = run_case(case, out, resume=resume is not None, progress=progress, green_cache=green_cache,
                            max_memory_gib=max_memory, overwrite=overwrite)
     except RunStopped as err:
-        console.print(f"[red]{err}[/red]")
+        console.print(f"[red]{escape(str(err))}[/red]")
         raise typer.Exit(3) from err
     except Terminated as err:
-        console.print(f"[red]terminated:[/red] a checkpoint is in {out}; continue with magcilia run --resume {out}")
+        console.print(f"[red]terminated:[/red] a checkpoint is in {escape(str(out))}; continue with magcilia run "
+                      f"--resume {escape(str(out))}")
         raise typer.Exit(143) from err
     except ValueError as err:
-        console.print(f"[red]error:[/red] {err}")
+        console.print(f"[red]error:[/red] {escape(str(err))}")
         raise typer.Exit(2) from err
     console.print_json(json.dumps(summary))
     verdict = summary["periodicity"]
@@ -200,24 +204,24 @@ def sweep(
     try:
         study = Sweep.load(config)
     except (ValueError, OSError) as err:
-        console.print(f"[red]invalid sweep[/red] {config}:\n{err}")
+        console.print(f"[red]invalid sweep[/red] {escape(str(config))}:\n{escape(str(err))}")
         raise typer.Exit(2) from err
     cost, n = estimate_cost(study)
     adaptive = any(c.case.numerics.adaptive for c in study.cases)
     extra = n - len(study.cases)
-    console.print(f"{n} cases, axes {dict(zip(study.axes, study.shape))}"
+    console.print(f"{n} cases, axes {escape(str(dict(zip(study.axes, study.shape))))}"
                   + (f" and {extra} more resolutions for error bars on {len(study.levels)}" if extra else "") + "; "
                   f"estimated {cost / 3600:.2f} core-hours in total"
                   + (" at the first dt (the adaptive step takes fewer steps)" if adaptive else ""))
     _check_output_directory(out)
     path = run_sweep(study, out, address=scheduler, workers=workers, progress=progress, green_cache=green_cache)
-    console.print(f"wrote {path} and {path.with_suffix('.csv')}")
+    console.print(f"wrote {escape(str(path))} and {escape(str(path.with_suffix('.csv')))}")
     from .study import collect_results
 
     results = collect_results(study, out)
     for cid, r in results.items():
         if "restarted" in r:
-            console.print(f"case {cid} {r['restarted']}")
+            console.print(f"case {escape(str(cid))} {escape(str(r['restarted']))}")
     failed = [cid for cid, r in results.items() if r.get("status") != "ok"]
     missing = n - len(results)
     if failed or missing:
@@ -247,7 +251,7 @@ def converge(
         chosen = DEFAULT_FACTORS if factors is None else tuple(float(f) for f in factors.split(","))
         cases = levels(case, chosen)
     except ValueError as err:
-        console.print(f"[red]error:[/red] --factors {factors}: {err}")
+        console.print(f"[red]error:[/red] --factors {escape(str(factors))}: {escape(str(err))}")
         raise typer.Exit(2) from err
     cost = sum(case_info(c.case)["estimated_wall_time_s"] for c in cases)
     console.print(f"{len(cases)} levels, beam elements {[c.case.numerics.beam_elements for c in cases]}, "
@@ -257,7 +261,7 @@ def converge(
     try:
         result = run_converge(case, out, chosen, address=scheduler, workers=workers, progress=progress)
     except RuntimeError as err:
-        console.print(f"[red]error:[/red] {err}")
+        console.print(f"[red]error:[/red] {escape(str(err))}")
         raise typer.Exit(1) from err
     console.print(format_convergence(result))
     if result.not_periodic:
@@ -265,7 +269,7 @@ def converge(
                              "elements differs from the one before by more than run.periodic_tolerance; their "
                              "difference mixes the transient with the discretisation error (run.beats = "
                              "\"periodic\")"), style="bold yellow")
-    console.print(f"wrote {out / 'converge.csv'}, converge.nc, converge.json, converge.png")
+    console.print(f"wrote {escape(str(out / 'converge.csv'))}, converge.nc, converge.json, converge.png")
 
 
 @app.command()
@@ -289,10 +293,10 @@ def plot(
 
             paths += plot_snapshots(directory)
     else:
-        console.print(f"[red]error:[/red] {directory} holds neither {STUDY_FILE} nor results.nc")
+        console.print(f"[red]error:[/red] {escape(str(directory))} holds neither {STUDY_FILE} nor results.nc")
         raise typer.Exit(2)
     for p in paths:
-        console.print(str(p))
+        console.print(escape(str(p)))
 
 
 @app.command()
@@ -317,9 +321,9 @@ def animate(
             path = make_animation(directory, out, particles=particles, fps=fps, vmax=vmax, percentile=percentile,
                                   progress=lambda done, total: bar.update(task, completed=done, total=total))
     except (FileNotFoundError, ValueError) as err:
-        console.print(f"[red]error:[/red] {err}")
+        console.print(f"[red]error:[/red] {escape(str(err))}")
         raise typer.Exit(2) from err
-    console.print(str(path))
+    console.print(escape(str(path)))
 
 
 
