@@ -166,3 +166,23 @@ def test_snapshots_do_not_steer_the_adaptive_step_and_lie_between_its_steps(tmp_
         assert 0 < w < 1
         expected = (1 - w) * b.nodes.values[k - 1] + w * b.nodes.values[k]
         assert np.allclose(beams, expected, rtol=0, atol=1e-12)
+
+
+def test_a_case_that_pumps_nothing_has_no_net_flow_or_effectiveness(tmp_path):
+    """No field: the flows of a beat are round-off (about 1e-13 of pi L^2 / 2), so the net
+    flow and the effectiveness are null with a warning on the console and in the summary,
+    not an effectiveness of -1; a field of 0.1 mT pumps little but really (1e-7), and keeps
+    both. Two still cycles are periodic."""
+    case = tmp_path / "case.toml"
+    case.write_text('name = "still"\n[field]\namplitude = 0.0\n[numerics]\nbeam_elements = 10\n'
+                    'fluid_elements = [10, 10]\ndt = 5e-6\nmagnetics = "local"\ncoupling = "points"\n'
+                    'adaptive = false\n[run]\nbeats = 2.0\nfigures = false\n')
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "still"), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "still" / "summary.json").read_text())
+    assert summary["net_flow_normalised"] is None and summary["effectiveness"] is None
+    assert "round-off" in summary["warning"] and "warning:" in res.output
+    assert summary["periodicity"]["periodic"]
+    weak = run_case(coarse(beats=1.0).model_copy(update={"field": Case(field=dict(amplitude=1e-4)).field}),
+                    tmp_path / "weak", progress=False)
+    assert weak["effectiveness"] is not None and "warning" not in weak

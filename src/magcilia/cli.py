@@ -184,6 +184,8 @@ def run(
     console.print_json(json.dumps(summary))
     verdict = summary["periodicity"]
     console.print(escape(verdict["verdict"]), style="green" if verdict["periodic"] else "bold yellow")
+    if "warning" in summary:
+        console.print(escape("warning: " + summary["warning"]), style="bold yellow")
 
 
 @app.command()

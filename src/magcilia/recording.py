@@ -122,8 +122,15 @@ def accumulated(t: NDArray, q: NDArray) -> NDArray:
     return np.concatenate([[0.0], np.cumsum(0.5 * (q[1:] + q[:-1]) * np.diff(t))])
 
 
+#: A cycle whose flows ``Q_p + Q_n`` stay below this fraction of ``pi L^2 / 2`` moves nothing
+#: but round-off (no field: about 1e-13; a field of 0.1 mT, Mn = 2e-4: about 1e-7): its net
+#: flow and effectiveness are undefined (NaN; null in ``summary.json``, with a warning).
+ROUND_OFF_FLOW = 1e-10
+
+
 def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> dict[str, NDArray]:
-    """Per complete beat cycle: ``Q_p``, ``Q_n`` [m^2], normalised net flow, effectiveness,
+    """Per complete beat cycle: ``Q_p``, ``Q_n`` [m^2], normalised net flow, effectiveness
+    (NaN for a cycle whose flows are at round-off, :data:`ROUND_OFF_FLOW`), ``at_round_off``,
     and the change of the net flow from the previous cycle (periodicity check)."""
     n = int(np.floor(t[-1] / beat_period + 1e-9))
     qp, qn = np.zeros(n), np.zeros(n)
@@ -132,11 +139,14 @@ def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> 
         tt, qq = t[sel], q[sel]
         qp[k] = np.trapezoid(np.maximum(-qq, 0.0), tt)
         qn[k] = np.trapezoid(np.maximum(qq, 0.0), tt)
-    net = (qp - qn) / (np.pi * length**2 / 2)
+    scale = np.pi * length**2 / 2
+    round_off = (qp + qn) < ROUND_OFF_FLOW * scale
+    net = np.where(round_off, np.nan, (qp - qn) / scale)
     with np.errstate(invalid="ignore", divide="ignore"):
-        eff = np.where(qp + qn > 0, (qp - qn) / (qp + qn), 0.0)
+        eff = np.where(round_off, np.nan, (qp - qn) / (qp + qn))
     change = np.concatenate([[np.nan], np.diff(net)]) if n else np.zeros(0)
-    return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "net_flow_change": change}
+    return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "net_flow_change": change,
+            "at_round_off": round_off}
 
 
 def periodicity(metrics: dict[str, NDArray], cycle_shapes: NDArray, length: float) -> dict[str, NDArray]:
@@ -145,7 +155,8 @@ def periodicity(metrics: dict[str, NDArray], cycle_shapes: NDArray, length: floa
     * ``flow_change``: the largest of the relative changes of ``Q_p``, ``Q_n`` and ``Q_p -
       Q_n`` from the cycle before, each relative to its own size in this cycle, or to 1 % of
       the flow moved ``Q_p + Q_n`` where that is larger (a flow near zero has no relative
-      change of its own); NaN for the first cycle;
+      change of its own); NaN for the first cycle, 0 where both cycles move nothing but
+      round-off (:data:`ROUND_OFF_FLOW`);
     * ``shape_change``: the largest distance of a beam node at the end of the cycle from
       where it was at its start, in units of ``length`` [m].
 
@@ -158,6 +169,8 @@ def periodicity(metrics: dict[str, NDArray], cycle_shapes: NDArray, length: floa
     for key_values in (qp, qn, qp - qn):
         change = np.abs(np.diff(key_values)) / np.maximum(np.abs(key_values[1:]), floor[1:])
         flow[1:] = np.fmax(flow[1:], change)
+    still = metrics["at_round_off"]
+    flow[1:][still[1:] & still[:-1]] = 0.0
     shapes = np.asarray(cycle_shapes)[: n + 1]
     moved = np.linalg.norm(np.diff(shapes, axis=0), axis=-1).reshape(shapes.shape[0] - 1, -1) if n else np.zeros((0, 1))
     return {"flow_change": flow, "shape_change": moved.max(axis=1) / length}

@@ -365,7 +365,9 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
     ds, metrics = results_dataset(case, recorder, groups, __version__, wall)
     write_results(out, ds)
     n = metrics["Q_p"].size
-    last = (lambda key: float(metrics[key][-1])) if n else (lambda key: None)  # null: no complete cycle
+    def last(key):  # null: no complete cycle, or a metric undefined (flows at round-off)
+        return float(metrics[key][-1]) if n and np.isfinite(metrics[key][-1]) else None
+
     summary = {
         "case": case.name,
         "net_flow_normalised": last("net_flow"),
@@ -382,6 +384,10 @@ def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: 
         "status": "ok" if error is None else f"stopped: {error}",
         "periodicity": periodicity_report(case, metrics, ds),
     }
+    if n and metrics["at_round_off"][-1]:
+        summary["warning"] = (f"the last cycle moved Q_p + Q_n = {metrics['Q_p'][-1] + metrics['Q_n'][-1]:.3g} m^2, "
+                              "below 1e-10 of pi L^2 / 2: round-off, no pumping; its net flow and effectiveness are "
+                              "undefined (null)")
     write_json(out / "summary.json", summary)
     return summary
 
