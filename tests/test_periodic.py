@@ -24,6 +24,18 @@ def coarse(**run) -> Case:
     return Case(name="periodic", **COARSE, run=dict(output_every=200, checkpoint_every=1000, figures=False, **run))
 
 
+def run_coarse_cli(tmp_path, name: str, extra: str) -> tuple:
+    """``magcilia run`` of the coarse case with the TOML lines ``extra`` (sections and keys)
+    into ``tmp_path/name``: the CLI's result and the run's summary."""
+    numerics = "".join(f"{k} = {json.dumps(list(v) if isinstance(v, tuple) else v)}\n"
+                       for k, v in COARSE["numerics"].items())
+    case = tmp_path / f"{name}.toml"
+    case.write_text(f'name = "{name}"\n{extra}\n[numerics]\n{numerics}')
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / name), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    return res, json.loads((tmp_path / name / "summary.json").read_text())
+
+
 def test_cycle_changes_of_a_decaying_transient():
     """A flux ``q = -c_k sin(2 pi t / T)`` with an amplitude ``c_k = 1 + 2^-k`` in cycle ``k``:
     ``Q_p = Q_n = c_k T / pi``, so the flows change by ``|c_k - c_(k-1)| / c_k`` and the net
@@ -62,13 +74,9 @@ def test_a_run_that_is_not_periodic_within_its_beats_says_so(tmp_path):
     """Two beats of the coarse case from rest: the second cycle pumps less than half the
     first. A periodic run with at most two beats stops there, and both the summary and the
     console say that the last cycle was not periodic."""
-    case = tmp_path / "case.toml"
-    case.write_text('name = "transient"\n[numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\ndt = 5e-6\n'
-                    'magnetics = "local"\ncoupling = "points"\nadaptive = false\n'
-                    '[run]\nbeats = "periodic"\nmax_beats = 2\nperiodic_tolerance = 1e-2\nfigures = false\n')
-    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out"), "--no-progress"])
-    assert res.exit_code == 0, res.output
-    report = json.loads((tmp_path / "out" / "summary.json").read_text())["periodicity"]
+    res, summary = run_coarse_cli(tmp_path, "transient", '[run]\nbeats = "periodic"\nmax_beats = 2\n'
+                                  'periodic_tolerance = 1e-2\nfigures = false')
+    report = summary["periodicity"]
     assert not report["periodic"] and report["cycles"] == 2 and report["first_periodic_cycle"] is None
     assert report["flow_change"] > 0.1
     assert "NOT PERIODIC" in res.output and "run.periodic_tolerance = 0.01" in res.output
@@ -173,13 +181,7 @@ def test_a_case_that_pumps_nothing_has_no_net_flow_or_effectiveness(tmp_path):
     flow and the effectiveness are null with a warning on the console and in the summary,
     not an effectiveness of -1; a field of 0.1 mT pumps little but really (1e-7), and keeps
     both. Two still cycles are periodic."""
-    case = tmp_path / "case.toml"
-    case.write_text('name = "still"\n[field]\namplitude = 0.0\n[numerics]\nbeam_elements = 10\n'
-                    'fluid_elements = [10, 10]\ndt = 5e-6\nmagnetics = "local"\ncoupling = "points"\n'
-                    'adaptive = false\n[run]\nbeats = 2.0\nfigures = false\n')
-    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "still"), "--no-progress"])
-    assert res.exit_code == 0, res.output
-    summary = json.loads((tmp_path / "still" / "summary.json").read_text())
+    res, summary = run_coarse_cli(tmp_path, "still", "[field]\namplitude = 0.0\n[run]\nbeats = 2.0\nfigures = false")
     assert summary["net_flow_normalised"] is None and summary["effectiveness"] is None
     assert "round-off" in summary["warning"] and "warning:" in res.output
     assert summary["periodicity"]["periodic"]
