@@ -42,7 +42,7 @@ class Recorder:
         self.shapes: list[NDArray] = []
         self.check_t: list[float] = []
         self.check_flux: list[tuple[float, float, float]] = []
-        self.cycle_shapes: list[NDArray] = []  # the shape at each beat boundary, from t = 0 on
+        self.cycle_shapes: list[NDArray] = []  # the shape (n_cilia, n_nodes, 2) at each beat boundary, from t = 0
         #: the configurations (n_cilia, n_nodes, 3) at PHASES evenly spaced times of the cycle
         #: under way (``phase_states``, by phase index) and of the last complete one
         self.phase_states: dict[int, NDArray] = {}
@@ -64,31 +64,29 @@ class Recorder:
         self.shape_t.append(t)
         self.shapes.append(q[..., :2].copy())
 
-    def record_beat_boundary(self, t: float, q: NDArray, beat_period: float) -> bool:
-        """Keep the shape ``q`` if ``t`` [s] is the first recorded time at or past the next beat
-        boundary (``k t_beat``, to a millionth of a beat); whether it was one."""
-        k = len(self.cycle_shapes)
-        if t < k * beat_period - 1e-6 * beat_period:
-            return False
-        self.cycle_shapes.append(q[..., :2].copy())
-        return True
-
-    def record_phases(self, t0: float, q0: NDArray, t1: float, q1: NDArray, beat_period: float) -> None:
+    def record_phases(self, t0: float, q0: NDArray, t1: float, q1: NDArray, beat_period: float) -> bool:
         """Keep the configuration at each of the :data:`PHASES` evenly spaced times of a beat
         in ``(t0, t1]`` [s] (and at ``t0 = 0``), linearly interpolated between the states
         ``q0`` at ``t0`` and ``q1`` at ``t1`` (n_cilia, n_nodes, 3); the samples of a cycle
-        become :attr:`last_cycle_states` when the next cycle's first one is taken. Second
-        order in the step, and the same whatever the steps' sizes."""
+        become :attr:`last_cycle_states` when the next cycle's first one is taken, and the
+        shape at every beat boundary joins :attr:`cycle_shapes`. Second order in the step,
+        and the same whatever the steps' sizes; whether a beat boundary after ``t = 0`` was
+        reached."""
         h = beat_period / PHASES
         first = 0 if t0 == 0.0 and not self.phase_states and self.last_cycle_states is None else \
             int(np.floor(t0 / h * (1 + 1e-12) + 1e-9)) + 1
+        boundary = False
         for j in range(first, int(np.floor(t1 / h * (1 + 1e-12) + 1e-9)) + 1):
             w = 1.0 if t1 == t0 else min(max((j * h - t0) / (t1 - t0), 0.0), 1.0)
             sample = (1.0 - w) * q0 + w * q1
-            if j % PHASES == 0 and j > 0:
-                self.last_cycle_states = np.array([self.phase_states[k] for k in range(PHASES)])
-                self.phase_states = {}
+            if j % PHASES == 0:
+                self.cycle_shapes.append(sample[..., :2])
+                if j > 0:
+                    self.last_cycle_states = np.array([self.phase_states[k] for k in range(PHASES)])
+                    self.phase_states = {}
+                    boundary = True
             self.phase_states[j % PHASES] = sample
+        return boundary
 
     # --- checkpoint round trip ---------------------------------------------------------
     def arrays(self) -> dict[str, NDArray]:

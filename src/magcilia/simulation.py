@@ -249,8 +249,8 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 state, output = stepper.step(model, state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
-                recorder.record_phases(previous.t, previous.q, state.t, state.q, case.beat_period)
-                if recorder.record_beat_boundary(state.t, state.q, case.beat_period) and case.run.periodic:
+                boundary = recorder.record_phases(previous.t, previous.q, state.t, state.q, case.beat_period)
+                if boundary and case.run.periodic:
                     periodic_now = _last_cycle_periodic(case, recorder)
                 while snapshots and snapshots[0] <= state.t * (1 + 1e-12):
                     when = snapshots.pop(0)
@@ -355,7 +355,6 @@ def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
                          "it again")
     state = model.initial_state() if case.run.start_from is None else start_state(case, model.beams)
     recorder.record_shape(0.0, state.q)
-    recorder.record_beat_boundary(0.0, state.q, case.beat_period)
     recorder.record_phases(0.0, state.q, 0.0, state.q, case.beat_period)
     return state, 0, recorder, None
 

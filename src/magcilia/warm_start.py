@@ -22,17 +22,21 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .beam import BeamState, CiliaBeams
 
+if TYPE_CHECKING:
+    from .config import Case
 
-def source_cycle(directory: str | Path) -> tuple[NDArray, float, dict]:
+
+def source_cycle(directory: str | Path) -> tuple[NDArray, Case]:
     """The last complete cycle of the finished run in ``directory``: configurations
-    (phases, n_cilia, n_nodes, 3), the phase ``phi`` [rad] of its first cilium, and its
-    case (a dict); ``ValueError`` naming ``run.start_from`` where there is none."""
+    (phases, n_cilia, n_nodes, 3) and its :class:`~magcilia.config.Case`; ``ValueError``
+    naming ``run.start_from`` where there is none."""
     import xarray as xr
 
     path = Path(directory) / "results.nc"
@@ -50,22 +54,21 @@ def source_cycle(directory: str | Path) -> tuple[NDArray, float, dict]:
         raise ValueError(f"run.start_from = {str(directory)!r}: {path} cannot be read ({err})") from err
     from .config import Case
 
-    source = Case.model_validate(config)
-    return states, float(source.unit_cell.phases[0]), config
+    return states, Case.model_validate(config)
 
 
 def start_state(case, beams: CiliaBeams) -> BeamState:
     """The state at rest (t = 0) in which ``case``'s beams ``beams`` start from the beat of
     the run in ``case.run.start_from`` (module docstring); ``ValueError`` naming the key
     where that run's beams do not match."""
-    states, phase0, config = source_cycle(case.run.start_from)
+    states, source_case = source_cycle(case.run.start_from)
+    phase0 = source_case.unit_cell.phases[0]
     n_phases = states.shape[0]
     if states.shape[2] != beams.n_nodes:
         raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia have {states.shape[2]} nodes, this "
                          f"case's {beams.n_nodes} (numerics.beam_elements must agree)")
-    source_geometry = config.get("geometry", {})
     for key in ("length", "h0", "h1"):
-        theirs = source_geometry.get(key, getattr(case.geometry, key))
+        theirs = getattr(source_case.geometry, key)
         if not np.isclose(theirs, getattr(case.geometry, key), rtol=1e-12, atol=0.0):
             raise ValueError(f"run.start_from = {case.run.start_from!r}: its geometry.{key} = {theirs}, this case's "
                              f"{getattr(case.geometry, key)} (the cilia must be the same)")
@@ -80,7 +83,6 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
         j = int(np.floor(k)) % n_phases
         w = k - np.floor(k)
         shape = (1.0 - w) * source[j] + w * source[(j + 1) % n_phases]
-        shape = shape.copy()
         shape[:, 0] += beams.bases[i, 0] - shape[0, 0]
         q[i] = shape
     z = np.zeros((beams.n_cilia, beams.n_free))
