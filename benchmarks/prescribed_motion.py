@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from magcilia.config import Case
-from magcilia.converge import level_case
+from magcilia.resolution import level_case
 from magcilia.fluid import ChannelGreen, PeriodicChannel, PointMobility
 from magcilia.fluid.green import arc_at_nodes
 from magcilia.validation.orders import extrapolate

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from magcilia.cli import app
 from magcilia.config import Case
-from magcilia.converge import level_case, levels
+from magcilia.resolution import level_case, levels
 from magcilia.validation.orders import extrapolate
 
 H = 1.0 / np.array([0.5, 0.75, 1.0, 1.25, 1.5])  # the default levels' mesh sizes

@@ -68,10 +68,28 @@ def unit_cell_from_angle(phase_difference: float, spacing: float, max_cilia: int
         return UnitCell(1, spacing, d)
     n = Fraction(2.0 * np.pi / d).limit_denominator(max_cilia)
     if abs(2 * np.pi * n.denominator / n.numerator - d) > 1e-9 or n <= 2:
+        nearest = _nearest_ratio(d, max_cilia)
+        hint = "" if nearest is None else (f"; the nearest is '{nearest.numerator}/{nearest.denominator}' "
+                                           f"({2 * np.pi / nearest:.6f} rad)")
         raise ValueError(
-            f"field.phase = {d!r} rad is not 2 pi q / p with a cell of at most {max_cilia} cilia; give it as 'p/q'"
+            f"field.phase = {d!r} rad is not 2 pi q / p to 1e-9 with a cell of at most {max_cilia} cilia: give it as "
+            f"'p/q'{hint}"
         )
     return unit_cell_from_ratio(n, spacing)
+
+
+def _nearest_ratio(phase_difference: float, max_cilia: int) -> Fraction | None:
+    """The ratio ``n = p/q > 2`` whose lag ``2 pi / n`` lies nearest ``phase_difference``
+    [rad] among those with a cell of at most ``max_cilia`` cilia (None: none, lag >= pi)."""
+    best = None
+    for p in range(3, 2 * max_cilia + 1):
+        for q in range(1, (p - 1) // 2 + 1):
+            n = Fraction(p, q)
+            if n.numerator != p or (p // 2 if p % 2 == 0 else p) > max_cilia:
+                continue
+            if best is None or abs(2 * np.pi / n - phase_difference) < abs(2 * np.pi / best - phase_difference):
+                best = n
+    return best
 
 
 def wave_velocity(phase_difference: float, angular_frequency: float) -> tuple[float, str]:

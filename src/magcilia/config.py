@@ -351,14 +351,40 @@ def changed_keys(a: Case, b: Case) -> list[str]:
     return keys
 
 
-def describe_validation_error(err: ValidationError) -> str:
-    """One line per problem: ``section.key: message``."""
+#: the models whose errors name them (``ValidationError.title``), for the closest-key hint
+_MODELS: dict[str, type[BaseModel]] = {"Case": Case}
+
+
+def describe_validation_error(err: ValidationError, model: type[BaseModel] | None = None) -> str:
+    """One line per problem: ``section.key: message``; an unknown key with the closest valid
+    key of its table where one is close (``model``: the model validated, default the one
+    named by the error, :class:`Case` or a sweep's)."""
     lines = []
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "not a key of this table" + _closest_key(model or _MODELS.get(err.title), e["loc"])
         lines.append(f"{loc}: {msg}" if loc else msg)  # a check across keys names its keys itself
     return "\n".join(lines)
+
+
+def _closest_key(model: type[BaseModel] | None, loc: tuple) -> str:
+    """``"; did you mean 'length'?"`` for the unknown key at ``loc`` of ``model``, with the
+    valid keys of its table where none is close."""
+    import difflib
+    import typing
+
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part)) if model is not None else None
+        annotation = None if field is None else field.annotation
+        model = annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else next(
+            (a for a in typing.get_args(annotation) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+    if model is None:
+        return ""
+    keys = list(model.model_fields)
+    close = difflib.get_close_matches(str(loc[-1]), keys, n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else f"; its keys are {', '.join(keys)}"
 
 
 SECTIONS = ("geometry", "material", "fluid", "field", "numerics", "run")

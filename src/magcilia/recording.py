@@ -287,7 +287,13 @@ def load_checkpoint(path: Path) -> dict:
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as err:
+    except ValueError as err:
+        if "allow_pickle" not in str(err):
+            raise CheckpointError(f"the checkpoint {path} cannot be read ({err}): it is incomplete or not a "
+                                  "checkpoint") from err
+        raise CheckpointError(f"the checkpoint {path} holds Python objects, where a checkpoint holds plain arrays "
+                              "only: it is not a magcilia checkpoint, and is not read") from err
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
         raise CheckpointError(f"the checkpoint {path} cannot be read ({type(err).__name__}: {err}): it is "
                               "incomplete or not a checkpoint") from err
     missing = [k for k in CHECKPOINT_KEYS if k not in data]

@@ -1,4 +1,6 @@
-"""Running one case: the time loop with progress, checkpoints, resume and result files."""
+"""Running one case: the time loop, its progress, the signals that stop it, and the result
+files it ends with. The run's directory, its lock and the checkpoint it resumes from are
+:mod:`magcilia.rundir`; the cost refused before a run starts, :mod:`magcilia.cost`."""
 
 from __future__ import annotations
 
@@ -9,105 +11,28 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from ._atomic import remove_interrupted
 from .beam import BeamState, ContactError
-from .config import Case, changed_keys
+from .config import Case
+from .cost import MAX_HOURS, check_cost
 from .coupling import DivergenceError, StepOutput
 from .model import CiliaModel
 from .recording import (
     SIGN_CONVENTION,
     SNAPSHOT_DIR,
-    CheckpointError,
     Recorder,
     cycle_metrics,
-    load_checkpoint,
     periodic_cycles,
     periodicity,
     results_dataset,
-    save_checkpoint,
     write_collection,
     write_json,
     write_results,
     write_snapshot,
 )
-from .timestepping import AdaptiveSteps, time_stepper
+from .rundir import claim_directory, run_lock, write_checkpoint
+from .rundir import resume as resume_from
+from .timestepping import time_stepper
 from .warm_start import source_cycle, start_state
-
-CHECKPOINT = "checkpoint.npz"
-
-
-#: What a run writes into its directory: all that ``overwrite`` clears.
-RUN_FILES = ("results.nc", "summary.json", CHECKPOINT, "flux.png", "tips.png", "shapes.png", SNAPSHOT_DIR)
-LOCK = ".magcilia-run.lock"
-
-
-def _claim_directory(out: Path, resume: bool, overwrite: bool) -> None:
-    """Refuse an ``out`` that holds another run's files (unless resuming it), or clear them."""
-    import shutil
-
-    present = [name for name in RUN_FILES if (out / name).exists()]
-    if not present or resume:
-        return
-    if not overwrite:
-        raise ValueError(f"--out {out} holds the files of another run ({', '.join(present)}): --resume to continue "
-                         "it, --overwrite to replace them, or another --out")
-    for name in present:
-        target = out / name
-        shutil.rmtree(target) if target.is_dir() else target.unlink()
-
-
-class _run_lock:
-    """A lock file in ``out`` with this process's id for the run's lifetime; a live holder
-    refuses the run, a stale one (its process gone) is taken over."""
-
-    def __init__(self, out: Path) -> None:
-        self.path = out / LOCK
-
-    def __enter__(self):
-        import os
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                holder = self._holder()
-                if holder is not None and _alive(holder):
-                    raise ValueError(f"another run (process {holder}) writes into {self.path.parent}: wait for it, "
-                                     "or use another --out") from None
-                self.path.unlink(missing_ok=True)  # stale: its process is gone
-                continue
-            with os.fdopen(fd, "w") as fh:
-                fh.write(str(os.getpid()))
-            return self
-        raise ValueError(f"cannot take the lock {self.path}")
-
-    def _holder(self) -> int | None:
-        try:
-            return int(self.path.read_text().strip())
-        except (OSError, ValueError):
-            return None
-
-    def __exit__(self, *exc):
-        self.path.unlink(missing_ok=True)
-        return False
-
-
-def _alive(pid: int) -> bool:
-    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
-    import os
-
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True  # no /proc: the signal test is all there is
-    return state not in ("Z", "X")
 
 
 class RunStopped(RuntimeError):
@@ -116,7 +41,20 @@ class RunStopped(RuntimeError):
 
 class Terminated(Exception):
     """SIGTERM arrived (what a batch scheduler sends before it kills a job): the run writes
-    a checkpoint and stops, as on Ctrl-C."""
+    a checkpoint and stops, as on Ctrl-C. ``checkpoint``: the checkpoint the run left (None
+    where it stopped before its first step, in setup, with nothing to save)."""
+
+    def __init__(self, message: str, checkpoint: Path | None = None) -> None:
+        super().__init__(message)
+        self.checkpoint = checkpoint
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped the run; ``checkpoint`` as for :class:`Terminated`."""
+
+    def __init__(self, checkpoint: Path | None = None) -> None:
+        super().__init__("interrupted")
+        self.checkpoint = checkpoint
 
 
 class _stop_signals:
@@ -167,31 +105,9 @@ class _stop_signals:
         return False
 
 
-def memory_available() -> float:
-    """Memory available to a new run [bytes] (psutil's ``available``)."""
-    import psutil
-
-    return float(psutil.virtual_memory().available)
-
-
-def check_memory(case: Case, limit_gib: float | None = None) -> None:
-    """Refuse, before any work, a case whose fluid matrices would not fit in memory:
-    ``limit_gib`` [GiB] (default: the memory available now, :func:`memory_available`)."""
-    need = case_info(case)["estimated_memory_GiB"]
-    limit = memory_available() / 2**30 if limit_gib is None else float(limit_gib)
-    if need > limit:
-        what = (f"the fluid's Green's function of {case.unit_cell.n_cilia} cilia per cell at numerics.fluid_elements = "
-                f"{list(case.numerics.fluid_elements)}" if case.numerics.coupling == "points" else
-                f"the boundary integral's matrices of {case.unit_cell.n_cilia} cilia per cell at numerics.arc_nodes = "
-                f"{case.arc_nodes[0]}")
-        raise ValueError(
-            f"the case needs about {need:.3g} GiB ({what}), more than the {limit:.3g} GiB available: use fewer cilia "
-            "per cell (field.phase) or a coarser resolution, or --max-memory GIB to run anyway"
-        )
-
-
 def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool = True, max_steps: int | None = None,
-             green_cache: str | Path | None = None, max_memory_gib: float | None = None, overwrite: bool = False):
+             green_cache: str | Path | None = None, max_memory_gib: float | None = None, overwrite: bool = False,
+             max_hours: float | None = MAX_HOURS):
     """Run ``case`` into directory ``out`` and return the summary dict.
 
     Writes ``results.nc``, ``summary.json`` and, every ``run.checkpoint_every`` steps,
@@ -202,18 +118,22 @@ def run_case(case: Case, out: str | Path, resume: bool = False, progress: bool =
     numbers; :class:`~magcilia.fluid.PointMobility`). A diverging run raises
     :class:`RunStopped` after writing everything up to the last good step.
 
-    ``out`` must not hold the files of another run unless the run resumes it or
-    ``overwrite`` clears them first (:data:`RUN_FILES`, nothing else); while the run
-    lasts, a lock file in ``out`` holds its process id, and a second run into ``out`` is
-    refused naming it.
+    Refused before any work (``ValueError``): a case estimated to need more memory than
+    ``max_memory_gib`` [GiB] (default: what is available) or more wall time than
+    ``max_hours`` [h] (None: no limit), :func:`magcilia.cost.check_cost`; an ``out`` that
+    holds the files of another run unless the run resumes it or ``overwrite`` clears them
+    first (:func:`magcilia.rundir.claim_directory`). While the run lasts, a lock file in
+    ``out`` holds its process id, and a second run into ``out`` is refused naming it.
+    SIGTERM and Ctrl-C stop it with :class:`Terminated` and :class:`Interrupted`, after a
+    checkpoint once it has taken a step.
     """
     wall0 = time.perf_counter()
     if case.run.start_from is not None and not resume:
         source_cycle(case.run.start_from)  # refused before any work where it holds no beat
-    check_memory(case, max_memory_gib)
+    check_cost(case, max_memory_gib, max_hours)
     out = Path(out)
-    with _run_lock(out):
-        _claim_directory(out, resume, overwrite)
+    with run_lock(out):
+        claim_directory(out, resume, overwrite)
         return _run_locked(case, out, resume, progress, max_steps, green_cache, wall0)
 
 
@@ -231,13 +151,13 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
               wall0: float, stops: _stop_signals):
     out.mkdir(parents=True, exist_ok=True)
     stepper = time_stepper(case, model.mobility.kinked_nodes)
-    state, step, recorder, last_output = _start(case, model, stepper, out, resume)
+    state, step, recorder, last_output = resume_from(out, case, model, stepper) if resume else \
+        _fresh_start(case, model)
     t_end = case.run.most_beats * case.beat_period
     limit = None if max_steps is None else step + max_steps
 
     def checkpoint():
-        save_checkpoint(out / CHECKPOINT, step, state, recorder, case.model_dump_json(),
-                        {**stepper.arrays(), "contact_set": model.contact_state(), **_output_arrays(last_output)})
+        return write_checkpoint(out, case, step, state, recorder, stepper, model, last_output)
 
     error = None
     periodic_now = case.run.periodic and _last_cycle_periodic(case, recorder)
@@ -265,9 +185,10 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 stop.raise_if_requested()
         except (DivergenceError, ContactError) as err:
             error = str(err)
-        except (KeyboardInterrupt, Terminated):
-            checkpoint()
-            raise
+        except Terminated as err:
+            raise Terminated(str(err), checkpoint()) from None
+        except KeyboardInterrupt:
+            raise Interrupted(checkpoint()) from None
     finished = error is None and (stepper.finished(step, state.t) or periodic_now)
     if finished and (not recorder.shape_t or recorder.shape_t[-1] < state.t):
         recorder.record_shape(state.t, state.q)  # the final shape is always in the results
@@ -275,28 +196,9 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
     if (out / SNAPSHOT_DIR).is_dir():
         write_collection(out / SNAPSHOT_DIR)
-    if case.run.figures:
-        from .post.run_figures import plot_run
-
-        plot_run(out / "results.nc")
     if error is not None:
         raise RunStopped(f"run stopped: {error}; results up to t = {state.t:.6e} s are in {out}")
     return summary
-
-
-def _output_arrays(output: StepOutput | None) -> dict:
-    """What a checkpoint keeps of the last step's output, for the snapshots interpolated in
-    the next step: its forces on the fluid, their points and the imposed flow's drive."""
-    if output is None:
-        return {"last_forces": np.zeros((0, 2)), "last_points": np.zeros((0, 2)), "last_drive": np.float64(0.0)}
-    return {"last_forces": output.forces, "last_points": output.points, "last_drive": np.float64(output.drive)}
-
-
-def _output_from(data) -> StepOutput | None:
-    """The last step's output as :func:`_output_arrays` kept it (None where it kept none)."""
-    if "last_forces" not in data or data["last_forces"].size == 0:
-        return None
-    return StepOutput(0.0, 0.0, data["last_forces"], data["last_points"], 0.0, drive=float(data["last_drive"]))
 
 
 def _between(model: CiliaModel, s0: BeamState, out0, s1: BeamState, out1, t: float):
@@ -324,35 +226,10 @@ def _last_cycle_periodic(case: Case, recorder: Recorder) -> bool:
     return bool(periodic_cycles(changes, case.run.periodic_tolerance)[-1])
 
 
-def _start(case: Case, model: CiliaModel, stepper, out: Path, resume: bool):
-    """State, step count and recorder: at rest, or as the checkpoint in ``out`` left them
-    (the stepper and the model's contact set restored too), and the last step's output
-    as the checkpoint kept it (None at the start)."""
+def _fresh_start(case: Case, model: CiliaModel):
+    """State, step count, recorder and last output of a run from its start: at rest, or
+    near the periodic beat of ``run.start_from`` (:mod:`magcilia.warm_start`)."""
     recorder = Recorder(case.run.output_every)
-    path = out / CHECKPOINT
-    interrupted = remove_interrupted(path)
-    if resume and path.exists():
-        data = load_checkpoint(path)
-        if str(data["config"]) != case.model_dump_json():
-            saved = Case.model_validate_json(str(data["config"]))
-            raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case "
-                             f"(these keys differ: {', '.join(changed_keys(saved, case)) or 'none'})")
-        state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
-        start = model.initial_state()
-        for name, saved, fresh in (("q", state.q, start.q), ("v", state.v, start.v), ("a", state.a, start.a)):
-            if saved.shape != fresh.shape or not np.all(np.isfinite(saved)):
-                raise CheckpointError(f"the checkpoint {path} holds {name} of shape {saved.shape} (or not finite), "
-                                      f"where this case has {fresh.shape}: it is not this case's")
-        recorder = Recorder.from_arrays(case.run.output_every, data)
-        if isinstance(stepper, AdaptiveSteps):
-            stepper.restore(data, state)
-        if "contact_set" in data:
-            model.restore_contact_state(data["contact_set"])
-        return state, int(data["step"]), recorder, _output_from(data)
-    if resume:
-        why = " (a checkpoint write was interrupted before it finished)" if interrupted else ""
-        raise ValueError(f"--resume: no complete checkpoint in {out}{why}; run the case without --resume to start "
-                         "it again")
     state = model.initial_state() if case.run.start_from is None else start_state(case, model.beams)
     recorder.record_shape(0.0, state.q)
     recorder.record_phases(0.0, state.q, 0.0, state.q, case.beat_period)
@@ -447,96 +324,3 @@ class _progress:
         if self.enabled:
             self.bar.__exit__(*exc)
         return False
-
-
-def case_info(case: Case) -> dict:
-    """What ``magcilia info`` prints: the case, its groups, cell, phase, wave, mesh, cost estimate."""
-    cell = case.unit_cell
-    velocity, kind = case.wave()
-    nx, ny = case.numerics.fluid_elements
-    dofs = 2 * (2 * nx * cell.n_cilia) * (2 * ny + 1) + nx * cell.n_cilia * (ny + 1)
-    g, f = case.geometry, case.field
-    return {
-        "case": case.name,
-        "parameters": {"L_m": g.length, "h0_m": g.h0, "h1_m": g.h1, "a_over_L": g.spacing / g.length,
-                       "H_over_L": g.height / g.length, "E_Pa": case.material.youngs_modulus,
-                       "B0_T": f.amplitude, "t_ref_s": f.period, "mu_Pa_s": case.fluid.viscosity},
-        "dimensionless": case.dimensionless_groups(),
-        "n_cilia": cell.n_cilia,
-        "cell_width_m": cell.width,
-        "phase_difference_rad": cell.phase_difference,
-        "wave_velocity_cilia_per_s": velocity,
-        "wave_velocity_cilia_per_beat": velocity * case.beat_period,
-        "wave_type": kind,
-        "coupling": case.numerics.coupling,
-        "arc_nodes": list(case.arc_nodes) if case.numerics.coupling == "boundary-integral" else None,
-        "fluid_unknowns": dofs,
-        "beats": case.run.beats,
-        "most_beats": case.run.most_beats,
-        "periodic_tolerance": case.run.periodic_tolerance,
-        "steps": case.n_steps,
-        "adaptive": case.numerics.adaptive,
-        "estimated_memory_GiB": _memory_bytes(case, dofs) / 2**30,
-        "estimated_wall_time_s": case.n_steps * _step_seconds(case),
-    }
-
-
-def _memory_bytes(case: Case, dofs: int) -> float:
-    """The largest arrays of a run [bytes]: the point mobility's precomputed Green's
-    function (half the velocity DOFs of all cells in reach, per those of one), or the
-    boundary integral's dense matrices (the kernel and the collocation matrix of the
-    ``c N`` nodes of a cell, and each arc's image on its fine nodes)."""
-    c = case.unit_cell.n_cilia
-    if case.numerics.coupling == "points":
-        return 8 * (dofs * 0.5) * (dofs * 0.5 / c)
-    nodes, fine = case.arc_nodes
-    return 8 * (8 * (c * nodes) ** 2 + 4 * nodes * fine)
-
-
-def _step_seconds(case: Case) -> float:
-    """A rough wall time of one coupled step [s] at one thread: a fixed part and the dense
-    solves and products. Point collocation: they grow with the square of the beam nodes of
-    the cell; the boundary integral: with the square of its ``c N`` nodes (the kernel) and
-    the cube (the collocation solve). Fitted to ``benchmarks/bench_coupled.py`` on a 2-core
-    machine; other machines differ by their speed."""
-    c, nm = case.unit_cell.n_cilia, case.numerics
-    if nm.coupling == "points":
-        return 0.906e-3 + 1.75e-7 * (c * (nm.beam_elements + 1)) ** 2
-    n = c * case.arc_nodes[0]
-    return ARC_STEP[0] + ARC_STEP[1] * n**2 + ARC_STEP[2] * n**3
-
-
-#: the fit of :func:`_step_seconds` for the boundary integral: fixed [s], per node^2, per node^3
-ARC_STEP = (6.43e-4, 1.2e-7, 1.23e-10)
-
-
-def format_info(info: dict) -> str:
-    d, p = info["dimensionless"], info["parameters"]
-    n = info["n_cilia"]
-    if info["wave_type"] == "in-phase":
-        wave = "none (all cilia in phase)"
-    else:
-        wave = (f"{info['wave_type']}, {info['wave_velocity_cilia_per_beat']:+.4g} cilia per beat "
-                f"({info['wave_velocity_cilia_per_s']:+.4g} cilia/s; + is towards +x)")
-    return "\n".join([
-        f"case {info['case']}: L = {p['L_m']:.4g} m, h = {p['h0_m']:.3g} -> {p['h1_m']:.3g} m, "
-        f"a/L = {p['a_over_L']:.3g}, H/L = {p['H_over_L']:.3g}, E = {p['E_Pa']:.4g} Pa, B0 = {p['B0_T']:.4g} T, "
-        f"t_ref = {p['t_ref_s']:.4g} s, mu = {p['mu_Pa_s']:.4g} Pa s",
-        f"Mn = {d['Mn']:.4g}   Fn = {d['Fn']:.4g}   In = {d['In']:.4g}",
-        f"unit cell: {n} {'cilium' if n == 1 else 'cilia'}, width {info['cell_width_m']:.4e} m, "
-        f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
-        f"metachronal wave: {wave}",
-        "coupling: " + ("point collocation on the fluid mesh" if info["coupling"] == "points" else
-                        f"boundary integral, {info['arc_nodes'][0]} nodes a cilium (wall image on "
-                        f"{info['arc_nodes'][1]})"),
-        ("beats: until a cycle repeats the one before to "
-         f"{info['periodic_tolerance']:g}, at most {info['most_beats']:g} (run.beats = \"periodic\")"
-         if info["beats"] == "periodic" else f"beats: {info['beats']:g}"),
-        f"fluid unknowns ~ {info['fluid_unknowns']}, steps {info['steps']}"
-        + (" at the first dt (the adaptive step takes fewer)" if info["adaptive"] else "")
-        + (", over the most beats" if info["beats"] == "periodic" else ""),
-        f"estimate: ~{info['estimated_memory_GiB']:.2f} GiB, ~{info['estimated_wall_time_s']:.0f} s"
-        + (" at the first dt" if info["adaptive"] else ""),
-        "discretisation error: not estimated by one run; magcilia converge runs the case at more resolutions "
-        "for error bars",
-    ])

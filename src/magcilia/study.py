@@ -30,7 +30,6 @@ import math
 import shutil
 import time
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -39,6 +38,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ._atomic import atomic_path
 from .config import Case, describe_validation_error
+from .cost import case_info
+from .resolution import DEFAULT_FACTORS, QUANTITIES, convergence_of, levels
+from .summaries import METRICS, SweepCase, summary_value
 
 STUDY_FILE, TABLE_FILE, CASES_DIR = "study.nc", "study.csv", "cases"
 GREEN_CACHE_DIR = "green-cache"  # precomputed fluid Green's functions, shared by the cases
@@ -83,16 +85,6 @@ class SweepSpec(BaseModel):
             if repeated is not None:
                 raise ValueError(f"axes: {key!r} gives the value {repeated!r} twice; each value once")
         return v
-
-
-@dataclass(frozen=True)
-class SweepCase:
-    """One case of a sweep: its id, its position on the axes, the validated case."""
-
-    id: str
-    index: tuple[int, ...]
-    values: tuple[Any, ...]
-    case: Case
 
 
 def _merge(base: dict, overrides: dict) -> dict:
@@ -169,7 +161,6 @@ class Sweep:
 
     def _error_bar_levels(self, spec: ErrorBars | None) -> dict[str, list[SweepCase]]:
         """Per case with error bars, its levels (the case itself at factor 1), ids ``<case>__<level>``."""
-        from .converge import DEFAULT_FACTORS, levels
 
         if spec is None:
             return {}
@@ -205,7 +196,7 @@ class Sweep:
         try:
             spec = SweepSpec(**data)
         except ValidationError as err:
-            raise ValueError(f"invalid sweep {path}:\n{describe_validation_error(err)}") from err
+            raise ValueError(describe_validation_error(err, SweepSpec)) from err
         return cls(spec, path.parent)
 
     @property
@@ -241,12 +232,18 @@ def run_sweep_case(case_json: str, directory: str, green_cache: str | None = Non
 
     resume, restarted = _resumable(out, case_json)
     t0 = time.perf_counter()
+    # the wall-time limit is the sweep's, checked for every case before any ran
+    run = dict(progress=False, green_cache=green_cache, overwrite=True, max_hours=None)
     try:
         try:
-            summary = run_case(case, out, resume=resume, progress=False, green_cache=green_cache, overwrite=True)
+            summary = run_case(case, out, resume=resume, **run)
         except CheckpointError as err:  # kept aside; the case starts again from rest
             restarted = _set_aside(out, err)
-            summary = run_case(case, out, resume=False, progress=False, green_cache=green_cache, overwrite=True)
+            summary = run_case(case, out, resume=False, **run)
+        if case.run.figures:
+            from .post.run_figures import plot_run
+
+            plot_run(out / "results.nc")
     except RunStopped as err:
         summary = {"status": f"failed: {err}"}
     except Exception as err:  # noqa: BLE001 - a failing case is recorded, the others go on
@@ -373,12 +370,23 @@ def run_cases(cases: list[SweepCase], out: str | Path, address: str | None = Non
                     futures[follower] = c.id
                     pending.add(follower)
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close_quietly(client, cluster)
     if cache is not None and all(r.get("status") == "ok" for r in results.values()):
         shutil.rmtree(cache, ignore_errors=True)  # ~0.18 GB a cilium of a cell: kept only for a retry
     return results
+
+
+def _close_quietly(client, cluster) -> None:
+    """Close the client and the local cluster. After Ctrl-C they may already be half
+    closed, and closing raises (``ConnectionPool is closed``): that hides nothing the user
+    needs (the finished cases are on disk), so it is not shown."""
+    import contextlib
+
+    with contextlib.suppress(Exception):
+        client.close()
+    if cluster is not None:
+        with contextlib.suppress(Exception):
+            cluster.close()
 
 
 class _CaseProgress:
@@ -415,32 +423,6 @@ class _CaseProgress:
 
 
 # --- the combined dataset ------------------------------------------------------------------------
-METRICS = {
-    "net_flow": ("net_flow_normalised", "(Q_p - Q_n) / (pi L^2 / 2), last complete cycle", "1"),
-    "effectiveness": ("effectiveness", "(Q_p - Q_n) / (Q_p + Q_n), last complete cycle", "1"),
-    "Q_p": ("Q_p_m2", "flow along the effective stroke per cycle", "m2"),
-    "Q_n": ("Q_n_m2", "flow against the effective stroke per cycle", "m2"),
-    "cycles": ("cycles_completed", "complete beat cycles run", "1"),
-    "steps": ("steps", "time steps taken", "1"),
-    "periodic": ("periodicity.periodic", "1 where the last cycle repeats the one before within "
-                 "run.periodic_tolerance, else 0", "1"),
-    "flow_change": ("periodicity.flow_change", "largest relative change of Q_p, Q_n, Q_p - Q_n from the cycle "
-                    "before, last cycle", "1"),
-    "shape_change": ("periodicity.shape_change", "largest node distance between the last cycle's end and start "
-                     "shapes / L", "1"),
-    "wall_time": ("wall_time_s", "wall time of the case", "s"),
-}
-
-
-def summary_value(summary: dict, key: str):
-    """The value of ``key`` in a case's summary, ``a.b`` for ``summary[a][b]``; None where absent."""
-    for part in key.split("."):
-        if not isinstance(summary, dict):
-            return None
-        summary = summary.get(part)
-    return summary
-
-
 def study_dataset(sweep: Sweep, results: dict[str, dict]):
     """The per-case table as an xarray Dataset with one dimension per axis."""
     import xarray as xr
@@ -495,7 +477,6 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
 def _error_bar_variables(sweep: Sweep, results: dict[str, dict], dims: list[str]) -> dict:
     """``<q>_extrapolated``, ``<q>_band`` and ``<q>_error_bound`` of the cases with error bars
     (NaN elsewhere, and where a level did not finish)."""
-    from .converge import QUANTITIES, convergence_of
 
     if not sweep.levels:
         return {}
@@ -568,15 +549,11 @@ def longest_first(cases) -> list[tuple]:
     """``(case, estimated seconds)`` in the order a sweep submits them: longest first, as
     dask runs higher priorities first, so that the longest cases are not the last ones
     left, each on one worker while the others idle."""
-    from .simulation import case_info
-
     costs = [(c, int(case_info(c.case)["estimated_wall_time_s"])) for c in cases]
     return sorted(costs, key=lambda pair: -pair[1])
 
 
 def estimate_cost(sweep: Sweep) -> tuple[float, int]:
     """Sum of the cases' estimated wall times [s] and their number (``magcilia info``'s estimate)."""
-    from .simulation import case_info
-
     cases = sweep.all_cases
     return math.fsum(case_info(c.case)["estimated_wall_time_s"] for c in cases), len(cases)

@@ -70,7 +70,10 @@ class FluidMethod(Protocol):
       cross a kink of the method's mobility, which the error estimate of the adaptive step
       must not read as a truncation error;
     * ``reach`` [m]: the highest a node may lie; ``drivings``: the channel drivings
-      (:class:`~magcilia.fluid.PeriodicChannel`) it couples to.
+      (:class:`~magcilia.fluid.PeriodicChannel`) it couples to;
+    * ``state_arrays()``, ``restore_state(saved)``: whatever the method keeps between steps
+      that changes the bits of the next one (a buffer's layout), as named arrays for a
+      checkpoint, and back; ``ValueError`` where ``saved`` does not fit the method.
     """
 
     reach: float
@@ -79,6 +82,10 @@ class FluidMethod(Protocol):
     def factor(self, points: NDArray, T_blocks: NDArray) -> CoupledFactor: ...
 
     def kinked_nodes(self, paths: NDArray) -> NDArray: ...
+
+    def state_arrays(self) -> dict[str, NDArray]: ...
+
+    def restore_state(self, saved: dict[str, NDArray]) -> None: ...
 
 
 class CoupledSolution(NamedTuple):

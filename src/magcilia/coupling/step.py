@@ -68,10 +68,11 @@ class CoupledStep:
     to; ``gap``: the lowest allowed height of a beam node above the wall [m] (``-inf``: no
     wall contact); ``min_separation``: the closest allowed approach of two beams [m].
 
-    ``contact_set`` is the one piece of state the step keeps between calls: the last
-    contact set, where the next step's active set starts. The contact problem has one
-    solution whatever the start, but the start changes the order of its round-off, so a
-    checkpoint saves it (:meth:`contact_state`) for a resumed run to repeat the same bits.
+    Two pieces of state are kept between calls: ``contact_set``, the last contact set,
+    where the next step's active set starts, and whatever the fluid method keeps (the
+    point collocation's buffer layout). Neither changes the solution, only the order of
+    its round-off, so a checkpoint saves both (:meth:`state_arrays`) for a resumed run to
+    repeat the same bits.
     """
 
     def __init__(self, beams: CiliaBeams, scheme: Newmark, fluid: FluidMethod, channel: PeriodicChannel,
@@ -95,12 +96,32 @@ class CoupledStep:
         """Positions of the constrained nodes (all but the clamped), (n_cilia * n, 2) [m]."""
         return q[:, 1:, :2].reshape(-1, 2)
 
-    def contact_state(self) -> NDArray:
-        """The contact set as an array for a checkpoint (empty: none)."""
-        return np.zeros(0, dtype=bool) if self.contact_set is None else self.contact_set
+    #: the prefix of the fluid method's arrays in :meth:`state_arrays`
+    FLUID_PREFIX = "fluid_"
 
-    def restore_contact_state(self, saved: NDArray) -> None:
-        self.contact_set = None if saved.size == 0 else np.asarray(saved, dtype=bool)
+    def state_arrays(self) -> dict[str, NDArray]:
+        """What the step keeps between calls, as named arrays for a checkpoint: the contact
+        set (``contact_set``, empty: none) and the fluid method's state (``fluid_*``)."""
+        contact = np.zeros(0, dtype=bool) if self.contact_set is None else self.contact_set
+        return {"contact_set": contact,
+                **{self.FLUID_PREFIX + k: v for k, v in self.mobility.state_arrays().items()}}
+
+    def restore_state(self, saved) -> None:
+        """The state :meth:`state_arrays` saved (a mapping holding at least its keys);
+        ``ValueError`` naming the array that does not fit this model."""
+        contact = np.asarray(saved["contact_set"])
+        n = self.beams.n_cilia * (self.beams.n_nodes - 1)
+        if contact.size and (contact.dtype != bool or contact.shape != (n,)):
+            raise ValueError(f"contact_set has shape {contact.shape} and type {contact.dtype}, where this model's "
+                             f"is ({n},) bool")
+        self.contact_set = None if contact.size == 0 else contact.copy()
+        fluid = {k[len(self.FLUID_PREFIX):]: v for k, v in saved.items() if k.startswith(self.FLUID_PREFIX)}
+        expected = set(self.mobility.state_arrays())
+        if set(fluid) != expected:
+            missing = sorted(expected - set(fluid)) or sorted(set(fluid) - expected)
+            raise ValueError(f"the fluid method's state {', '.join(self.FLUID_PREFIX + k for k in missing)} does "
+                             f"not fit {type(self.mobility).__name__}")
+        self.mobility.restore_state(fluid)
 
     def _beam_loads(self, q: NDArray, t: float) -> NDArray:
         parts = [f for f in (load.on_beams(q, t) for load in self.loads) if f is not None]

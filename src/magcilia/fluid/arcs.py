@@ -136,6 +136,14 @@ class ArcMobility:
     def n_cilia(self) -> int:
         return self.bases.shape[0]
 
+    def state_arrays(self) -> dict[str, NDArray]:
+        """Nothing: each step's matrices depend on its points alone
+        (:class:`~magcilia.coupling.solve.FluidMethod`)."""
+        return {}
+
+    def restore_state(self, saved: dict[str, NDArray]) -> None:
+        """Nothing to restore (:meth:`state_arrays`)."""
+
     @property
     def reach(self) -> float:
         """The highest a node may lie [m]: the top wall."""

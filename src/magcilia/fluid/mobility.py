@@ -264,9 +264,18 @@ class PointMobility:
         self._slot_dof[target] = new
         self._slot_of[new] = target
         self._top += new.size
-        block = self.green_block(new, self._slot_dof[: self._top])
+        block = self._symmetric_block(new, self._slot_dof[: self._top])
         self._buffer[target, : self._top] = block
         self._buffer[: self._top, target] = block.T
+
+    def _symmetric_block(self, rows: NDArray, cols: NDArray) -> NDArray:
+        """``G[rows, cols]`` made exactly symmetric: each pair's entry taken as ``G[a, b]``
+        with ``a <= b`` (the precomputed ``G`` is symmetric to round-off, its columns solved
+        apart). The buffer's entries then depend on the DOFs alone, not on the order in
+        which they were gathered, so a layout rebuilt from a checkpoint holds the same bits."""
+        forward = self.green_block(rows, cols)
+        backward = self.green_block(cols, rows).T
+        return np.where(rows[:, None] <= cols[None, :], forward, backward)
 
     def _regroup(self, keep: NDArray) -> None:
         """Move the held DOFs ``keep`` into the slots ``0 .. keep.size - 1`` in that order,
@@ -325,6 +334,37 @@ class PointMobility:
             raise np.linalg.LinAlgError(f"the coupled system is not positive definite ({err}); the time step is "
                                         "too large for this shape") from err
         return CholeskyFactor(L, np.asarray(points, dtype=float), rows.flux_weights)
+
+    def state_arrays(self) -> dict[str, NDArray]:
+        """The buffer's layout for a checkpoint (:class:`~magcilia.coupling.solve.FluidMethod`):
+        the DOF of each slot (-1: free), its capacity, and the kernel work at the last
+        regrouping. The layout follows the history of the points and sets the order of the
+        kernel's sums, so a resumed run needs it to repeat the same bits."""
+        if not hasattr(self, "_buffer"):
+            return {"slot_dof": np.zeros(0, dtype=np.int64), "grouped_work": np.int64(0)}
+        return {"slot_dof": self._slot_dof.copy(), "grouped_work": np.int64(self._grouped_work)}
+
+    def restore_state(self, saved: dict[str, NDArray]) -> None:
+        """The buffer as :meth:`state_arrays` saved it: the same slots, ``G`` gathered into
+        them afresh (the same entries). ``ValueError`` where ``saved`` is not a layout of
+        this channel's DOFs."""
+        slot_dof = np.asarray(saved["slot_dof"])
+        if slot_dof.size == 0:
+            if hasattr(self, "_buffer"):
+                del self._buffer
+            return
+        top = int(np.count_nonzero(slot_dof >= 0))
+        held = slot_dof[:top]
+        if (slot_dof.ndim != 1 or slot_dof.dtype.kind not in "iu" or np.any(slot_dof[top:] != -1)
+                or held.size and (held.min() < 0 or held.max() >= self.n_region)
+                or np.unique(held).size != top):
+            raise ValueError(f"slot_dof is not a buffer layout of this channel's {self.n_region} DOFs")
+        self._reset_slots(capacity=slot_dof.size)
+        self._slot_dof[:] = slot_dof
+        self._slot_of[held] = np.arange(top)
+        self._top = top
+        self._grouped_work = int(saved["grouped_work"])
+        self._buffer[:top, :top] = self._symmetric_block(held, held)
 
     @property
     def reach(self) -> float:

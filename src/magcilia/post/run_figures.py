@@ -64,12 +64,13 @@ def plot_run(results: str | Path, out: str | Path | None = None) -> list[Path]:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for c in range(nodes.shape[1]):
-        ax.plot(nodes[:, c, -1, 0] / L, nodes[:, c, -1, 1] / L, lw=1, label=f"cilium {c}")
-    ax.set_xlabel("x / L")
+    for c in range(nodes.shape[1]):  # each from its own base: the cilia of a cell overlay, whatever their number
+        base = nodes[0, c, 0, 0]
+        ax.plot((nodes[:, c, -1, 0] - base) / L, nodes[:, c, -1, 1] / L, lw=1, label=f"cilium {c}")
+    ax.set_xlabel("(x - x_base) / L")
     ax.set_ylabel("y / L")
     ax.set_aspect("equal")
-    ax.set_title("tip trajectories")
+    ax.set_title("tip trajectories" + (", each from its own base" if nodes.shape[1] > 1 else ""))
     if nodes.shape[1] <= 8:
         ax.legend(fontsize=7)
     paths.append(save(fig, out / "tips.png"))

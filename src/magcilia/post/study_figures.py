@@ -57,6 +57,8 @@ def plot_study(directory: str | Path, out: str | Path | None = None) -> list[Pat
     out.mkdir(parents=True, exist_ok=True)
     with xr.open_dataset(directory / STUDY_FILE) as ds:
         ds = ds.load()
+    if "phase" not in ds.dims:
+        return _plot_against_axes(ds, out)
     first = _first_case_config(directory)
     omega = 2 * np.pi / first["field"]["period"]
     t_beat = 0.5 * first["field"]["period"]
@@ -64,6 +66,37 @@ def plot_study(directory: str | Path, out: str | Path | None = None) -> list[Pat
     paths += _plot_flows(ds, out)
     paths += _plot_flux_in_time(ds, directory, out)
     paths.append(_write_table(ds, out / "table.md"))
+    return paths
+
+
+def _plot_against_axes(ds, out: Path) -> list[Path]:
+    """A sweep without a ``field.phase`` axis: net flow and effectiveness against its first
+    axis, one line per value of a second; ``ValueError`` for more than two axes."""
+    dims = [d for d in ds.dims]
+    if len(dims) > 2:
+        raise ValueError(f"a study over {len(dims)} axes other than field.phase ({', '.join(dims)}) has no figure "
+                         "here: read study.nc or study.csv")
+    x = dims[0]
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
+    groups = [("", ds)] if len(dims) == 1 else [(f"{dims[1]} = {ds[dims[1]].values[k]}", ds.isel({dims[1]: k}))
+                                                for k in range(ds.sizes[dims[1]])]
+    numeric = np.issubdtype(ds[x].dtype, np.number)
+    for label, g in groups:
+        xs = g[x].values if numeric else np.arange(g.sizes[x])
+        a1.plot(xs, g.net_flow.values, "o-", ms=4, label=label or None)
+        a2.plot(xs, g.effectiveness.values, "o-", ms=4, label=label or None)
+    if not numeric:
+        a2.set_xticks(np.arange(ds.sizes[x]), [str(v) for v in ds[x].values])
+    a1.set_ylabel(r"net flow $(Q_p - Q_n) / (\pi L^2 / 2)$")
+    a2.set_ylabel(r"effectiveness $(Q_p - Q_n)/(Q_p + Q_n)$")
+    a2.set_xlabel(ds[x].attrs.get("long_name", x))
+    if len(groups) > 1:
+        a1.legend(fontsize=8)
+    a1.axhline(0, color="k", lw=0.5)
+    fig.tight_layout()
+    paths = _save_both(fig, out, "net_flow_effectiveness")
+    plt.close(fig)
     return paths
 
 
@@ -145,7 +178,7 @@ def _plot_flows(ds, out: Path) -> list[Path]:
     plt = pyplot()
     L = float(ds.attrs["base_length_m"])
     area = np.pi * L**2 / 2
-    fig, ax = plt.subplots(figsize=(6.4, 4))
+    fig, ax = plt.subplots(figsize=(8.0, 4))
     for k, (label, g) in enumerate(_by_spacing(ds)):
         x = g.phase_difference.values / np.pi
         color = f"C{k}"
@@ -154,8 +187,8 @@ def _plot_flows(ds, out: Path) -> list[Path]:
     ax.set_xlabel(r"phase difference $\Delta\phi / \pi$")
     ax.set_ylabel(r"flow per cycle $/ (\pi L^2 / 2)$")
     ax.set_xlim(0, 1)
-    ax.legend(fontsize=7, ncol=2)
     _mark_regions(ax)
+    ax.legend(fontsize=7, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     paths = _save_both(fig, out, "flows_Qp_Qn")
     plt.close(fig)

@@ -110,16 +110,24 @@ def _figures(data: dict, out: Path) -> None:
     L, tb = ref["L"], ref["t_beat"]
     names = {"dt4": "dt = 4 us", "dt2": "dt = 2 us", "dt1": "dt = 1 us, 40 el., 28x30", "dt0.5": "dt = 0.5 us",
              "el30": "30 el., 21x23", "el60": "60 el., 42x45"}
+    styles = ("-", "--", "-.", ":")
     for family, labels in (("dt", list(TIME_STEPS)), ("elements", ["el30", "dt1", "el60"])):
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.5), sharex=True)
-        for k in labels:
+        # the levels' paths coincide to the eye: above, the path; below, each level's distance
+        # from the finest, which shows the convergence
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(6.4, 5.8), sharex=True)
+        finest = data[labels[-1]]
+        for k, style in zip(labels, styles):
             r = data[k]
-            a1.plot(r["shape_t"] / tb, (r["tip"][:, 0] - r["x_base"]) / L, lw=1, label=names[k])
-            a2.plot(r["shape_t"] / tb, r["tip"][:, 1] / L, lw=1, label=names[k])
-        a1.set_ylabel("tip (x - x_base) / L")
-        a2.set_ylabel("tip y / L")
+            a1.plot(r["shape_t"] / tb, r["tip"][:, 1] / L, lw=1.2, ls=style, label=names[k])
+            if k != labels[-1]:
+                ta, tf = (np.round(x["shape_t"] / 1e-7).astype(np.int64) for x in (r, finest))
+                _, ia, ib = np.intersect1d(ta, tf, return_indices=True)
+                gap = np.linalg.norm(r["tip"][ia] - finest["tip"][ib], axis=1) / L
+                a2.semilogy(r["shape_t"][ia] / tb, np.maximum(gap, 1e-12), lw=1, ls=style, label=names[k])
+        a1.set_ylabel("tip y / L")
+        a2.set_ylabel(f"|tip - tip ({names[labels[-1]]})| / L")
         a2.set_xlabel(r"$t / t_{beat}$")
-        a1.legend(fontsize=7)
+        a1.legend(fontsize=7, ncol=len(labels), loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
         fig.tight_layout()
         save(fig, out / f"tip_{family}.png")
         plt.close(fig)
