@@ -22,9 +22,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from magcilia.config import load_case
-from magcilia.resolution import level_case
-from magcilia.model import CiliaModel
 from magcilia.cost import case_info
+from magcilia.model import CiliaModel
+from magcilia.resolution import level_case
 
 
 def measure(case, factors, blocks: int, steps: int, warm: int) -> list[dict]:

@@ -41,9 +41,9 @@ from pathlib import Path
 import numpy as np
 
 from magcilia.config import Case
-from magcilia.resolution import level_case
 from magcilia.fluid import ChannelGreen, PeriodicChannel, PointMobility
 from magcilia.fluid.green import arc_at_nodes
+from magcilia.resolution import level_case
 from magcilia.validation.orders import extrapolate
 
 

@@ -19,11 +19,15 @@ extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.mathjax", "sphinx
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3
-exclude_patterns = ["_build", "_generated", "study/**/*.md", "accuracy/**/*.md"]
+# included pieces (tables written by the commands that measure them), not pages of their own
+exclude_patterns = ["_build", "_generated", "study/*.md", "study/**/*.md", "accuracy/*.md", "accuracy/**/*.md"]
 html_theme = "furo"
 html_title = f"magcilia {version}"
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+# the annotations as written (ArrayLike, NDArray), not numpy's expansion of them
+autodoc_type_aliases = {"ArrayLike": "ArrayLike", "NDArray": "NDArray"}
+autodoc_typehints_format = "short"
 autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": True}
 nitpicky = False
 

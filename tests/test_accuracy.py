@@ -120,6 +120,8 @@ def test_converge_runs_the_levels_and_writes_the_table_and_the_fit(tmp_path):
     assert len((out / "converge.csv").read_text().splitlines()) == 6
     # one beat from rest is not shown periodic: the levels' differences hold the transient too
     assert "NOT PERIODIC" in res.output and "[9, 12, 15, 18, 24]" in res.output
+    header = next(line for line in res.output.splitlines() if "extrapolated" in line and "quantity" in line)
+    assert all(name in header for name in ("order", "error", "bound", "asymptotic"))  # not cut at 80 columns
     again = CliRunner().invoke(app, args)  # finished levels are skipped, the table is the same
     assert again.exit_code == 0 and xr.open_dataset(out / "converge.nc").net_flow.equals(ds.net_flow)
 

@@ -5,6 +5,7 @@ Each case here is a mistake a user can make; the test asserts the exit code, tha
 message names the key, and that nothing was computed (no results written)."""
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -103,7 +104,7 @@ def _arrays(directory: Path):
 
 def _start_run(case: Path, out: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "magcilia.cli", "run", str(case), "--out", str(out), "--no-progress"]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -114,12 +115,21 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> Non
         time.sleep(0.05)
 
 
-@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM])
-def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how):
-    """Killed (-9) or terminated (what a batch scheduler sends first) after its first
-    checkpoint, the run resumes and ends with the arrays of an uninterrupted run, equal
-    to the last bit; a terminated run writes a checkpoint as it stops (exit 143)."""
-    case = case_file(tmp_path, COARSE + "[run]\nbeats = 1.5\ncheckpoint_every = 40\noutput_every = 10\n"
+POINTS = 'coupling = "points"\n'
+
+
+@pytest.mark.parametrize("how, numerics", [
+    (signal.SIGKILL, ""), (signal.SIGTERM, ""), (signal.SIGINT, ""),
+    (signal.SIGKILL, POINTS + "adaptive = false\n"),  # the point mobility's buffer layout follows its history
+    (signal.SIGKILL, POINTS),
+])
+def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how, numerics):
+    """Killed (-9), terminated (what a batch scheduler sends first) or interrupted (Ctrl-C)
+    after its first checkpoint, the run resumes and ends with the arrays of an
+    uninterrupted run, equal to the last bit, with either coupling and either step; a
+    terminated or interrupted run writes a checkpoint as it stops (exit 143, 130) and says
+    where it is."""
+    case = case_file(tmp_path, COARSE + numerics + "[run]\nbeats = 1.5\ncheckpoint_every = 40\noutput_every = 10\n"
                      "figures = false\n")  # 3000 steps: seconds, so that the signal comes mid-run
     assert run_cli("run", case, "--out", tmp_path / "full", "--no-progress").exit_code == 0
     cut = tmp_path / "cut"
@@ -134,9 +144,10 @@ def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how):
     finally:
         if proc.poll() is None:
             proc.kill()
-    if how == signal.SIGTERM:
-        assert code == 143
+    if how != signal.SIGKILL:
+        assert code == {signal.SIGTERM: 143, signal.SIGINT: 130}[how]
         assert (cut / "checkpoint.npz").stat().st_mtime_ns >= first
+        assert "a checkpoint is in" in proc.stdout.read().decode()
     res = run_cli("run", "--resume", cut, "--no-progress")
     assert res.exit_code == 0, res.output
     for uninterrupted, resumed in zip(_arrays(tmp_path / "full"), _arrays(cut)):
@@ -241,14 +252,49 @@ def _other_shape(path):
     np.savez(path, **data)
 
 
-@pytest.mark.parametrize("spoil", [_truncate, _empty, _random, _without_q, _other_shape])
-def test_a_bad_checkpoint_is_refused_naming_the_file(tmp_path, spoil):
+def _without_adaptive(path):
+    data = dict(np.load(path))
+    del data["adaptive_dt"]
+    np.savez(path, **data)
+
+
+def _short_series(path):
+    data = dict(np.load(path))
+    data["rec_flux"] = data["rec_flux"][:-1]
+    np.savez(path, **data)
+
+
+def _other_history(path):
+    data = dict(np.load(path))
+    data["history_v"] = data["history_v"][..., :-3]
+    np.savez(path, **data)
+
+
+def _pickled(path):
+    data = dict(np.load(path))
+    data["q"] = np.array([{"not": "an array"}], dtype=object)
+    np.savez(path, **data)
+
+
+@pytest.mark.parametrize("spoil, named", [
+    (_truncate, ""), (_empty, ""), (_random, ""), (_without_q, "lacks q"), (_other_shape, "q has shape"),
+    (_without_adaptive, "adaptive_dt is missing"), (_short_series, "rec_t"), (_other_history, "history_v has shape"),
+    (_pickled, "Python objects"),
+])
+def test_a_bad_checkpoint_is_refused_naming_the_file(tmp_path, spoil, named):
+    """Unreadable, incomplete or of another case: refused before any step, naming the file
+    and, where it reads, the array that does not fit (never a traceback after the rest of
+    the run, nor numpy's advice to load the file unsafely)."""
     case, out = _checkpointed_run(tmp_path)
     spoil(out / "checkpoint.npz")
+    written = (out / "results.nc").stat().st_mtime_ns  # the results of the steps before the stop
     for args in (["run", "--resume", out], ["run", case, "--resume", out]):
         res = run_cli(*args, "--no-progress")
         assert res.exit_code == 2, res.output
-        assert "checkpoint.npz" in res.output.replace("\n", "")
+        text = res.output.replace("\n", "")
+        assert "checkpoint.npz" in text and named in text
+        assert "allow_pickle" not in text and "unsafe" not in text
+        assert (out / "results.nc").stat().st_mtime_ns == written  # nothing ran
 
 
 def test_an_interrupted_first_checkpoint_write_is_cleaned_and_said(tmp_path):
@@ -261,18 +307,23 @@ def test_an_interrupted_first_checkpoint_write_is_cleaned_and_said(tmp_path):
     assert not list(out.glob(".checkpoint.*.npz"))
 
 
-def test_a_sweep_restarts_a_case_whose_checkpoint_is_bad_and_says_so(tmp_path):
+@pytest.mark.parametrize("spoil", [_random, _without_adaptive, _short_series])
+def test_a_sweep_restarts_a_case_whose_checkpoint_is_bad_and_says_so(tmp_path, spoil):
+    """A case's checkpoint that cannot be read, or that is its own but incomplete: kept as
+    ``checkpoint.npz.bad`` and the case starts again, on the first re-run."""
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('name = "spoilt"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
                      'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 0.05\nfigures = false\n'
                      '[axes]\n"field.amplitude" = [0.02]\n')
     out = tmp_path / "out"
+    from magcilia.simulation import run_case
     from magcilia.study import Sweep
 
     case = Sweep.load(sweep).cases[0]
     directory = out / "cases" / case.id
-    directory.mkdir(parents=True)
-    _random(directory / "checkpoint.npz")
+    run_case(case.case, directory, progress=False, max_steps=30)
+    (directory / "summary.json").unlink()  # as a killed worker leaves it: a checkpoint, no summary
+    spoil(directory / "checkpoint.npz")
     res = run_cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress")
     assert res.exit_code == 0, res.output
     assert "restarted from the beginning" in res.output.replace("\n", " ")
@@ -346,3 +397,157 @@ def test_bracketed_text_reaches_the_console_as_written(tmp_path):
     res = run_cli("run", case_file(tmp_path, "[numerics]\ncontact_gap = 1e-12"), "--out", tmp_path / "out",
                   "--no-progress")
     assert res.exit_code == 2 and "[h0 / 4, h0] = [5e-07, 2e-06]" in " ".join(res.output.split())
+
+
+# --- setup, cost and the messages a user reads -------------------------------------------------
+def test_a_case_estimated_to_run_for_days_is_refused_naming_the_limit(tmp_path):
+    """500 cilia a cell, let through the memory check: its estimated wall time is beyond
+    --max-hours, refused before any setup (which would hold gigabytes for minutes)."""
+    case = case_file(tmp_path, '[field]\nphase = "1000/1"')
+    start = time.perf_counter()
+    res = run_cli("run", case, "--out", tmp_path / "out", "--max-memory", "1000", "--no-progress")
+    assert res.exit_code == 2
+    text = res.output.replace("\n", " ")
+    assert "--max-hours" in text and "500 cilia per cell" in text
+    assert time.perf_counter() - start < 30 and not (tmp_path / "out" / "checkpoint.npz").exists()
+
+
+def test_the_step_estimate_of_an_adaptive_run_is_within_a_factor_of_two_of_its_steps(tmp_path):
+    """``info`` estimates an adaptive run's steps from measured steps per beat; the coarse
+    case's run, with either coupling, takes within a factor of two of them."""
+    for numerics in ("", POINTS):
+        case = case_file(tmp_path, COARSE + numerics + "[run]\nbeats = 1\nfigures = false\n")
+        estimate = int(re.search(r"steps ~(\d+)", run_cli("info", case).output).group(1))
+        out = tmp_path / f"out{len(numerics)}"
+        assert run_cli("run", case, "--out", out, "--no-progress").exit_code == 0
+        steps = json.loads((out / "summary.json").read_text())["steps"]
+        assert 0.5 < steps / estimate < 2.0, (numerics, steps, estimate)
+
+
+def test_sigterm_during_setup_says_there_is_no_checkpoint(tmp_path):
+    """Terminated while the point collocation precomputes its Green's function, before any
+    step: exit 143, and the message says nothing was computed (no --resume to suggest)."""
+    case = case_file(tmp_path, COARSE.replace("[10, 10]", "[40, 60]") + POINTS + "[run]\nbeats = 0.1\n")
+    proc = _start_run(case, tmp_path / "out")
+    time.sleep(3.0)  # the interpreter and the imports; the precompute takes longer
+    assert proc.poll() is None, "the setup ended before the signal"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 143
+    text = proc.stdout.read().decode()
+    assert "no checkpoint" in text and "--resume" not in text
+    assert not (tmp_path / "out" / "checkpoint.npz").exists()
+
+
+@pytest.mark.parametrize("toml, said", [
+    ("[geometry]\nlenght = 1e-4", "did you mean 'length'"),
+    ("[numerics]\nbeam_element = 12", "did you mean 'beam_elements'"),
+    ("[numerics]\nbeam_elements = 2", "numerics.beam_elements = 2 must be >= 3"),
+    ("[field]\nphase = 0.785", "the nearest is '8/1'"),
+])
+def test_a_refusal_says_what_to_write_instead(tmp_path, toml, said):
+    res = run_cli("run", case_file(tmp_path, toml), "--out", tmp_path / "out", "--no-progress")
+    assert res.exit_code == 2 and said in res.output.replace("\n", " "), res.output
+
+
+@pytest.mark.parametrize("args, named", [
+    (["run", "--max-memory", "nan"], "--max-memory"),
+    (["run", "--max-hours", "inf"], "--max-hours"),
+    (["static", "--elements", "100000"], "--elements"),
+    (["static", "--plot", "{file}/shape.png"], "--plot"),
+    (["validate", "cantilever", "--levels", "0"], "--levels"),
+    (["validate", "cantilever", "--amplitude", "nan"], "--amplitude"),
+    (["validate", "cantilever", "--out", "{file}/out"], "--out"),
+    (["animate", "{tmp}", "--out", "{file}/flow.gif"], "--out"),
+    (["run", "--green-cache", "{file}", "--out", "{tmp}/out"], "--green-cache"),
+])
+def test_bad_options_are_refused_naming_the_option(tmp_path, args, named):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    res = run_cli(*(a.format(file=blocker, tmp=tmp_path) for a in args))
+    assert res.exit_code == 2, res.output
+    assert named in res.output and "Traceback" not in res.output and res.exception is None or \
+        isinstance(res.exception, SystemExit)
+
+
+def test_a_static_path_that_is_lost_has_its_own_exit_code_and_a_hint():
+    res = run_cli("static", "--angle", "90")
+    assert res.exit_code == 3, res.output
+    assert "load factor" in res.output and "weaker --field" in res.output.replace("\n", " ")
+
+
+def test_a_sweep_nested_too_deeply_or_without_axes_is_refused_once(tmp_path):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    res = run_cli("sweep", deep, "--out", tmp_path / "out")
+    assert res.exit_code == 2 and "nested too deeply" in res.output
+    empty = tmp_path / "empty.toml"
+    empty.write_text('name = "s"\n[axes]\n')
+    res = run_cli("sweep", empty, "--out", tmp_path / "out")
+    assert res.exit_code == 2 and res.output.count("invalid sweep") == 1 and "axes: axes" not in res.output
+
+
+def test_a_full_disk_is_said_with_its_cause_and_the_work_kept(tmp_path, monkeypatch):
+    """Writing the results fails as on a full disk: exit 4, the cause (not the lock's
+    error), and the checkpoint to resume from, which then finishes the run."""
+    import errno
+
+    import magcilia.simulation
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", "results.nc")
+
+    case = case_file(tmp_path, COARSE + "[run]\nbeats = 0.01\nfigures = false\n")
+    out = tmp_path / "out"
+    monkeypatch.setattr(magcilia.simulation, "write_results", full)
+    res = run_cli("run", case, "--out", out, "--no-progress")
+    assert res.exit_code == 4, res.output
+    text = res.output.replace("\n", " ")
+    assert "No space left on device" in text and "--resume" in text and "lock" not in text
+    assert (out / "checkpoint.npz").exists() and not (out / ".magcilia-run.lock").exists()
+    monkeypatch.undo()
+    assert run_cli("run", "--resume", out, "--no-progress").exit_code == 0
+
+
+def test_overwrite_removes_a_fields_link_and_not_what_it_points_to(tmp_path):
+    case = case_file(tmp_path, COARSE + "[run]\nbeats = 0.01\nfigures = false\n")
+    out = tmp_path / "out"
+    assert run_cli("run", case, "--out", out, "--no-progress").exit_code == 0
+    kept = tmp_path / "elsewhere"
+    kept.mkdir()
+    (kept / "precious.vtu").write_text("keep")
+    (out / "fields").symlink_to(kept, target_is_directory=True)
+    res = run_cli("run", case, "--out", out, "--no-progress", "--overwrite")
+    assert res.exit_code == 0, res.output
+    assert (kept / "precious.vtu").read_text() == "keep" and not (out / "fields").exists()
+
+
+def test_plot_draws_a_sweep_over_another_axis_and_refuses_a_damaged_file(tmp_path):
+    """A sweep without a field.phase axis gets net flow and effectiveness against its own
+    axis; a damaged results.nc is refused naming the directory, not a traceback."""
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "amplitude"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 1\nfigures = false\n'
+                     '[axes]\n"field.amplitude" = [0.015, 0.0226]\n')
+    out = tmp_path / "sweep"
+    assert run_cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress").exit_code == 0
+    res = run_cli("plot", out)
+    assert res.exit_code == 0, res.output
+    assert (out / "net_flow_effectiveness.png").stat().st_size > 1000
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / "results.nc").write_bytes(b"CDF\x01" + bytes(100))
+    res = run_cli("plot", damaged)
+    assert res.exit_code == 2 and "cannot be plotted" in res.output
+
+
+def test_the_help_and_the_header_speak_of_the_method_and_its_sizes(tmp_path):
+    """``magcilia --help`` gives every command's summary whole; the boundary integral's
+    header counts its own unknowns (2 c N) and its memory in a unit that shows it, and the
+    memory refusal counts cilia in words."""
+    for args in (["--help"], ["validate", "--help"]):
+        commands = run_cli(*args).output.split("Commands:")[1].strip().splitlines()
+        assert len(commands) >= 2 and not any(line.rstrip().endswith("...") for line in commands), commands
+    header = run_cli("info").output
+    assert "112 fluid unknowns" in header and "MiB" in header and "0.00 GiB" not in header
+    res = run_cli("run", case_file(tmp_path, ""), "--out", tmp_path / "out", "--max-memory", "1e-9")
+    assert res.exit_code == 2 and "1 cilium per cell" in res.output and "1 cilia" not in res.output

@@ -17,7 +17,7 @@ from . import __version__
 app = typer.Typer(help="Magnetic artificial cilia pumping fluid in a periodic microchannel.", no_args_is_help=True,
                   rich_markup_mode=None)
 # Piped into a log, rich would wrap and cut at 80 columns: lines and tables keep their width there.
-console = Console(width=None if sys.stdout.isatty() else 240)
+console = Console(width=None, soft_wrap=False) if sys.stdout.isatty() else Console(width=240, soft_wrap=True)
 
 #: Exit codes: 2 input refused before any work, 3 a computation that could not finish (a run
 #: that diverged, a static path lost), 4 a file that could not be written, 1 a sweep or
@@ -31,18 +31,23 @@ def _refuse(message: str, err: BaseException | None = None, code: int = REFUSED)
     raise typer.Exit(code) from err
 
 
-def _finite(name: str):
-    """A typer callback refusing a NaN or infinite float option, naming it."""
+def _finite(name: str, low: float | None = None, high: float | None = None):
+    """A typer callback refusing a NaN or infinite float option, or one outside ``[low, high]``,
+    naming it and the range."""
     def check(value):
-        if value is not None and not math.isfinite(value):
-            raise typer.BadParameter(f"{name} must be a finite number, got {value}")
+        if value is None:
+            return value
+        if not math.isfinite(value) or (low is not None and value < low) or (high is not None and value > high):
+            bound = ("" if low is None and high is None else f" in [{'-inf' if low is None else f'{low:g}'}, "
+                     f"{'inf' if high is None else f'{high:g}'}]")
+            raise typer.BadParameter(f"{name} must be a finite number{bound}, got {value}")
         return value
     return check
 
 
 def _check_output_file(path: Path, option: str) -> None:
     """Refuse, before any work, a file ``path`` whose directory cannot be created or written."""
-    _check_output_directory(path.parent, option)
+    _check_output_directory(path.parent, f"{option} {path}: its directory")
     if path.is_dir():
         _refuse(f"{option} {path} is a directory; give a file name")
 
@@ -169,10 +174,10 @@ def run(
     progress: bool = typer.Option(True, help="Show a progress bar."),
     green_cache: Path | None = typer.Option(None, help="Directory to keep the fluid's precomputed Green's "
                                             "function in, and load it from for a case with the same channel."),
-    max_memory: float | None = typer.Option(None, min=0.0, callback=_finite("--max-memory"),
+    max_memory: float | None = typer.Option(None, callback=_finite("--max-memory", 0.0),
                                             help="Memory [GiB] the run may take (default: what is available now); "
                                             "a case estimated to need more is refused."),
-    max_hours: float = typer.Option(24.0, min=0.0, callback=_finite("--max-hours"),
+    max_hours: float = typer.Option(24.0, callback=_finite("--max-hours", 0.0),
                                     help="Wall time [h] the run may take; a case estimated to take longer is "
                                     "refused."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the files of an earlier run in --out "
@@ -263,7 +268,7 @@ def sweep(
     green_cache: bool = typer.Option(True, help="Keep each channel's precomputed fluid Green's function in "
                                      "OUT/green-cache for the cases that share it (~0.18 GB a cilium of a cell; "
                                      "removed when every case finished ok)."),
-    max_hours: float = typer.Option(24.0, min=0.0, callback=_finite("--max-hours"),
+    max_hours: float = typer.Option(24.0, callback=_finite("--max-hours", 0.0),
                                     help="Wall time [h] one case may take; a sweep with a case estimated to take "
                                     "longer is refused."),
 ) -> None:
@@ -274,6 +279,8 @@ def sweep(
 
     try:
         study = Sweep.load(config)
+    except RecursionError as err:
+        _refuse(f"invalid sweep {config}: its tables or arrays are nested too deeply to read", err)
     except (ValueError, OSError) as err:
         console.print(f"[red]invalid sweep[/red] {escape(str(config))}:\n{escape(str(err))}")
         raise typer.Exit(REFUSED) from err
@@ -315,7 +322,7 @@ def converge(
                                          "default: a local cluster."),
     workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: one per core)."),
     progress: bool = typer.Option(True, help="Show progress over the levels."),
-    max_hours: float = typer.Option(24.0, min=0.0, callback=_finite("--max-hours"),
+    max_hours: float = typer.Option(24.0, callback=_finite("--max-hours", 0.0),
                                     help="Wall time [h] one level may take; a finer level estimated to take "
                                     "longer is refused."),
 ) -> None:
@@ -423,7 +430,8 @@ app.add_typer(validate_app, name="validate")
 @validate_app.command("convergence")
 def validate_convergence(
     out: Path = typer.Option(Path("out/validation"), help="Output directory (cases/<level>, figures, JSON)."),
-    beats: float = typer.Option(3.0, min=0.5, max=100.0, callback=_finite("--beats"), help="Beat cycles per level."),
+    beats: float = typer.Option(3.0, callback=_finite("--beats", 0.5, 100.0), help="Beat cycles per level, in "
+                                "[0.5, 100]."),
 ) -> None:
     """In-phase cilia at four steps and three meshes (~20 min).
 
@@ -439,9 +447,9 @@ def validate_cantilever(
     out: Path = typer.Option(Path("out/cantilever"), help="Output directory."),
     levels: list[int] = typer.Option([12, 24, 48], min=4, max=400, help="Beam elements per level, each in "
                                      "[4, 400] (fluid mesh in proportion)."),
-    periods: float = typer.Option(2.0, min=0.1, max=100.0, callback=_finite("--periods"),
-                                  help="Periods of the pulsating flow."),
-    amplitude: float = typer.Option(10.0, min=0.0, max=100.0, callback=_finite("--amplitude"),
+    periods: float = typer.Option(2.0, callback=_finite("--periods", 0.1, 100.0),
+                                  help="Periods of the pulsating flow, in [0.1, 100]."),
+    amplitude: float = typer.Option(10.0, callback=_finite("--amplitude", 0.0, 100.0),
                                     help="Flux amplitude q0, in [0, 100] (10 in Baaijens 2001)."),
     steps_per_period: int = typer.Option(800, min=20, help="Time steps per period of the flow."),
 ) -> None:

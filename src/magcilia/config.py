@@ -105,9 +105,11 @@ class FieldSpec(_Section):
 class Numerics(_Section):
     """Discretisation and solver settings."""
 
-    beam_elements: StrictInt = key(40, "1", "beam elements per cilium", ge=2, le=400)
+    beam_elements: StrictInt = key(40, "1", "beam elements per cilium",
+                                   allowed=">= 2 (>= 3 with the boundary integral), <= 400", ge=2, le=400)
     fluid_elements: tuple[StrictInt, StrictInt] = key((28, 30), "1", "fluid elements (x, y) per a x H strip of the "
-                                                      "cell, each in [4, 2000]")
+                                                      "cell (the point collocation's mesh, and the mesh that "
+                                                      "reconstructs flow fields)", allowed="each in [4, 2000]")
     dt: StrictFloat = key(1e-6, "s", "time step (adaptive: the first step)", gt=0, le=1e-3)
     gamma: StrictFloat = key(1.0, "1", "Newmark gamma", ge=0.5, le=2.0)
     beta: StrictFloat = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
@@ -119,7 +121,7 @@ class Numerics(_Section):
     dt_min: StrictFloat = key(1e-8, "s", "adaptive: smallest step", gt=0)
     dt_max: StrictFloat = key(5e-5, "s", "adaptive: largest step", gt=0)
     contact_gap: StrictFloat = key(1e-6, "m", "lowest height of the beam axis above the wall (h0 / 2: the "
-                             "axis of a cilium lying on the wall; at most h0)", gt=0)
+                             "axis of a cilium lying on the wall; at most h0)", allowed="[h0 / 4, h0]", gt=0)
     min_separation: StrictFloat = key(0.5e-6, "m", "closest allowed approach of two cilia", gt=0)
     mesh_x_width: StrictFloat | None = key(None, "1", "half-width of the refined zone around each base, in "
                                      "units of L (default 1.2: the sweep with a margin)", gt=0)
@@ -252,6 +254,10 @@ class Case(_Section):
         from .fluid.arcs import least_arc_nodes
 
         nm = self.numerics
+        if nm.beam_elements < 3:
+            raise ValueError(f"numerics.beam_elements = {nm.beam_elements} must be >= 3 with numerics.coupling = "
+                             "\"boundary-integral\": the arcs are splines through the beam nodes, and through three "
+                             "nodes of a cilium lying along the wall they dip below it (allowed: 3 to 400)")
         least = least_arc_nodes(nm.beam_elements)
         if nm.arc_nodes is not None and nm.arc_nodes < least:
             raise ValueError(f"numerics.arc_nodes = {nm.arc_nodes} must be >= beam_elements + 1 = {least} "

@@ -60,8 +60,8 @@ class Interrupted(KeyboardInterrupt):
 class _stop_signals:
     """SIGINT and SIGTERM within the block (main thread only). Outside :meth:`between_steps`
     they stop the run at once (SIGTERM as :class:`Terminated`, SIGINT as
-    ``KeyboardInterrupt``): before the time loop there is nothing to save. Within it they are
-    noted, and :meth:`raise_if_requested`, called after each whole step and its recording,
+    :class:`Interrupted`, both without a checkpoint): before the time loop there is nothing
+    to save. Within it they are noted, and :meth:`raise_if_requested`, called after each whole step and its recording,
     raises them, so that the checkpoint then written holds a consistent state (an exception
     raised anywhere in a step could leave the recorder or the stepper half-updated)."""
 
@@ -95,7 +95,7 @@ class _stop_signals:
         if self.signal == signal.SIGTERM:
             raise Terminated("terminated by SIGTERM")
         if self.signal is not None:
-            raise KeyboardInterrupt
+            raise Interrupted()
 
     def __exit__(self, *exc):
         import signal

@@ -74,16 +74,16 @@ class SweepSpec(BaseModel):
     @classmethod
     def _axes(cls, v):
         if not v:
-            raise ValueError("axes: give at least one axis, e.g. \"field.phase\" = [\"in-phase\", \"12/1\"]")
+            raise ValueError("give at least one axis, e.g. \"field.phase\" = [\"in-phase\", \"12/1\"]")
         for key, values in v.items():
             if len(key.split(".")) != 2:
-                raise ValueError(f"axes: {key!r} must be a dotted case key 'section.key', e.g. 'field.phase'")
+                raise ValueError(f"{key!r} must be a dotted case key 'section.key', e.g. 'field.phase'")
             if not values:
-                raise ValueError(f"axes: {key!r} has no values")
+                raise ValueError(f"{key!r} has no values")
             seen = [repr(x) for x in values]
             repeated = next((values[i] for i, x in enumerate(seen) if x in seen[:i]), None)
             if repeated is not None:
-                raise ValueError(f"axes: {key!r} gives the value {repeated!r} twice; each value once")
+                raise ValueError(f"{key!r} gives the value {repeated!r} twice; each value once")
         return v
 
 
