@@ -450,14 +450,13 @@ def test_a_refusal_says_what_to_write_instead(tmp_path, toml, said):
 
 
 @pytest.mark.parametrize("args, named", [
-    (["run", "--max-memory", "nan"], "--max-memory"),
-    (["run", "--max-hours", "inf"], "--max-hours"),
+    (["run", "--max-memory", "nan"], "--max-memory must be a finite number"),
+    (["run", "--max-hours", "inf"], "--max-hours must be a finite number"),
     (["static", "--elements", "100000"], "--elements"),
     (["static", "--plot", "{file}/shape.png"], "--plot"),
     (["validate", "cantilever", "--levels", "0"], "--levels"),
     (["validate", "cantilever", "--amplitude", "nan"], "--amplitude"),
     (["validate", "cantilever", "--out", "{file}/out"], "--out"),
-    (["animate", "{tmp}", "--out", "{file}/flow.gif"], "--out"),
     (["run", "--green-cache", "{file}", "--out", "{tmp}/out"], "--green-cache"),
 ])
 def test_bad_options_are_refused_naming_the_option(tmp_path, args, named):
@@ -465,8 +464,18 @@ def test_bad_options_are_refused_naming_the_option(tmp_path, args, named):
     blocker.write_text("")
     res = run_cli(*(a.format(file=blocker, tmp=tmp_path) for a in args))
     assert res.exit_code == 2, res.output
-    assert named in res.output and "Traceback" not in res.output and res.exception is None or \
-        isinstance(res.exception, SystemExit)
+    assert named in res.output.replace("\n", " ") and "Traceback" not in res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+
+
+def test_an_animation_into_a_path_that_cannot_be_written_is_refused_before_rendering(tmp_path):
+    case = case_file(tmp_path, COARSE + "[run]\nbeats = 0.01\nsnapshot_every = 200\nfigures = false\n")
+    out = tmp_path / "run"
+    assert run_cli("run", case, "--out", out, "--no-progress").exit_code == 0
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    res = run_cli("animate", out, "--out", blocker / "flow.gif")
+    assert res.exit_code == 2 and "--out" in res.output and "rendering" not in res.output, res.output
 
 
 def test_a_static_path_that_is_lost_has_its_own_exit_code_and_a_hint():
@@ -551,3 +560,30 @@ def test_the_help_and_the_header_speak_of_the_method_and_its_sizes(tmp_path):
     assert "112 fluid unknowns" in header and "MiB" in header and "0.00 GiB" not in header
     res = run_cli("run", case_file(tmp_path, ""), "--out", tmp_path / "out", "--max-memory", "1e-9")
     assert res.exit_code == 2 and "1 cilium per cell" in res.output and "1 cilia" not in res.output
+
+
+def test_ctrl_c_on_a_sweep_keeps_the_finished_cases_and_says_so(tmp_path):
+    """Ctrl-C while a local cluster runs the cases: exit 130 with a sentence, not
+    ``ConnectionPool is closed``; a re-run finishes the sweep."""
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('name = "stopped"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 1\nfigures = false\n'
+                     '[axes]\n"field.amplitude" = [0.015, 0.02, 0.0226]\n')
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "magcilia.cli", "sweep", str(sweep), "--out", str(out), "--workers", "1",
+           "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        _wait_for(out / "cases", proc)
+        time.sleep(2.0)  # the cluster is up and a case runs
+        assert proc.poll() is None, "the sweep ended before the signal"
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = proc.stdout.read().decode()
+    assert code == 130, text
+    assert "interrupted" in text and "run the sweep again" in text and "ConnectionPool" not in text
+    res = run_cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress")
+    assert res.exit_code == 0, res.output
