@@ -436,3 +436,35 @@ def test_newmark_update_leaves_the_clamp_and_the_trial_velocity_makes_no_increme
     assert np.array_equal(q_new[:, 0], q[:, 0])
     _, q_star, _ = sc.trial(q, v, a)
     assert np.allclose(q_star, q, rtol=0, atol=1e-12 * np.abs(q).max())
+
+
+def _pull_in(b, strength, distance):
+    """A tip force towards a point ``distance`` below the wall, ``strength / (d + y)^2`` [N/m]:
+    an attraction that grows as the tip nears it (electrostatic or magnetic pull-in)."""
+    def load(q):
+        f = np.zeros((1, b.n_nodes, 3))
+        f[0, -1, 1] = -strength / (distance + q[0, -1, 1]) ** 2
+        return f.reshape(1, -1)
+    return load
+
+
+def test_a_pull_in_snap_is_found_beyond_the_limit_point_and_said():
+    """A cantilever raised 0.2 rad above its wall, its tip pulled down by an attraction that
+    grows as it nears: past the pull-in load the path from the unloaded shape ends (a limit
+    point); without ``snap`` that is an error, with it the shape beyond, lying on the wall,
+    is returned with the load factor of the snap; below pull-in the path is continuous."""
+    from magcilia.beam import static_path
+
+    gap = 0.5 * TAPERED.h0
+    b = CiliaBeams(TAPERED, 20, [[0.0, gap]], clamp_angle=0.2)
+    L = TAPERED.length
+    stiffness = 3 * TAPERED.bending_stiffness(0.5 * L) / L**3  # a tip load's stiffness, roughly
+    strength = 2.0 * stiffness * (0.2 * L) ** 3  # pulls in before the full load
+    with pytest.raises(ContactError, match="load factor"):
+        static_path(b, _pull_in(b, strength, 0.05 * L), gap=gap, load_steps=8)
+    snapped = static_path(b, _pull_in(b, strength, 0.05 * L), gap=gap, load_steps=8, snap=True)
+    assert snapped.snapped_at is not None and 0.0 < snapped.snapped_at < 1.0
+    assert np.count_nonzero(snapped.contact_forces[0] > 0.0) > 0  # it lies on the wall
+    assert abs(snapped.q[0, -1, 1] - gap) < 1e-9 * L
+    gentle = static_path(b, _pull_in(b, 0.2 * snapped.snapped_at * strength, 0.05 * L), gap=gap, snap=True)
+    assert gentle.snapped_at is None and gentle.q[0, -1, 1] > gap + 0.05 * L

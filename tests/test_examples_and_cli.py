@@ -36,25 +36,26 @@ def test_cli_version_and_help():
 def test_cli_static_json_matches_the_python_function(tmp_path):
     import numpy as np
 
-    from magcilia.magnetics import MagneticMaterial
-    from magcilia.statics import static_shape
+    from magcilia.config import Case
+    from magcilia.statics import static_shape_of_case
 
     plot = tmp_path / "shape.png"
-    res = CliRunner().invoke(
-        app, ["static", "--field", "0.01", "--angle", "60", "--model", "local", "--elements", "20", "--json",
-              "--plot", str(plot)]
-    )
+    case = tmp_path / "case.toml"
+    case.write_text('[numerics]\nmagnetics = "local"\nbeam_elements = 20\n')
+    res = CliRunner().invoke(app, ["static", str(case), "--field", "0.01", "--angle", "60", "--json",
+                                   "--plot", str(plot)])
     assert res.exit_code == 0, res.output
     data = json.loads(res.output.strip().splitlines()[-1])
-    ref = static_shape(field_strength=0.01, field_angle=np.deg2rad(60), n_elements=20,
-                       material=MagneticMaterial(), model="local")
+    ref = static_shape_of_case(Case(numerics=dict(magnetics="local", beam_elements=20)), np.deg2rad(60), 0.01)
     assert data["tip_x_m"] == pytest.approx(ref.tip[0], rel=1e-9)
     assert data["tip_angle_rad"] == pytest.approx(ref.tip_angle, rel=1e-9)
     assert plot.stat().st_size > 5000
 
 
-def test_cli_static_refuses_bad_input_naming_the_field():
-    res = CliRunner().invoke(app, ["static", "--h0", "-1e-6"])
+def test_cli_static_refuses_bad_input_naming_the_field(tmp_path):
+    case = tmp_path / "case.toml"
+    case.write_text("[geometry]\nh0 = -1e-6\n")
+    res = CliRunner().invoke(app, ["static", str(case)])
     assert res.exit_code == 2
     assert "h0" in res.output
 
@@ -63,5 +64,5 @@ def test_cli_help_keeps_the_units_in_brackets():
     """Units written as ``[m]``, ``[degrees]``, ``[T]`` reach the user as written (not read
     as markup and dropped)."""
     text = CliRunner().invoke(app, ["static", "--help"], env={"COLUMNS": "120"}).output
-    for fragment in ("Cilium length L [m]", "Field angle from +x [degrees]", "Field strength B0 [T]"):
+    for fragment in ("Clamp angle from +x [degrees]", "Field angle from +x [degrees]", "Field strength B0 [T]"):
         assert fragment in text

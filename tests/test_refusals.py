@@ -452,7 +452,7 @@ def test_a_refusal_says_what_to_write_instead(tmp_path, toml, said):
 @pytest.mark.parametrize("args, named", [
     (["run", "--max-memory", "nan"], "--max-memory must be a finite number"),
     (["run", "--max-hours", "inf"], "--max-hours must be a finite number"),
-    (["static", "--elements", "100000"], "--elements"),
+    (["static", "--field", "nan"], "--field"),
     (["static", "--plot", "{file}/shape.png"], "--plot"),
     (["validate", "cantilever", "--levels", "0"], "--levels"),
     (["validate", "cantilever", "--amplitude", "nan"], "--amplitude"),
@@ -481,7 +481,8 @@ def test_an_animation_into_a_path_that_cannot_be_written_is_refused_before_rende
 def test_a_static_path_that_is_lost_has_its_own_exit_code_and_a_hint():
     res = run_cli("static", "--angle", "90")
     assert res.exit_code == 3, res.output
-    assert "load factor" in res.output and "weaker --field" in res.output.replace("\n", " ")
+    text = res.output.replace("\n", " ")
+    assert "load factor" in text and "weaker --field" in text and "bifurcation" in text
 
 
 def test_a_sweep_nested_too_deeply_or_without_axes_is_refused_once(tmp_path):
@@ -511,7 +512,7 @@ def test_a_full_disk_is_said_with_its_cause_and_the_work_kept(tmp_path, monkeypa
     res = run_cli("run", case, "--out", out, "--no-progress")
     assert res.exit_code == 4, res.output
     text = res.output.replace("\n", " ")
-    assert "No space left on device" in text and "--resume" in text and "lock" not in text
+    assert "No space left on device" in text and "--resume" in text and "magcilia-run.lock" not in text
     assert (out / "checkpoint.npz").exists() and not (out / ".magcilia-run.lock").exists()
     monkeypatch.undo()
     assert run_cli("run", "--resume", out, "--no-progress").exit_code == 0

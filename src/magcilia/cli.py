@@ -67,62 +67,55 @@ def main(
 
 @app.command()
 def static(
-    field: float = typer.Option(22.6e-3, callback=_finite("--field"), help="Field strength B0 [T]."),
+    config: Path | None = typer.Argument(None, help="Case TOML file (default: the reference in-phase case): its "
+                                         "geometry, material (remanent magnetization included), beam elements, "
+                                         "magnetization model and clamp height."),
     angle: float = typer.Option(45.0, callback=_finite("--angle"), help="Field angle from +x [degrees]."),
-    length: float = typer.Option(100e-6, help="Cilium length L [m]."),
-    h0: float = typer.Option(2e-6, help="Thickness at the clamp [m]."),
-    h1: float = typer.Option(1e-6, help="Thickness at the tip [m]."),
-    youngs_modulus: float = typer.Option(1e6, help="Young's modulus E [Pa]."),
-    chi_par: float = typer.Option(4.6, help="Susceptibility along the cilium."),
-    chi_perp: float = typer.Option(0.8, help="Susceptibility across the cilium."),
-    reading: str = typer.Option("intrinsic", help="Susceptibilities as 'intrinsic' or 'apparent' values."),
-    model: str = typer.Option("integral", help="Magnetization model: 'integral' or 'local'."),
-    elements: int = typer.Option(40, min=2, max=400, help="Beam elements, in [2, 400]."),
-    clamp_angle: float = typer.Option(0.0, help="Clamp angle from +x [degrees]."),
+    field: float | None = typer.Option(None, callback=_finite("--field", 0.0), help="Field strength B0 [T] "
+                                       "(default: the case's field peak)."),
+    clamp_angle: float = typer.Option(0.0, callback=_finite("--clamp-angle"), help="Clamp angle from +x [degrees]."),
     wall: bool = typer.Option(True, help="Clamp the cilium above a wall that no node goes below (as in a run)."),
-    gap: float | None = typer.Option(None, help="Height of the clamp and lowest height of the beam axis above "
-                                     "the wall [m] (default h0 / 2)."),
-    as_json: bool = typer.Option(False, "--json", help="Print tip x, y [m] and tip angle [rad] as JSON."),
+    as_json: bool = typer.Option(False, "--json", help="Print tip x, y [m], tip angle [rad], the nodes on the wall "
+                                 "and whether the shape was reached continuously, as JSON."),
     plot: Path | None = typer.Option(None, help="Save a plot of the shape to this PNG/PDF file."),
 ) -> None:
     """Equilibrium of one cilium in a uniform field, no fluid.
 
-    The field grows from zero and the shape is followed from the straight one."""
+    The field grows from zero and the shape is followed from the straight one; where it
+    snaps, the shape beyond is found and said to be so."""
     import numpy as np
 
-    from .beam import CiliumGeometry, ContactError
-    from .magnetics import MagneticMaterial
-    from .statics import static_shape
+    from .beam import ContactError
+    from .statics import static_shape_of_case
 
+    case = _load(config)
     if plot is not None:
         _check_output_file(plot, "--plot")
     try:
-        geometry = CiliumGeometry(length=length, h0=h0, h1=h1, youngs_modulus=youngs_modulus)
-        material = MagneticMaterial(chi_par, chi_perp, reading)
-        if gap is not None and not 0.0 < gap <= h0:
-            raise ValueError(f"--gap = {gap} must lie in (0, h0] = (0, {h0}] m")
-    except ValueError as err:
-        _refuse(str(err), err)
-    try:
-        shape = static_shape(geometry, field, np.deg2rad(angle), elements, material, model,
-                             clamp_angle=np.deg2rad(clamp_angle), wall=wall, gap=gap)
+        shape = static_shape_of_case(case, np.deg2rad(angle), field, clamp_angle=np.deg2rad(clamp_angle), wall=wall)
     except ValueError as err:
         _refuse(str(err), err)
     except ContactError as err:
         _refuse(f"no equilibrium found on the path from the straight shape: {err}. The shape snaps or folds "
-                "there; a weaker --field, another --angle, or more --elements may pass it", err, NOT_FINISHED)
+                "there; a weaker --field, another --angle, or more numerics.beam_elements may pass it", err,
+                NOT_FINISHED)
+    d = shape.as_dict()
     if as_json:
-        print(json.dumps(shape.as_dict()))
+        print(json.dumps(d))
     else:
-        d = shape.as_dict()
         console.print(
             f"tip at x = {d['tip_x_m']:.6e} m, y = {d['tip_y_m']:.6e} m, tip angle = {d['tip_angle_rad']:.6f} rad"
             + (f"; {shape.nodes_on_wall} nodes lie on the wall" if shape.nodes_on_wall else "")
         )
+    if shape.snapped_at is not None:
+        console.print(escape(f"the shape snapped at {shape.snapped_at:.4f} of the field: the equilibrium found is "
+                             "beyond the snap, not the one reached continuously from the straight shape"),
+                      style="bold yellow")
     if plot is not None:
         from .post.run_figures import plot_static_shape
 
-        plot_static_shape(shape, field, np.deg2rad(angle), geometry.length, plot)
+        B0 = case.field_peak if field is None else field
+        plot_static_shape(shape, B0, np.deg2rad(angle), case.geometry.length, plot)
 
 
 def _check_output_directory(out: Path, option: str = "--out") -> None:

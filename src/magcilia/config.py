@@ -12,9 +12,10 @@ sections and their keys::
 
     [geometry]   length = 100e-6, h0 = 2e-6, h1 = 1e-6, spacing = 167e-6, height = 200e-6
     [material]   youngs_modulus = 1e6, density = 1600, chi_parallel = 4.6, chi_perpendicular = 0.8,
-                 chi_reading = "intrinsic"
+                 chi_reading = "intrinsic", remanent_magnetization = 0, remanent_angle = 0,
+                 remanent_phase = "in-phase"
     [fluid]      viscosity = 1e-3, pressure_gradient = 0.0
-    [field]      amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3", or radians
+    [field]      protocol = "rotating", amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3"
     [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
                  magnetics = "integral", coupling = "boundary-integral", adaptive = true,
                  tolerance = 5e-3, contact_gap = 1e-6, ...
@@ -28,9 +29,10 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
-from .cell import UnitCell, parse_phase_ratio, unit_cell_from_angle, unit_cell_from_ratio, wave_velocity
+from .cell import UnitCell, parse_phase_ratio, turn_fraction, unit_cell, wave_velocity
 from .constants import MU0
 
 
@@ -76,6 +78,57 @@ class Material(_Section):
     chi_reading: Literal["intrinsic", "apparent"] = key(
         "intrinsic", "", "the susceptibilities as material values (the magnetostatics adds "
         "demagnetisation) or as apparent values of the thin film")
+    remanent_magnetization: StrictFloat | tuple[tuple[StrictFloat, StrictFloat], ...] = key(
+        0.0, "A/m", "remanent magnetization M_r of a hard-magnetic material (NdFeB in PDMS: about 1e4 to 1e5), "
+        "or a table [[s/L, M_r], ...] along the cilium, linear between its rows",
+        allowed=">= 0; a table from s/L = 0 to 1, s/L rising")
+    remanent_angle: StrictFloat | tuple[tuple[StrictFloat, StrictFloat], ...] = key(
+        0.0, "rad", "direction of the remanent magnetization from the cilium's axis (0: from base to tip; "
+        "counter-clockwise), turning with the cilium, or a table [[s/L, angle], ...]",
+        allowed="finite; a table from s/L = 0 to 1, s/L rising")
+    remanent_phase: str | StrictFloat = key(
+        "in-phase", "rad", "programmed magnetization: cilium i's remanent magnetization turned by a further "
+        "i dalpha, as field.phase gives its lag: 'in-phase', 'p/q' (dalpha = 2 pi q / p) or dalpha in radians")
+
+    @field_validator("remanent_magnetization", "remanent_angle")
+    @classmethod
+    def _profile(cls, v, info):
+        if isinstance(v, tuple):
+            s_over_l = [row[0] for row in v]
+            if len(v) < 2 or s_over_l[0] != 0.0 or s_over_l[-1] != 1.0 or np.any(np.diff(s_over_l) <= 0.0):
+                raise ValueError(f"a table of {info.field_name} needs at least two rows [s/L, value] with s/L rising "
+                                 f"strictly from 0 to 1, got s/L = {s_over_l}")
+            values = [row[1] for row in v]
+        else:
+            values = [v]
+        if info.field_name == "remanent_magnetization" and min(values) < 0.0:
+            raise ValueError(f"remanent_magnetization must be >= 0 A/m, got {min(values)}")
+        return v
+
+    @field_validator("remanent_phase")
+    @classmethod
+    def _remanent_phase(cls, v):
+        from .cell import turn_fraction
+
+        turn_fraction(v, "material.remanent_phase")
+        return v
+
+    @property
+    def remanence(self) -> float:
+        """The largest remanent magnetization along the cilium [A/m] (0: not hard-magnetic)."""
+        v = self.remanent_magnetization
+        return float(max(row[1] for row in v)) if isinstance(v, tuple) else float(v)
+
+    def remanent_profile(self, s_over_length: NDArray) -> tuple[NDArray, NDArray]:
+        """``M_r`` [A/m] and its angle from the axis [rad] at ``s / L`` (linear between the rows
+        of a table)."""
+        def at(v):
+            if isinstance(v, tuple):
+                rows = np.asarray(v, dtype=float)
+                return np.interp(s_over_length, rows[:, 0], rows[:, 1])
+            return np.full(np.shape(s_over_length), float(v))
+
+        return at(self.remanent_magnetization), at(self.remanent_angle)
 
 
 class Fluid(_Section):
@@ -87,12 +140,24 @@ class Fluid(_Section):
 
 
 class FieldSpec(_Section):
-    """The rotating magnetic field."""
+    """The applied magnetic field: its protocol, strength, period and the lag between cilia."""
 
-    amplitude: StrictFloat = key(22.6e-3, "T", "field strength B0", ge=0)
-    period: StrictFloat = key(20e-3, "s", "t_ref, one revolution of the field (two beats)", gt=0)
-    phase: str | StrictFloat = key("in-phase", "rad", "phase lag between neighbours: 'in-phase', 'p/q' "
-                             "(n = p/q > 2, dphi = 2 pi / n), or dphi in radians")
+    protocol: Literal["rotating", "oscillating", "elliptical", "table"] = key(
+        "rotating", "", "the field's waveform: rotating counter-clockwise, oscillating along field.direction, "
+        "elliptical with field.axis_ratio, or a table of t, Bx, By over one period (field.table)")
+    amplitude: StrictFloat = key(22.6e-3, "T", "field strength B0 (the peak of a table is its own)", ge=0)
+    period: StrictFloat = key(20e-3, "s", "t_ref, one period of the field (a revolution of the rotating field)",
+                              gt=0)
+    phase: str | StrictFloat = key("in-phase", "rad", "phase lag between neighbours, a time shift of the "
+                                   "protocol by phi / (2 pi) t_ref: 'in-phase', 'p/q' (n = p/q > 2, dphi = 2 pi / "
+                                   "n), or dphi in radians")
+    direction: StrictFloat = key(0.5 * np.pi, "rad", "oscillating: the field's direction from +x")
+    axis_ratio: StrictFloat = key(0.5, "1", "elliptical: By over Bx amplitude (1: rotating, 0: oscillating along "
+                                  "x, < 0: clockwise)", ge=-1.0, le=1.0)
+    table: str | tuple[tuple[StrictFloat, StrictFloat, StrictFloat], ...] | None = key(
+        None, "s, T", "table: a CSV file of rows t, Bx, By over one period (a path relative to the case file; "
+        "read into the case), or the rows themselves; a periodic cubic spline between them",
+        allowed="at least 4 rows, t rising strictly within [0, field.period), finite")
 
     @field_validator("phase")
     @classmethod
@@ -100,6 +165,70 @@ class FieldSpec(_Section):
         if isinstance(v, str) and v.strip() != "in-phase":
             parse_phase_ratio(v)
         return v
+
+    @field_validator("table", mode="before")
+    @classmethod
+    def _read_table(cls, v):
+        if isinstance(v, str):
+            return read_field_table(v)
+        return v
+
+    @model_validator(mode="after")
+    def _protocol(self):
+        if self.protocol == "table":
+            if self.table is None:
+                raise ValueError("field.table: protocol = \"table\" needs a table of t, Bx, By (a CSV file or rows)")
+            if "amplitude" in self.model_fields_set:
+                raise ValueError("field.amplitude: a table gives the field itself, in T; leave amplitude out")
+            from .magnetics import TableField
+
+            rows = np.asarray(self.table, dtype=float)
+            try:
+                TableField(tuple(rows[:, 0]), tuple(map(tuple, rows[:, 1:])), self.period)
+            except ValueError as err:
+                raise ValueError(f"field.table: {err}") from None
+        elif self.table is not None:
+            raise ValueError(f"field.table is read only with protocol = \"table\", not {self.protocol!r}")
+        return self
+
+    def protocol_field(self, phases: tuple[float, ...] = (0.0,)):
+        """The field protocol (:mod:`magcilia.magnetics.fields`) with the lags ``phases`` [rad]."""
+        from .magnetics import EllipticalField, OscillatingField, RotatingField, TableField
+
+        if self.protocol == "rotating":
+            return RotatingField(self.amplitude, self.period, phases)
+        if self.protocol == "oscillating":
+            return OscillatingField(self.amplitude, self.period, self.direction, phases)
+        if self.protocol == "elliptical":
+            return EllipticalField(self.amplitude, self.period, self.axis_ratio, phases)
+        rows = np.asarray(self.table, dtype=float)
+        return TableField(tuple(rows[:, 0]), tuple(map(tuple, rows[:, 1:])), self.period, phases)
+
+
+def read_field_table(path: str | Path) -> tuple[tuple[float, float, float], ...]:
+    """The rows ``t, Bx, By`` [s, T, T] of the CSV file ``path`` (a first line that is not
+    numbers, a header, is skipped; ``#`` starts a comment); ``ValueError`` naming
+    ``field.table`` where it cannot be read or has not three columns."""
+    try:
+        with open(path) as fh:
+            lines = [line.split("#", 1)[0].strip() for line in fh]
+    except OSError as err:
+        raise ValueError(f"field.table: cannot read {path}: {err.strerror or err}") from None
+    rows = []
+    for k, line in enumerate(lines):
+        if not line:
+            continue
+        parts = [x.strip() for x in line.split(",")]
+        try:
+            values = tuple(float(x) for x in parts)
+        except ValueError:
+            if not rows and k == next(i for i, x in enumerate(lines) if x):
+                continue  # the header
+            raise ValueError(f"field.table: line {k + 1} of {path} is not three numbers: {line!r}") from None
+        if len(values) != 3:
+            raise ValueError(f"field.table: line {k + 1} of {path} has {len(values)} columns, not t, Bx, By")
+        rows.append(values)
+    return tuple(rows)
 
 
 class Numerics(_Section):
@@ -280,36 +409,65 @@ class Case(_Section):
 
     @property
     def unit_cell(self) -> UnitCell:
-        phase, a = self.field.phase, self.geometry.spacing
-        if isinstance(phase, str):
-            if phase.strip() == "in-phase":
-                return UnitCell(1, a, 0.0)
-            return unit_cell_from_ratio(parse_phase_ratio(phase), a)
-        return unit_cell_from_angle(phase, a)
+        """The cell of ``field.phase`` and ``material.remanent_phase`` (:mod:`magcilia.cell`)."""
+        return unit_cell(turn_fraction(self.field.phase), self.geometry.spacing,
+                         turn_fraction(self.material.remanent_phase, "material.remanent_phase"), self.even_couple)
+
+    @property
+    def even_couple(self) -> bool:
+        """Whether the couple repeats every half period of the field: a couple even in B
+        (no remanent magnetization) under a field with ``B(t + t_ref/2) = -B(t)``."""
+        return self.material.remanence == 0.0 and self.field.protocol_field().half_period_antisymmetric
 
     @property
     def beat_period(self) -> float:
-        """t_beat = t_ref / 2 [s] (the couple is even in B)."""
-        return 0.5 * self.field.period
+        """t_beat [s]: the period of the couple, ``t_ref / 2`` where it is even in B over a
+        half-period-antisymmetric field (:attr:`even_couple`), ``t_ref`` otherwise."""
+        return 0.5 * self.field.period if self.even_couple else self.field.period
+
+    @property
+    def field_peak(self) -> float:
+        """B0 [T]: ``field.amplitude``, or the peak ``|B|`` of a table."""
+        return self.field.protocol_field().peak
 
     @property
     def n_steps(self) -> int:
         return int(round(self.run.most_beats * self.beat_period / self.numerics.dt))
 
     def dimensionless_groups(self) -> dict[str, float]:
-        """The magneto-elastic number ``Mn = 12 B0^2 L^2 / (mu0 E h0^2)``, the fluid number
-        ``Fn = 12 mu L^3 / (E h0^3 t_beat)`` and the inertia number
-        ``In = 12 rho L^4 / (E h0^2 t_beat^2)``."""
+        """The magneto-elastic number ``Mn = 12 B0^2 L^2 / (mu0 E h0^2)`` (induced couple over
+        bending), the remanent one ``Mr = 12 M_r B0 L^2 / (E h0^2)`` (``M_r B0 L^2 h / (E I)``,
+        the remanent couple over bending, ``M_r`` the largest along the cilium), the fluid
+        number ``Fn = 12 mu L^3 / (E h0^3 t_beat)`` and the inertia number
+        ``In = 12 rho L^4 / (E h0^2 t_beat^2)``; ``B0`` the field's peak."""
         g, m = self.geometry, self.material
-        tb = self.beat_period
+        tb, b0 = self.beat_period, self.field_peak
         return {
-            "Mn": 12 * self.field.amplitude**2 * g.length**2 / (MU0 * m.youngs_modulus * g.h0**2),
+            "Mn": 12 * b0**2 * g.length**2 / (MU0 * m.youngs_modulus * g.h0**2),
+            "Mr": 12 * m.remanence * b0 * g.length**2 / (m.youngs_modulus * g.h0**2),
             "Fn": 12 * self.fluid.viscosity * g.length**3 / (m.youngs_modulus * g.h0**3 * tb),
             "In": 12 * m.density * g.length**4 / (m.youngs_modulus * g.h0**2 * tb**2),
         }
 
     def wave(self) -> tuple[float, str]:
-        return wave_velocity(self.unit_cell.phase_difference, 2 * np.pi / self.field.period)
+        """The wave of the couple's pattern over the cilia (:func:`magcilia.cell.wave_velocity`):
+        the field's lag, plus the magnetization's turn where the material is hard-magnetic."""
+        cell = self.unit_cell
+        lag = cell.phase_difference + (cell.magnet_offset if self.material.remanence > 0.0 else 0.0)
+        return wave_velocity(lag, 2 * np.pi / self.field.period, self.even_couple)
+
+    def remanent(self, s_over_length: NDArray):
+        """The :class:`~magcilia.magnetics.RemanentMagnetization` of the cell's cilia at the
+        element midpoints ``s / L`` (ne,): the profile along the cilium, each cilium's turned
+        by its programmed angle; None where the material is not hard-magnetic."""
+        if self.material.remanence == 0.0:
+            return None
+        from .magnetics import RemanentMagnetization
+
+        magnitude, angle = self.material.remanent_profile(np.asarray(s_over_length, dtype=float))
+        turns = np.asarray(self.unit_cell.magnet_angles)[:, None]
+        return RemanentMagnetization(np.broadcast_to(magnitude, (turns.size, magnitude.size)).copy(),
+                                     angle[None, :] + turns)
 
     def mesh_grading(self):
         from .fluid import MeshGrading
@@ -342,6 +500,9 @@ def load_case(path: str | Path | None) -> Case:
         return Case()
     with open(path, "rb") as fh:
         data = tomllib.load(fh)
+    table = data.get("field", {}).get("table") if isinstance(data.get("field"), dict) else None
+    if isinstance(table, str) and not Path(table).is_absolute():  # relative to the case file
+        data["field"] = {**data["field"], "table": str(Path(path).parent / table)}
     return Case(**data)
 
 

@@ -97,6 +97,9 @@ def case_info(case: Case) -> dict:
                        "H_over_L": g.height / g.length, "E_Pa": case.material.youngs_modulus,
                        "B0_T": f.amplitude, "t_ref_s": f.period, "mu_Pa_s": case.fluid.viscosity},
         "dimensionless": case.dimensionless_groups(),
+        "field": _field_text(case),
+        "beat_period_s": case.beat_period,
+        "remanent_A_per_m": case.material.remanence,
         "n_cilia": cell.n_cilia,
         "cell_width_m": cell.width,
         "phase_difference_rad": cell.phase_difference,
@@ -114,6 +117,19 @@ def case_info(case: Case) -> dict:
         "estimated_memory_GiB": memory_bytes(case) / 2**30,
         "estimated_wall_time_s": steps * step_seconds(case),
     }
+
+
+def _field_text(case: Case) -> str:
+    """The protocol in words, and why the beat lasts what it does."""
+    f = case.field
+    kind = {"rotating": "rotating counter-clockwise",
+            "oscillating": f"oscillating along {np.degrees(f.direction):.4g} deg",
+            "elliptical": f"elliptical, axis ratio {f.axis_ratio:.4g}",
+            "table": f"a table of {len(f.table or ())} rows"}[f.protocol]
+    why = ("the couple is even in B and B(t + t_ref/2) = -B(t): two beats a period" if case.even_couple else
+           "a remanent couple is linear in B: one beat a period" if case.material.remanence > 0 else
+           "the table has no half-period symmetry: one beat a period")
+    return f"{kind}, B0 = {case.field_peak:.4g} T, t_ref = {f.period:.4g} s ({why})"
 
 
 def _cilia(n: int) -> str:
@@ -153,7 +169,9 @@ def format_info(info: dict) -> str:
         f"case {info['case']}: L = {p['L_m']:.4g} m, h = {p['h0_m']:.3g} -> {p['h1_m']:.3g} m, "
         f"a/L = {p['a_over_L']:.3g}, H/L = {p['H_over_L']:.3g}, E = {p['E_Pa']:.4g} Pa, B0 = {p['B0_T']:.4g} T, "
         f"t_ref = {p['t_ref_s']:.4g} s, mu = {p['mu_Pa_s']:.4g} Pa s",
-        f"Mn = {d['Mn']:.4g}   Fn = {d['Fn']:.4g}   In = {d['In']:.4g}",
+        f"Mn = {d['Mn']:.4g}   " + (f"Mr = {d['Mr']:.4g}   " if info["remanent_A_per_m"] > 0 else "")
+        + f"Fn = {d['Fn']:.4g}   In = {d['In']:.4g}",
+        f"field: {info['field']}; beat t_beat = {info['beat_period_s']:.4g} s",
         f"unit cell: {_cilia(n)}, width {info['cell_width_m']:.4e} m, "
         f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
         f"metachronal wave: {wave}",

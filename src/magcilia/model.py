@@ -9,8 +9,9 @@ built once and tied together.
   the default) or the precomputed point mobility on the graded Taylor-Hood channel
   (:class:`~magcilia.fluid.PointMobility`); the channel, factorised once, reconstructs
   the flow fields;
-* the loads (:mod:`magcilia.coupling.loads`): the magnetic couple of the rotating field on
-  the magnetization model of the case, and a mean pressure gradient where one is imposed.
+* the loads (:mod:`magcilia.coupling.loads`): the magnetic couple of the case's field
+  protocol on the magnetization model of the case (induced, and remanent where the
+  material is hard-magnetic), and a mean pressure gradient where one is imposed.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from .beam import CiliaBeams, CiliumGeometry, Newmark
 from .config import Case
 from .coupling import ChannelDrive, CoupledStep, MagneticCouple, StepOutput
 from .fluid import ArcMobility, ChannelGreen, PeriodicChannel, PointMobility
-from .magnetics import MagneticMaterial, RotatingField, magnetization_model
+from .magnetics import MagneticMaterial, magnetization_model
 
 
 class CiliaModel(CoupledStep):
@@ -35,14 +36,15 @@ class CiliaModel(CoupledStep):
         self.geometry = CiliumGeometry(g.length, g.h0, g.h1, m.youngs_modulus, m.density)
         bases = [[(i + 0.5) * self.cell.spacing, nm.contact_gap] for i in range(self.cell.n_cilia)]
         beams = CiliaBeams(self.geometry, nm.beam_elements, bases)
-        self.field = RotatingField(case.field.amplitude, case.field.period, self.cell.phases)
+        self.field = case.field.protocol_field(self.cell.phases)
         material = MagneticMaterial(m.chi_parallel, m.chi_perpendicular, m.chi_reading)
         self.magnetics = magnetization_model(material, nm.magnetics, period=self.cell.width)
+        self.remanent = case.remanent(0.5 * (beams.s_nodes[1:] + beams.s_nodes[:-1]) / g.length)
         gradient = case.fluid.pressure_gradient
         channel = PeriodicChannel(self.cell.width, g.height, self.cell.n_cilia, case.fluid.viscosity,
                                   nm.fluid_elements, grading=case.mesh_grading(),
                                   driving="pressure_gradient" if gradient != 0.0 else "none")
-        loads = [MagneticCouple(beams, self.magnetics, self.field)]
+        loads = [MagneticCouple(beams, self.magnetics, self.field, self.remanent)]
         if gradient != 0.0:
             loads.append(ChannelDrive(channel, lambda t: gradient))
         if nm.coupling == "boundary-integral":

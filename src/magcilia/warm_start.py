@@ -6,10 +6,11 @@ the beat: its results hold the configurations at :data:`~magcilia.recording.PHAS
 evenly spaced times of its last complete cycle (``cycle_states``). The field turns every
 cilium ``i`` of a cell by ``a_i(t) = w t - phi_i`` (:class:`~magcilia.magnetics.RotatingField`),
 so, the cilia's interaction aside, cilium ``i`` beats as the source's first cilium does a
-time ``(phi_i - phi_src) / w`` later; the couple of the super-paramagnetic cilia is even
-in ``B``, so the beat's period ``t_beat`` is a half-turn and cilium ``i`` starts in the
-source's shape at the fraction ``frac(-(phi_i - phi_src) / pi)`` of its cycle, moved to
-its own base and interpolated linearly between the two nearest kept times. It starts at
+time ``(phi_i - phi_src) / w`` later (a hard-magnetic cilium whose magnetization is turned
+by ``alpha_i`` from cilium 0's, as if its lag were ``phi_i + alpha_i``): it starts in the
+source's shape at the fraction ``frac(-(phi_i - phi_src) / (w t_beat))`` of its cycle
+(``w t_beat`` is a half-turn where the couple is even in ``B``, a turn otherwise), moved
+to its own base and interpolated linearly between the two nearest kept times. It starts at
 rest: the inertia of the cilia is small (``In``), and the fluid sets their velocities
 within a few steps.
 
@@ -77,8 +78,11 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
         raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia are clamped at another height "
                          "(numerics.contact_gap must agree)")
     q = beams.q_rest.copy()
-    for i, phase in enumerate(case.unit_cell.phases):
-        fraction = (-(phase - phase0) / np.pi) % 1.0
+    cell = case.unit_cell
+    turned = cell.magnet_angles if case.material.remanence > 0.0 else (0.0,) * cell.n_cilia
+    beat_angle = 2.0 * np.pi * case.beat_period / case.field.period
+    for i, (phase, offset) in enumerate(zip(cell.phases, turned)):
+        fraction = (-(phase + offset - phase0) / beat_angle) % 1.0
         k = fraction * n_phases
         j = int(np.floor(k)) % n_phases
         w = k - np.floor(k)

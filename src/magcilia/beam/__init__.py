@@ -19,7 +19,7 @@ from .contact import (
 )
 from .model import CiliaBeams, CiliumGeometry
 from .newmark import BeamState, Newmark, StepRelation, advance, nodal_drag_matrix, step_relation
-from .stepper import BeamStepper, static_equilibrium, wall_dofs
+from .stepper import BeamStepper, StaticPath, static_equilibrium, static_path, wall_dofs
 
 __all__ = [
     "BeamState",
@@ -37,6 +37,8 @@ __all__ = [
     "nodal_drag_matrix",
     "solve_with_lower_bounds",
     "static_equilibrium",
+    "static_path",
+    "StaticPath",
     "step_relation",
     "wall_dofs",
 ]

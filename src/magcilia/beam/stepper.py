@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,6 +92,17 @@ class BeamStepper:
         return state, history
 
 
+class StaticPath(NamedTuple):
+    """An equilibrium found by load continuation: the configuration ``q``, the wall's
+    ``contact_forces`` [N/m], and ``snapped_at``, the load factor where the path from the
+    unloaded shape was lost and the shape jumped to another branch (None: reached
+    continuously)."""
+
+    q: NDArray
+    contact_forces: NDArray
+    snapped_at: float | None
+
+
 def static_equilibrium(
     beams: CiliaBeams,
     load: Callable[[NDArray], NDArray],
@@ -102,6 +114,25 @@ def static_equilibrium(
     max_bisections: int = 12,
     max_rotation: float = 0.2,
 ) -> tuple[NDArray, NDArray]:
+    """Equilibrium ``f_int(q) = load(q)`` by Newton's method with adaptive load stepping,
+    on the path from the unloaded shape (:func:`static_path`); raises
+    :class:`ContactError` where that path is lost. Returns ``(q, contact_forces)``."""
+    path = static_path(beams, load, q0, load_steps, gap, tolerance, max_iterations, max_bisections, max_rotation)
+    return path.q, path.contact_forces
+
+
+def static_path(
+    beams: CiliaBeams,
+    load: Callable[[NDArray], NDArray],
+    q0: NDArray | None = None,
+    load_steps: int = 10,
+    gap: float | None = None,
+    tolerance: float = 1e-9,
+    max_iterations: int = 30,
+    max_bisections: int = 12,
+    max_rotation: float = 0.2,
+    snap: bool = False,
+) -> StaticPath:
     """Equilibrium ``f_int(q) = load(q)`` by Newton's method with adaptive load stepping.
 
     ``load(q)`` gives the nodal loads (n_cilia, n_dofs) and may depend on the shape (a
@@ -114,26 +145,39 @@ def static_equilibrium(
     ``max_bisections`` times in a row. Converged when the increment
     is below ``tolerance`` (relative to the element length for translations). With
     ``gap``, nodes stay at or above it; the contact multipliers [N/m] are returned
-    (zeros otherwise). Returns ``(q, contact_forces)``.
+    (zeros otherwise).
+
+    Where the path is lost (a limit point: the shape snaps), :class:`ContactError` names
+    the load factor; with ``snap`` the continuation goes on from the last shape on the
+    path, jumps allowed, and the result says where it snapped (``snapped_at``).
     """
     q = beams.q_rest.copy() if q0 is None else q0.copy()
     mu = np.zeros((beams.n_cilia, beams.n_nodes - 1))
-    lam, step, depth = 0.0, 1.0 / load_steps, 0
+    lam, step, depth, snapped_at, lost = 0.0, 1.0 / load_steps, 0, None, None
+    limit = max_rotation
     while lam < 1.0 - 1e-12:
         target = min(1.0, lam + step)
         result = _newton(beams, load, q, mu, target, gap, tolerance, max_iterations)
         turned = np.inf if result is None else float(np.max(np.abs(result[0][..., 2] - q[..., 2])))
-        if result is None or turned > max_rotation:  # not converged, or a jump off the followed branch
+        if result is None or turned > limit:  # not converged, or a jump off the followed branch
             depth += 1
             if depth > max_bisections:
                 why = "did not converge" if result is None else f"turns a node by {turned:.3f} rad in an increment"
-                raise ContactError(f"static equilibrium {why} at load factor {target:.4f}: no continuous path "
-                                   "from the unloaded shape was found")
+                lost = f"static equilibrium {why} at load factor {target:.4f}: no continuous path from the " \
+                       "unloaded shape was found"
+                if snap and snapped_at is None:  # the path is lost here: look for a jump beyond it
+                    snapped_at, limit, step, depth = lam, np.inf, 1.0 / load_steps, 0
+                    continue
+                raise ContactError(lost)
             step *= 0.5
             continue
+        if snapped_at is not None and lam == snapped_at and turned <= max_rotation:
+            # no jump: the shape stays on its branch through a singular point (a bifurcation
+            # of a symmetric shape, not a snap), where the physical path is not defined
+            raise ContactError(lost + " (the shape reaches a bifurcation, not a snap)")
         q, mu = result
         lam, depth = target, 0
-    return q, mu
+    return StaticPath(q, mu, snapped_at)
 
 
 def _newton(beams, load, q, mu, lam, gap, tolerance, max_iterations):

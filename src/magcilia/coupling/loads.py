@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ..beam import CiliaBeams
 from ..fluid import PeriodicChannel
-from ..magnetics import Strips, magnetic_couple
+from ..magnetics import RemanentMagnetization, Strips, magnetic_couple
 
 
 class FlowAtPoints(NamedTuple):
@@ -55,16 +55,22 @@ class Load:
 class MagneticCouple(Load):
     """The magnetic body couple ``N_z = (M x B0)_z`` per unit volume on every element, from
     the magnetization of the deformed cilia (``magnetization``: a model of
-    :mod:`magcilia.magnetics`) in the applied field ``field(t)`` (n_cilia, 2) [T]; per unit
-    length ``N_z h``, lumped half onto each node of the element."""
+    :mod:`magcilia.magnetics`, and ``remanent``, a
+    :class:`~magcilia.magnetics.RemanentMagnetization` fixed in the material, or None) in
+    the applied field ``field(t)`` (n_cilia, 2) [T]; per unit length ``N_z h``, lumped half
+    onto each node of the element."""
 
-    def __init__(self, beams: CiliaBeams, magnetization, field: Callable[[float], NDArray]) -> None:
-        self.beams, self.magnetization, self.field = beams, magnetization, field
+    def __init__(self, beams: CiliaBeams, magnetization, field: Callable[[float], NDArray],
+                 remanent: RemanentMagnetization | None = None) -> None:
+        self.beams, self.magnetization, self.field, self.remanent = beams, magnetization, field, remanent
 
     def couple_per_length(self, q: NDArray, B: NDArray) -> NDArray:
         """``(M x B0)_z h`` (n_cilia, ne) [N m/m] in shape ``q`` for the field ``B`` (n_cilia, 2) [T]."""
         strips = Strips.from_nodes(q[..., :2], self.beams.element_thickness)
-        return magnetic_couple(self.magnetization.magnetization(strips, B), B, strips)
+        if self.remanent is None:
+            return magnetic_couple(self.magnetization.magnetization(strips, B), B, strips)
+        M = self.magnetization.magnetization(strips, B, self.remanent.in_shape(strips))
+        return magnetic_couple(M, B, strips)
 
     def nodal_moments(self, q: NDArray, B: NDArray) -> NDArray:
         """The lumped couple on all DOFs (n_cilia, n_dofs) [N m/m] (the clamped node's included)."""

@@ -1,7 +1,9 @@
 """Magnetics: field protocols, magnetization of the deformed cilia, couple.
 
-* :class:`RotatingField`, :class:`UniformField`, :class:`FunctionField` -- applied fields;
+* :class:`RotatingField`, :class:`OscillatingField`, :class:`EllipticalField`,
+  :class:`TableField`, :class:`UniformField`, :class:`FunctionField` -- applied fields;
 * :class:`MagneticMaterial` -- susceptibilities and how to read them;
+* :class:`RemanentMagnetization` -- a hard-magnetic material's magnetization, fixed in it;
 * :class:`IntegralEquationMagnetization` -- full model (all strips, periodic images);
 * :class:`LocalMagnetization` -- cheap local thin-strip model;
 * :func:`magnetization_model` -- either model by name;
@@ -11,12 +13,13 @@ Uses numpy and scipy; knows nothing of the beams or the fluid (strips come as ar
 """
 
 from ..constants import MU0
-from .fields import FunctionField, RotatingField, UniformField
+from .fields import EllipticalField, FunctionField, OscillatingField, RotatingField, TableField, UniformField
 from .magnetization import (
     MAGNETIZATION_MODELS,
     IntegralEquationMagnetization,
     LocalMagnetization,
     MagneticMaterial,
+    RemanentMagnetization,
     Strips,
     magnetic_couple,
     magnetization_model,
@@ -26,6 +29,10 @@ from .magnetization import (
 
 __all__ = [
     "MU0",
+    "EllipticalField",
+    "OscillatingField",
+    "RemanentMagnetization",
+    "TableField",
     "FunctionField",
     "IntegralEquationMagnetization",
     "LocalMagnetization",

@@ -32,6 +32,16 @@ cilium's aspect), ``M_t = chi'_par H0_t``, ``M_n = chi'_perp H0_n``,
 ``chi' = chi / (1 + N chi)``. For a straight strip the couple is then
 ``(B0^2 / 2 mu0) (chi'_par - chi'_perp) sin 2 psi`` per unit volume.
 
+Remanent magnetization (hard-magnetic particles, e.g. NdFeB in PDMS): a magnetization
+``M_r`` [A/m] fixed in the material frame, at the angle ``alpha`` from the strip's tangent,
+``M_r (cos alpha t + sin alpha n)``, turning with the strip (:class:`RemanentMagnetization`).
+Its couple ``M_r h (e_M x B0)_z`` is linear in ``B0``. Where the material also has a
+susceptibility, the induced part feels the remanent part's own field: the full model
+solves ``M = chi (H0 + sum_j T_ej (M_j + M_r,j))`` for the induced ``M`` (a product with
+the same ``T``), the local model ``M = chi' (H0 - N M_r)`` with its demagnetisation
+factors ``N``. The couple is that of the applied field on the total magnetization, as for
+the induced part alone.
+
 Reading of the susceptibilities: ``"intrinsic"`` (material values; the demagnetisation
 is added by the model; default, as in the reference) or ``"apparent"`` (the values
 already include the thin-film demagnetisation; the full model converts them back with
@@ -133,6 +143,29 @@ class Strips:
         return np.stack([-t[..., 1], t[..., 0]], axis=-1)
 
 
+@dataclass(frozen=True)
+class RemanentMagnetization:
+    """A remanent magnetization fixed in the material frame of each element (module
+    docstring): ``magnitude`` M_r [A/m] and ``angle`` alpha [rad] from the element's
+    tangent (counter-clockwise, towards its normal ``n = (-t_y, t_x)``), each (nc, ne) or
+    broadcastable to it."""
+
+    magnitude: NDArray
+    angle: NDArray
+
+    def __post_init__(self) -> None:
+        m, a = np.asarray(self.magnitude, dtype=float), np.asarray(self.angle, dtype=float)
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(a))) or np.any(m < 0.0):
+            raise ValueError("a remanent magnetization must be finite and >= 0, its angle finite")
+
+    def in_shape(self, strips: Strips) -> NDArray:
+        """``M_r (cos alpha t + sin alpha n)`` (nc, ne, 2) [A/m] in the strips' current frame."""
+        t, n = strips.tangents, strips.normals
+        a = np.broadcast_to(np.asarray(self.angle, dtype=float), strips.lengths.shape)[..., None]
+        m = np.broadcast_to(np.asarray(self.magnitude, dtype=float), strips.lengths.shape)[..., None]
+        return m * (np.cos(a) * t + np.sin(a) * n)
+
+
 def susceptibility_tensors(strips: Strips, chi_par: float, chi_perp: float) -> NDArray:
     """``chi_par t t^T + chi_perp n n^T`` per element (nc, ne, 2, 2), ``n = (-t_y, t_x)``."""
     t = strips.tangents
@@ -164,13 +197,21 @@ class LocalMagnetization:
             n_par, n_perp = rectangle_demagnetisation_factors(positive("aspect", aspect))
         else:
             n_par, n_perp = 0.0, 1.0
+        self.demagnetisation_factors = (float(n_par), float(n_perp))
         self.chi_par, self.chi_perp = material.apparent(float(n_par), float(n_perp))
 
-    def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
-        """M (nc, ne, 2) [A/m] for the applied field B0 (nc, 2) [T]."""
-        H0 = field[:, None, :] / MU0
+    def magnetization(self, strips: Strips, field: NDArray, remanent: NDArray | None = None) -> NDArray:
+        """M (nc, ne, 2) [A/m] for the applied field B0 (nc, 2) [T]: the induced
+        ``chi' (H0 - N M_r)`` plus the remanent ``M_r`` (nc, ne, 2) [A/m] where one is given."""
+        H = np.broadcast_to(field[:, None, :] / MU0, strips.centers.shape)
+        if remanent is not None:
+            t, n = strips.tangents, strips.normals
+            n_par, n_perp = self.demagnetisation_factors
+            along, across = np.sum(remanent * t, axis=-1), np.sum(remanent * n, axis=-1)
+            H = H - (n_par * along)[..., None] * t - (n_perp * across)[..., None] * n
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp)
-        return np.einsum("ceij,cej->cei", chi, np.broadcast_to(H0, strips.centers.shape))
+        induced = np.einsum("ceij,cej->cei", chi, H)
+        return induced if remanent is None else induced + remanent
 
 
 def complex_sin_cos(u: NDArray) -> tuple[NDArray, NDArray]:
@@ -248,21 +289,29 @@ class IntegralEquationMagnetization:
         _near_field_into(A, ie, ij, zc, offsets, sines[1:], cosines[1:], normals, chi, period)
         return A
 
-    def magnetization(self, strips: Strips, field: NDArray) -> NDArray:
-        """Solve ``(I - chi T) M = chi H0`` for M (nc, ne, 2) [A/m]; ``field`` B0 (nc, 2) [T]."""
+    def magnetization(self, strips: Strips, field: NDArray, remanent: NDArray | None = None) -> NDArray:
+        """Solve ``(I - chi T) M = chi H0`` for M (nc, ne, 2) [A/m]; ``field`` B0 (nc, 2) [T].
+        With a remanent magnetization ``remanent`` (nc, ne, 2) [A/m] the induced part also
+        feels its field, ``chi T M_r = (I - A) M_r``, and the total is returned."""
         nc, ne = strips.lengths.shape
         n = nc * ne
         chi = susceptibility_tensors(strips, self.chi_par, self.chi_perp).reshape(n, 2, 2)
+        if remanent is not None and self.chi_par == 0.0 and self.chi_perp == 0.0:
+            return np.array(remanent, dtype=float)  # purely hard: nothing is induced
         A = self.system_matrix(strips, chi)
         H0 = np.repeat(field / MU0, ne, axis=0)  # (n, 2), one field per cilium
         rhs = (chi[:, :, 0] * H0[:, 0:1] + chi[:, :, 1] * H0[:, 1:2]).ravel()  # chi H0
+        if remanent is not None:
+            mr = np.asarray(remanent, dtype=float).reshape(-1)
+            rhs = rhs + mr - A @ mr
         inverse, start = self._jacobi_start(rhs.size)
         M, inverse, sweeps = block_jacobi_solve(A, rhs, nc, inverse=inverse, start=start)
         # keep the block inverses while they converge in few sweeps (they stay good while
         # the shapes change by a small fraction of an element), refresh them otherwise
         previous = self._jacobi_hint[1] if start is not None else ()
         self._jacobi_hint = (inverse if sweeps <= self.REFRESH_AFTER_SWEEPS else None, (M, *previous[:2]))
-        return M.reshape(nc, ne, 2)
+        M = M.reshape(nc, ne, 2)
+        return M if remanent is None else M + remanent
 
     def _jacobi_start(self, size: int) -> tuple[NDArray | None, NDArray | None]:
         """The kept block inverses, and the start extrapolated from the last magnetizations
