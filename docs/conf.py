@@ -104,6 +104,7 @@ def setup(app):
     write_performance_tables(HERE / "figures" / "performance", HERE / "_generated")
     write_magnetics_table(HERE / "figures" / "magnetics", HERE / "_generated")
     write_accuracy_tables(HERE / "accuracy", HERE / "_generated")
+    write_hard_magnetic_tables(HERE / "hard-magnetic", HERE / "_generated")
 
 
 def _pct(x: float) -> str:
@@ -227,6 +228,42 @@ def write_performance_tables(source: Path, target: Path) -> None:
              f"({r['ratio_min']:.2f}–{r['ratio_max']:.2f}); same bits: {'yes' if r['same_state'] else 'no'} |"
              for r in threads]
     (target / "performance_threads.md").write_text("\n".join(rows) + "\n")
+
+
+def write_hard_magnetic_tables(source: Path, target: Path) -> None:
+    """The tables of the hard-magnetic tutorial from the ``study.csv`` that ``magcilia
+    sweep`` wrote for ``examples/study/hard_programmed.toml``, ``spm_field_lag.toml`` and
+    ``hard_oscillating.toml`` (copied into ``docs/hard-magnetic/``)."""
+    import csv
+
+    def rows(name):
+        with open(source / f"{name}.csv") as fh:
+            return list(csv.DictReader(fh))
+
+    def cell(r, key, fmt):
+        return fmt.format(float(r[key])) if r["status"] == "ok" and r[key] not in ("", "nan") else r["status"]
+
+    hard, spm = rows("hard_programmed"), {r["phase"]: r for r in rows("spm_field_lag")}
+    lines = ["| lag Δ/π | n | hard, programmed: net flow | effectiveness | cycles | periodic | "
+             "super-paramagnetic, field lag: net flow | effectiveness |", "|---|---|---|---|---|---|---|---|"]
+    for r in hard:
+        lag = r["remanent_phase"]
+        s_row = spm.get(lag)
+        lines.append(f"| {float(r['magnet_offset']) / 3.141592653589793:.3f} | {lag} | "
+                     f"{cell(r, 'net_flow', '{:.4f}')} | {cell(r, 'effectiveness', '{:.3f}')} | {r['cycles']} | "
+                     f"{'yes' if r['periodic'] == '1' else 'no'} | "
+                     + (f"{cell(s_row, 'net_flow', '{:.4f}')} | {cell(s_row, 'effectiveness', '{:.3f}')} |"
+                        if s_row else "– | – |"))
+    target.mkdir(parents=True, exist_ok=True)
+    (target / "hard_programmed.md").write_text("\n".join(lines) + "\n")
+    lines = ["| B0 [mT] | Mr | net flow | effectiveness | (Q_p + Q_n) / (π L²/2) | cycles | periodic |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows("hard_oscillating"):  # (Q_p + Q_n) / (pi L^2 / 2) = net flow / effectiveness
+        b = float(r["amplitude"])
+        lines.append(f"| {1e3 * b:g} | {float(r['Mr']):.3g} | {cell(r, 'net_flow', '{:.4f}')} | "
+                     f"{cell(r, 'effectiveness', '{:.4f}')} | {float(r['net_flow']) / float(r['effectiveness']):.3f} | "
+                     f"{r['cycles']} | {'yes' if r['periodic'] == '1' else 'no'} |")
+    (target / "hard_oscillating.md").write_text("\n".join(lines) + "\n")
 
 
 def write_magnetics_table(source: Path, target: Path) -> None:

@@ -30,8 +30,10 @@ def elastica_tip(Mr: float, B: float, psi: float, alpha: float = 0.0, steps: int
     y = np.zeros((2, x.size))  # theta and the bending moment in units of E I0 / L
     for j in range(1, steps + 1):
         kj = k * j / steps
-        sol = solve_bvp(lambda x, y: np.vstack([y[1] / r(x) ** 3, -kj * r(x) * np.sin(psi - y[0] - alpha)]),
-                        lambda ya, yb: np.array([ya[0], yb[1]]), x, y, tol=1e-10, max_nodes=200_000)
+        def balance(x, y, kj=kj):  # theta' = m / (EI / EI0), m' = -k (h / h0) sin(psi - theta - alpha)
+            return np.vstack([y[1] / r(x) ** 3, -kj * r(x) * np.sin(psi - y[0] - alpha)])
+
+        sol = solve_bvp(balance, lambda ya, yb: np.array([ya[0], yb[1]]), x, y, tol=1e-10, max_nodes=200_000)
         assert sol.success, sol.message
         y = sol.sol(x)
     xx = np.linspace(0.0, 1.0, 20_001)
@@ -201,3 +203,28 @@ def test_info_prints_the_beat_period_and_the_remanent_number(tmp_path):
     path.write_text('[material]\nremanent_magnetization = 1e4\n[field]\nprotocol = "oscillating"\n')
     text = CliRunner().invoke(app, ["info", str(path)]).output
     assert "Mr = 6.78" in text and "t_beat = 0.02 s" in text and "oscillating" in text
+
+
+@pytest.mark.slow
+def test_an_oscillating_field_gives_a_nearly_reciprocal_beat_and_a_rotating_one_pumps(tmp_path):
+    """One hard-magnetic cilium (M_r = 5e4 A/m), its field across the wall: oscillating, it
+    lifts and falls back along nearly the same shapes, so it moves fluid back and forth
+    (Q_p, Q_n of about a third of pi L^2 / 2) but pumps a percent of that, more as the
+    amplitude grows and the fall differs from the lift; rotating, it sweeps over the top
+    and back along the wall, a non-reciprocal beat with an effectiveness of tens of percent."""
+    from magcilia.simulation import run_case
+
+    def run(name, **field):
+        case = Case(name=name, material=dict(remanent_magnetization=5e4, **HARD), field=field,
+                    numerics=dict(beam_elements=20), run=dict(figures=False, max_beats=6))
+        return run_case(case, tmp_path / name, progress=False)
+
+    weak = run("weak", protocol="oscillating", amplitude=5e-3)
+    strong = run("strong", protocol="oscillating", amplitude=20e-3)
+    rotating = run("rotating", protocol="rotating", amplitude=20e-3)
+    area = np.pi * L**2 / 2
+    for r in (weak, strong):
+        assert (r["Q_p_m2"] + r["Q_n_m2"]) / area > 0.3  # it beats
+        assert abs(r["effectiveness"]) < 0.05  # but nearly reciprocally
+    assert 0.0 < weak["net_flow_normalised"] < strong["net_flow_normalised"]
+    assert rotating["effectiveness"] > 5 * abs(strong["effectiveness"])

@@ -188,3 +188,19 @@ def test_a_case_that_pumps_nothing_has_no_net_flow_or_effectiveness(tmp_path):
     weak = run_case(coarse(beats=1.0).model_copy(update={"field": Case(field=dict(amplitude=1e-4)).field}),
                     tmp_path / "weak", progress=False)
     assert weak["effectiveness"] is not None and "warning" not in weak
+
+
+def test_a_warm_start_between_two_kept_shapes_keeps_the_elements_length():
+    """A straight cilium turning by 90 degrees between two kept phases: halfway, the warm
+    start's shape is the straight cilium at 45 degrees, every chord its length, where the
+    mean of the positions would shorten them by 29 %."""
+    from magcilia.warm_start import _between_shapes
+
+    s = np.linspace(0.0, 1e-4, 11)
+    a = np.stack([s, np.full_like(s, 1e-6), np.zeros_like(s)], axis=1)
+    b = np.stack([np.zeros_like(s), 1e-6 + s, np.full_like(s, 0.5 * np.pi)], axis=1)
+    mid = _between_shapes(a, b, 0.5, np.array([0.0, 1e-6]))
+    chords = np.hypot(*np.diff(mid[:, :2], axis=0).T)
+    assert np.allclose(chords, 1e-5, rtol=1e-12)
+    assert np.allclose(mid[-1, :2], [1e-4 / np.sqrt(2), 1e-6 + 1e-4 / np.sqrt(2)], rtol=1e-12)
+    assert np.min(np.hypot(*np.diff(0.5 * (a + b)[:, :2], axis=0).T)) < 0.75e-5

@@ -145,16 +145,18 @@ class Sweep:
 
     def _beat_sources(self) -> dict[str, str]:
         """Per case id, the id of the sweep's in-phase case that differs from it in
-        ``field.phase`` alone (and whose beat it starts from, :mod:`magcilia.warm_start`),
-        for the cases that have one and set no ``run.start_from`` of their own."""
+        ``field.phase`` and ``material.remanent_phase`` alone (and whose beat it starts from,
+        :mod:`magcilia.warm_start`), for the cases that have one and set no
+        ``run.start_from`` of their own."""
         def without_phase(case: Case) -> str:
             data = case.model_dump()
             data["field"].pop("phase")
+            data["material"].pop("remanent_phase")
             data.pop("name")
             return json.dumps(data, sort_keys=True, default=list)
 
         in_phase = {without_phase(c.case): c.id for c in self.all_cases if c.case.unit_cell.n_cilia == 1
-                    and c.case.unit_cell.phase_difference == 0.0}
+                    and c.case.unit_cell.phase_difference == 0.0 and c.case.unit_cell.magnet_offset == 0.0}
         return {c.id: in_phase[without_phase(c.case)] for c in self.all_cases
                 if c.case.run.start_from is None and c.id not in in_phase.values()
                 and without_phase(c.case) in in_phase}
@@ -432,6 +434,7 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
     data = {name: np.full(shape, np.nan) for name in METRICS}
     wave = np.full(shape, np.nan)
     dphi = np.full(shape, np.nan)
+    dalpha = np.full(shape, np.nan)
     kind = np.full(shape, "", dtype=object)
     status = np.full(shape, "not run", dtype=object)
     n_cilia = np.zeros(shape, dtype=int)
@@ -445,6 +448,7 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
         velocity, wave_kind = c.case.wave()
         wave[c.index], kind[c.index] = velocity, wave_kind
         dphi[c.index] = c.case.unit_cell.phase_difference
+        dalpha[c.index] = c.case.unit_cell.magnet_offset
         n_cilia[c.index] = c.case.unit_cell.n_cilia
         status[c.index] = r.get("status", "not run")
     variables = {name: (dims, data[name], {"long_name": text, "units": units})
@@ -452,6 +456,8 @@ def study_dataset(sweep: Sweep, results: dict[str, dict]):
     variables.update(_error_bar_variables(sweep, results, dims))
     variables.update({
         "phase_difference": (dims, dphi, {"long_name": "phase difference between neighbours", "units": "rad"}),
+        "magnet_offset": (dims, dalpha, {"long_name": "turn of the remanent magnetization between neighbours",
+                                         "units": "rad"}),
         "wave_velocity": (dims, wave, {"long_name": "metachronal wave velocity (+x positive)", "units": "cilia s-1"}),
         "wave_type": (dims, kind.astype(str), {"long_name": "AM, SM, standing or in-phase"}),
         "n_cilia": (dims, n_cilia, {"long_name": "cilia in the periodic cell"}),

@@ -36,6 +36,8 @@ METRICS = {
     "shape_change": ("periodicity.shape_change", "largest node distance between the last cycle's end and start "
                      "shapes / L", "1"),
     "wall_time": ("wall_time_s", "wall time of the case", "s"),
+    "Mn": ("dimensionless.Mn", "magneto-elastic number of the induced couple, 12 B0^2 L^2 / (mu0 E h0^2)", "1"),
+    "Mr": ("dimensionless.Mr", "magneto-elastic number of the remanent couple, 12 M_r B0 L^2 / (E h0^2)", "1"),
 }
 
 

@@ -10,7 +10,7 @@ time ``(phi_i - phi_src) / w`` later (a hard-magnetic cilium whose magnetization
 by ``alpha_i`` from cilium 0's, as if its lag were ``phi_i + alpha_i``): it starts in the
 source's shape at the fraction ``frac(-(phi_i - phi_src) / (w t_beat))`` of its cycle
 (``w t_beat`` is a half-turn where the couple is even in ``B``, a turn otherwise), moved
-to its own base and interpolated linearly between the two nearest kept times. It starts at
+to its own base and interpolated between the two nearest kept times (:func:`_between_shapes`). It starts at
 rest: the inertia of the cilia is small (``In``), and the fluid sets their velocities
 within a few steps.
 
@@ -86,8 +86,26 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
         k = fraction * n_phases
         j = int(np.floor(k)) % n_phases
         w = k - np.floor(k)
-        shape = (1.0 - w) * source[j] + w * source[(j + 1) % n_phases]
-        shape[:, 0] += beams.bases[i, 0] - shape[0, 0]
-        q[i] = shape
+        q[i] = _between_shapes(source[j], source[(j + 1) % n_phases], w, beams.bases[i])
     z = np.zeros((beams.n_cilia, beams.n_free))
     return BeamState(q, z, z.copy(), 0.0)
+
+
+def _between_shapes(a: NDArray, b: NDArray, w: float, base: NDArray) -> NDArray:
+    """The configuration (n_nodes, 3) a fraction ``w`` of the way from ``a`` to ``b``, clamped
+    at ``base`` (2,) [m]: the elements' chords interpolated in direction and in length, and
+    the nodes' rotations linearly, the nodes placed along the chords from the base, and held
+    at or above the base's height (the wall's gap); ``a`` and ``b`` themselves at ``w = 0``
+    and 1. Interpolating the positions instead would shorten the chords of a cilium turning
+    fast between the two (by 13 % for a hard-magnetic cilium's flip), a shape the fluid's
+    arcs cannot carry."""
+    chord_a, chord_b = np.diff(a[:, :2], axis=0), np.diff(b[:, :2], axis=0)
+    angle_a = np.arctan2(chord_a[:, 1], chord_a[:, 0])
+    angle_b = angle_a + np.angle(np.exp(1j * (np.arctan2(chord_b[:, 1], chord_b[:, 0]) - angle_a)))
+    angle = (1.0 - w) * angle_a + w * angle_b
+    length = (1.0 - w) * np.hypot(*chord_a.T) + w * np.hypot(*chord_b.T)
+    out = (1.0 - w) * a + w * b
+    out[0, :2] = base
+    out[1:, :2] = base + np.cumsum(length[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1), axis=0)
+    out[:, 1] = np.maximum(out[:, 1], base[1])
+    return out
