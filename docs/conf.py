@@ -243,17 +243,31 @@ def write_hard_magnetic_tables(source: Path, target: Path) -> None:
     def cell(r, key, fmt):
         return fmt.format(float(r[key])) if r["status"] == "ok" and r[key] not in ("", "nan") else r["status"]
 
+    from magcilia.study import Sweep
+
+    def beats_a_period(name):  # the beats of a field period, from the sweep's own case
+        case = Sweep.load(HERE.parent / "examples" / "study" / f"{name}.toml").cases[0].case
+        return case.field.period / case.beat_period
+
     hard, spm = rows("hard_programmed"), {r["phase"]: r for r in rows("spm_field_lag")}
-    lines = ["| lag Δ/π | n | hard, programmed: net flow | effectiveness | cycles | periodic | "
-             "super-paramagnetic, field lag: net flow | effectiveness |", "|---|---|---|---|---|---|---|---|"]
+    per = {name: beats_a_period(name) for name in ("hard_programmed", "spm_field_lag")}
+
+    def flows(r, name):  # net flow a beat, a field period, effectiveness
+        if r is None:
+            return "– | – | –"
+        if r["status"] != "ok":
+            return f"{r['status']} | | "
+        net = float(r["net_flow"])
+        return f"{net:.4f} | {per[name] * net:.4f} | {float(r['effectiveness']):.3f}"
+
+    lines = ["| lag Δ/π | n | hard, programmed: net flow a beat | a period | effectiveness | cycles | periodic | "
+             "super-paramagnetic, field lag: net flow a beat | a period | effectiveness |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in hard:
         lag = r["remanent_phase"]
-        s_row = spm.get(lag)
-        lines.append(f"| {float(r['magnet_offset']) / 3.141592653589793:.3f} | {lag} | "
-                     f"{cell(r, 'net_flow', '{:.4f}')} | {cell(r, 'effectiveness', '{:.3f}')} | {r['cycles']} | "
-                     f"{'yes' if r['periodic'] == '1' else 'no'} | "
-                     + (f"{cell(s_row, 'net_flow', '{:.4f}')} | {cell(s_row, 'effectiveness', '{:.3f}')} |"
-                        if s_row else "– | – |"))
+        lines.append(f"| {float(r['magnet_offset']) / 3.141592653589793:.3f} | {lag} | {flows(r, 'hard_programmed')} | "
+                     f"{r['cycles']} | {'yes' if r['periodic'] == '1' else 'no'} | "
+                     f"{flows(spm.get(lag), 'spm_field_lag')} |")
     target.mkdir(parents=True, exist_ok=True)
     (target / "hard_programmed.md").write_text("\n".join(lines) + "\n")
     lines = ["| B0 [mT] | Mr | net flow | effectiveness | (Q_p + Q_n) / (π L²/2) | cycles | periodic |",

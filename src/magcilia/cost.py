@@ -103,6 +103,7 @@ def case_info(case: Case) -> dict:
         "n_cilia": cell.n_cilia,
         "cell_width_m": cell.width,
         "phase_difference_rad": cell.phase_difference,
+        "magnet_offset_rad": cell.magnet_offset,
         "wave_velocity_cilia_per_s": velocity,
         "wave_velocity_cilia_per_beat": velocity * case.beat_period,
         "wave_type": kind,
@@ -173,7 +174,9 @@ def format_info(info: dict) -> str:
         + f"Fn = {d['Fn']:.4g}   In = {d['In']:.4g}",
         f"field: {info['field']}; beat t_beat = {info['beat_period_s']:.4g} s",
         f"unit cell: {_cilia(n)}, width {info['cell_width_m']:.4e} m, "
-        f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg",
+        f"phase difference {np.degrees(info['phase_difference_rad']):.2f} deg"
+        + (f", remanent magnetization turned {np.degrees(info['magnet_offset_rad']):.2f} deg from cilium to cilium"
+           if info["magnet_offset_rad"] else ""),
         f"metachronal wave: {wave}",
         f"coupling: {coupling}",
         ("beats: until a cycle repeats the one before to "
