@@ -102,12 +102,15 @@ def _hard_run(tmp_path, name, field, material, beats=0.15):
 def test_a_programmed_magnetization_is_a_field_lag_to_round_off(tmp_path):
     """Purely hard, local model: cilium i's magnetization turned by +i pi/2 from its axis in
     a rotating field in phase moves as cilium i does under a field lag of i pi/2 with no
-    turn (the couple ``M_r h B0 sin(w t - phi_i - theta - alpha_i)`` is the same), to 1e-10."""
+    turn (the couple ``M_r h B0 sin(w t - phi_i - theta - alpha_i)`` is the same): the
+    shapes to 1e-10 L."""
     lag, flux_a, nodes_a = _hard_run(tmp_path, "lag", dict(phase="4/1"), {})
     turn, flux_b, nodes_b = _hard_run(tmp_path, "turn", dict(phase="in-phase"), dict(remanent_phase="4/1"))
     assert lag.unit_cell.n_cilia == turn.unit_cell.n_cilia == 4  # a couple linear in B: W = p a
-    assert np.max(np.abs(nodes_a - nodes_b)) < 1e-10 * L
-    assert np.max(np.abs(flux_a - flux_b)) < 1e-10 * np.max(np.abs(flux_a))
+    assert np.max(np.abs(nodes_a - nodes_b)) < 1e-10 * L  # measured: 1e-15 L
+    # the flux sums forces on the fluid that cancel to a few percent of them: its round-off
+    # is the larger relative to it (measured: 6e-11 of its largest value)
+    assert np.max(np.abs(flux_a - flux_b)) < 1e-9 * np.max(np.abs(flux_a))
     assert np.max(np.abs(nodes_a[-1, :, -1, 1] - nodes_a[-1, 0, -1, 1])) > 1e-3 * L  # the cilia differ
 
 

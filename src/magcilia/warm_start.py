@@ -99,6 +99,10 @@ def _between_shapes(a: NDArray, b: NDArray, w: float, base: NDArray) -> NDArray:
     and 1. Interpolating the positions instead would shorten the chords of a cilium turning
     fast between the two (by 13 % for a hard-magnetic cilium's flip), a shape the fluid's
     arcs cannot carry."""
+    if w in (0.0, 1.0):  # a kept shape itself, moved to the base
+        out = (a if w == 0.0 else b).copy()
+        out[:, 0] += base[0] - out[0, 0]
+        return out
     chord_a, chord_b = np.diff(a[:, :2], axis=0), np.diff(b[:, :2], axis=0)
     angle_a = np.arctan2(chord_a[:, 1], chord_a[:, 0])
     angle_b = angle_a + np.angle(np.exp(1j * (np.arctan2(chord_b[:, 1], chord_b[:, 0]) - angle_a)))
