@@ -219,7 +219,7 @@ def test_an_oscillating_field_gives_a_nearly_reciprocal_beat_and_a_rotating_one_
 
     def run(name, **field):
         case = Case(name=name, material=dict(remanent_magnetization=5e4, **HARD), field=field,
-                    numerics=dict(beam_elements=20), run=dict(figures=False, max_beats=6))
+                    numerics=dict(beam_elements=20), run=dict(figures=False))
         return run_case(case, tmp_path / name, progress=False)
 
     weak = run("weak", protocol="oscillating", amplitude=5e-3)
