@@ -124,7 +124,6 @@ def unit_cell_from_angle(phase_difference: float, spacing: float, max_cilia: int
     """Cell for a phase difference given as an angle [rad] in [0, pi], of a couple even in B:
     0 and pi give one cilium; otherwise the angle must be a rational multiple ``2 pi q / p``
     of the turn (to 1e-9) with a cell of at most ``max_cilia`` cilia."""
-    positive("spacing", spacing)
     return unit_cell(turn_fraction(phase_difference, max_cilia=max_cilia), spacing, max_cilia=max_cilia)
 
 

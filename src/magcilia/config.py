@@ -180,11 +180,8 @@ class FieldSpec(_Section):
                 raise ValueError("field.table: protocol = \"table\" needs a table of t, Bx, By (a CSV file or rows)")
             if "amplitude" in self.model_fields_set:
                 raise ValueError("field.amplitude: a table gives the field itself, in T; leave amplitude out")
-            from .magnetics import TableField
-
-            rows = np.asarray(self.table, dtype=float)
             try:
-                TableField(tuple(rows[:, 0]), tuple(map(tuple, rows[:, 1:])), self.period)
+                self.protocol_field()  # the table's own checks: rows, times, finiteness
             except ValueError as err:
                 raise ValueError(f"field.table: {err}") from None
         elif self.table is not None:

@@ -153,7 +153,8 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     stepper = time_stepper(case, model.mobility.kinked_nodes)
     state, step, recorder, last_output = resume_from(out, case, model, stepper) if resume else \
         _fresh_start(case, model)
-    t_end = case.run.most_beats * case.beat_period
+    beat = case.beat_period  # derived from the field protocol: once, not every step
+    t_end = case.run.most_beats * beat
     limit = None if max_steps is None else step + max_steps
 
     def checkpoint():
@@ -169,7 +170,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 state, output = stepper.step(model, state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
-                boundary = recorder.record_phases(previous.t, previous.q, state.t, state.q, case.beat_period)
+                boundary = recorder.record_phases(previous.t, previous.q, state.t, state.q, beat)
                 if boundary and case.run.periodic:
                     periodic_now = _last_cycle_periodic(case, recorder)
                 while snapshots and snapshots[0] <= state.t * (1 + 1e-12):

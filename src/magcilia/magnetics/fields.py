@@ -23,28 +23,16 @@ from numpy.typing import ArrayLike, NDArray
 from .._validate import non_negative, positive, positive_int
 
 
-@dataclass(frozen=True)
-class RotatingField:
-    """Counter-clockwise rotating field ``B_i = B0 (cos(w t - phi_i), sin(w t - phi_i))``.
+class _PeriodicProtocol:
+    """What the periodic protocols share (module docstring): ``period`` t_ref [s] and
+    ``phases`` phi_i [rad], one per cilium; an analytic waveform of strength ``amplitude``
+    B0 [T] that is antisymmetric over a half period."""
 
-    ``amplitude`` B0 [T], ``period`` t_ref [s] (``w = 2 pi / t_ref``), ``phases`` phi_i [rad].
-    """
-
-    amplitude: float
-    period: float
-    phases: tuple[float, ...] = (0.0,)
-
-    def __post_init__(self) -> None:
-        non_negative("amplitude (B0)", self.amplitude)
+    def _check(self) -> None:
+        non_negative("amplitude (B0)", getattr(self, "amplitude", 0.0))
         positive("period (t_ref)", self.period)
-        if len(self.phases) < 1:
-            raise ValueError("phases must hold one phase per cilium (at least one)")
-
-    @classmethod
-    def metachronal(cls, amplitude: float, period: float, n_cilia: int, phase_difference: float) -> RotatingField:
-        """Phases ``phi_i = i * phase_difference``, i = 0 .. n_cilia - 1."""
-        positive_int("n_cilia", n_cilia)
-        return cls(amplitude, period, tuple(float(i * phase_difference) for i in range(n_cilia)))
+        if len(self.phases) < 1 or not np.all(np.isfinite(self.phases)):
+            raise ValueError("phases must hold one finite phase per cilium (at least one)")
 
     @property
     def n_cilia(self) -> int:
@@ -55,8 +43,36 @@ class RotatingField:
         return 2.0 * np.pi / self.period
 
     def angle(self, t: float) -> NDArray:
-        """Field direction at each cilium (n_cilia,) [rad]."""
+        """The protocol's phase at each cilium, ``w t - phi_i`` (n_cilia,) [rad]."""
         return self.angular_frequency * t - np.asarray(self.phases)
+
+    half_period_antisymmetric = True
+
+    @property
+    def peak(self) -> float:
+        """The largest ``|B|`` over a period [T]."""
+        return float(self.amplitude)
+
+
+@dataclass(frozen=True)
+class RotatingField(_PeriodicProtocol):
+    """Counter-clockwise rotating field ``B_i = B0 (cos(w t - phi_i), sin(w t - phi_i))``.
+
+    ``amplitude`` B0 [T], ``period`` t_ref [s] (``w = 2 pi / t_ref``), ``phases`` phi_i [rad].
+    """
+
+    amplitude: float
+    period: float
+    phases: tuple[float, ...] = (0.0,)
+
+    def __post_init__(self) -> None:
+        self._check()
+
+    @classmethod
+    def metachronal(cls, amplitude: float, period: float, n_cilia: int, phase_difference: float) -> RotatingField:
+        """Phases ``phi_i = i * phase_difference``, i = 0 .. n_cilia - 1."""
+        positive_int("n_cilia", n_cilia)
+        return cls(amplitude, period, tuple(float(i * phase_difference) for i in range(n_cilia)))
 
     def __call__(self, t: float) -> NDArray:
         """``B0 (cos a_i, sin a_i)`` (n_cilia, 2) [T], ``a_i`` the :meth:`angle` at ``t`` [s]."""
@@ -67,23 +83,9 @@ class RotatingField:
         out *= self.amplitude
         return out
 
-    half_period_antisymmetric = True
-
-    @property
-    def peak(self) -> float:
-        """The largest ``|B|`` over a period [T]."""
-        return float(self.amplitude)
-
-
-def _check_periodic(amplitude: float, period: float, phases: tuple[float, ...]) -> None:
-    non_negative("amplitude (B0)", amplitude)
-    positive("period (t_ref)", period)
-    if len(phases) < 1 or not np.all(np.isfinite(phases)):
-        raise ValueError("phases must hold one finite phase per cilium (at least one)")
-
 
 @dataclass(frozen=True)
-class OscillatingField:
+class OscillatingField(_PeriodicProtocol):
     """A field along one direction, ``B_i = B0 cos(w t - phi_i) (cos d, sin d)``.
 
     ``amplitude`` B0 [T], ``period`` t_ref [s], ``direction`` d [rad] from +x, ``phases``
@@ -95,27 +97,17 @@ class OscillatingField:
     phases: tuple[float, ...] = (0.0,)
 
     def __post_init__(self) -> None:
-        _check_periodic(self.amplitude, self.period, self.phases)
+        self._check()
         if not np.isfinite(self.direction):
             raise ValueError(f"direction must be a finite angle [rad], got {self.direction!r}")
-
-    @property
-    def n_cilia(self) -> int:
-        return len(self.phases)
 
     def __call__(self, t: float) -> NDArray:
         a = 2.0 * np.pi * t / self.period - np.asarray(self.phases)
         return self.amplitude * np.cos(a)[:, None] * np.array([np.cos(self.direction), np.sin(self.direction)])
 
-    half_period_antisymmetric = True
-
-    @property
-    def peak(self) -> float:
-        return float(self.amplitude)
-
 
 @dataclass(frozen=True)
-class EllipticalField:
+class EllipticalField(_PeriodicProtocol):
     """A field turning on an ellipse, ``B_i = B0 (cos a_i, r sin a_i)``, ``a_i = w t - phi_i``:
     ``r = 1`` the rotating field, ``0 < r < 1`` a flattened one, ``r = 0`` an oscillating
     field along x, ``r < 0`` turning clockwise. ``axis_ratio`` r in [-1, 1]."""
@@ -126,27 +118,17 @@ class EllipticalField:
     phases: tuple[float, ...] = (0.0,)
 
     def __post_init__(self) -> None:
-        _check_periodic(self.amplitude, self.period, self.phases)
+        self._check()
         if not -1.0 <= self.axis_ratio <= 1.0:
             raise ValueError(f"axis_ratio must lie in [-1, 1], got {self.axis_ratio!r}")
-
-    @property
-    def n_cilia(self) -> int:
-        return len(self.phases)
 
     def __call__(self, t: float) -> NDArray:
         a = 2.0 * np.pi * t / self.period - np.asarray(self.phases)
         return self.amplitude * np.stack([np.cos(a), self.axis_ratio * np.sin(a)], axis=1)
 
-    half_period_antisymmetric = True
-
-    @property
-    def peak(self) -> float:
-        return float(self.amplitude)
-
 
 @dataclass(frozen=True)
-class TableField:
+class TableField(_PeriodicProtocol):
     """A measured or designed waveform: ``B(t)`` [T] given at ``times`` [s] (k,) over one
     ``period`` [s] as ``values`` (k, 2), interpolated by a periodic cubic spline (its value
     and first two derivatives continuous across the period's end), each cilium shifted by
@@ -163,7 +145,7 @@ class TableField:
         from scipy.interpolate import CubicSpline
 
         t, b = np.asarray(self.times, dtype=float), np.asarray(self.values, dtype=float)
-        _check_periodic(0.0, self.period, self.phases)
+        self._check()
         if t.ndim != 1 or t.size < 4 or b.shape != (t.size, 2):
             raise ValueError(f"a field table needs at least 4 rows of t, Bx, By, got times {t.shape}, values "
                              f"{b.shape}")
@@ -173,10 +155,6 @@ class TableField:
             raise ValueError(f"a field table's times must rise strictly within [0, period) = [0, {self.period}) s")
         closed = CubicSpline(np.append(t, t[0] + self.period), np.vstack([b, b[:1]]), bc_type="periodic")
         object.__setattr__(self, "spline", closed)
-
-    @property
-    def n_cilia(self) -> int:
-        return len(self.phases)
 
     def waveform(self, t: ArrayLike) -> NDArray:
         """``B(t)`` (..., 2) [T] of the table, periodic, without a phase lag."""
