@@ -18,12 +18,13 @@ from magcilia.fluid.mobility import KINK_ISOLATION
 from magcilia.model import CiliaModel
 from magcilia.simulation import RunStopped, run_case
 from magcilia.timestepping import ErrorEstimate
+from magcilia.validation.orders import fixed_steps_from_rest
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the paper's method (point collocation, a fixed step), whose features most tests here are
 #: about; the boundary-integral coupling of the default has its own in test_arcs.py
 COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local",
-                            coupling="points", adaptive=False))
+                            coupling="points", adaptive=False, scheme="newmark"))
 
 
 def coarse_case(beats=0.02, **run):
@@ -152,8 +153,11 @@ def test_example_case_files_are_valid():
 
 
 def _fixed_and_adaptive(tmp_path, numerics, beats, tolerance, **setup):
+    """The BDF2 step fixed at 1 us and adaptive at ``tolerance``: (steps, results) of each."""
+    numerics = {k: v for k, v in numerics.items() if k != "scheme"}
+
     def run(name, **nm):
-        case = Case(name=name, numerics=dict(numerics, **nm), **setup,
+        case = Case(name=name, numerics=dict(numerics, scheme="bdf2", **nm), **setup,
                     run=dict(beats=beats, output_every=10**6, checkpoint_every=10**6, figures=False))
         summary = run_case(case, tmp_path / name, progress=False)
         return summary["steps"], xr.open_dataset(tmp_path / name / "results.nc")
@@ -175,40 +179,37 @@ def test_adaptive_step_follows_the_fixed_step_with_fewer_steps(tmp_path):
 
 
 @pytest.mark.slow
-def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_quarter_of_the_steps(tmp_path):
-    """20 elements, 15 x 15, two beats: tolerance 1e-2 gives the second cycle's net flow
-    and effectiveness within 1.5 % of dt = 1 us (itself within half a percent of dt -> 0)
-    in fewer than a quarter of the steps. The accepted steps depend on round-off
-    (accept/reject and contact-switch decisions), so arithmetic that is equal to round-off
-    moves the result: the point mobility's buffer with its entries gathered in the order
-    the DOFs came gave +0.24 %, the exactly symmetric buffer +1.19 % (2900 and 2919
-    steps); the bound holds for all variants measured."""
+def test_adaptive_step_gives_the_net_flow_of_the_fixed_step_in_a_sixth_of_the_steps(tmp_path):
+    """20 elements, 15 x 15, the point collocation, two beats: the adaptive BDF2 step at the
+    default tolerance 1e-3 gives the second cycle's net flow and effectiveness within
+    0.1 % of the same scheme at a fixed 1 us (measured: 0.01 %, in an eighth of the
+    steps), in fewer than a sixth of the steps."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15), coupling="points")
-    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-2)
-    assert n_adapt < 0.25 * n_fixed
-    assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=1.5e-2)
-    assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=1.5e-2)
+    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 2.0, 1e-3)
+    assert n_adapt < n_fixed / 6
+    assert float(adapt.net_flow[1]) == pytest.approx(float(fixed.net_flow[1]), rel=1e-3)
+    assert float(adapt.effectiveness[1]) == pytest.approx(float(fixed.effectiveness[1]), rel=1e-3)
 
 
 @pytest.mark.slow
 def test_adaptive_first_beat_from_rest_follows_the_fixed_step_through_the_wall_contact(tmp_path):
     """Four cilia (n = 8) start from rest on the wall and land on it and leave it over the
-    first beat, a contact switch every few steps, where the estimate sees nothing (20
-    elements, 15 x 15, about 90 s): at tolerance 2e-2 the first beat's net flow within 3 %
-    of dt = 1 us. A controller that keeps the step through the contact switches, or grows
-    it over an estimate that misses a cilium, is 4 % off here and 20 % at the reference
-    resolution."""
+    first beat, a contact switch every few steps, where the estimate leaves the switching
+    cilium out (20 elements, 15 x 15, the point collocation): at the default tolerance 1e-3
+    the first beat's net flow and effectiveness within 0.1 % of BDF2 fixed at 1 us
+    (measured: 0.02 %), in fewer than a third of the steps (a quarter)."""
     numerics = dict(beam_elements=20, fluid_elements=(15, 15), magnetics="local", coupling="points")
-    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 2e-2, field=dict(phase="8/1"))
-    assert n_adapt < 0.25 * n_fixed
-    assert float(adapt.net_flow[0]) == pytest.approx(float(fixed.net_flow[0]), rel=3e-2)
-    assert float(adapt.effectiveness[0]) == pytest.approx(float(fixed.effectiveness[0]), rel=1e-2)
+    (n_fixed, fixed), (n_adapt, adapt) = _fixed_and_adaptive(tmp_path, numerics, 1.0, 1e-3, field=dict(phase="8/1"))
+    assert n_adapt < n_fixed / 3
+    assert float(adapt.net_flow[0]) == pytest.approx(float(fixed.net_flow[0]), rel=1e-3)
+    assert float(adapt.effectiveness[0]) == pytest.approx(float(fixed.effectiveness[0]), rel=1e-3)
 
 
 def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
     """The checkpoint carries the next step size and the states of the error estimate."""
-    case = Case(name="adaptive", numerics=dict(COARSE["numerics"], dt=1e-6, adaptive=True, tolerance=1e-3),
-                run=dict(beats=0.15, output_every=10, checkpoint_every=7, figures=False))
+    numerics = dict(COARSE["numerics"], dt=1e-6, adaptive=True, tolerance=1e-3, scheme="bdf2")
+    case = Case(name="adaptive", numerics=numerics, run=dict(beats=0.15, output_every=10, checkpoint_every=7,
+                                                             figures=False))
     full = run_case(case, tmp_path / "full", progress=False)
     run_case(case, tmp_path / "cut", progress=False, max_steps=25)
     resumed = run_case(case, tmp_path / "cut", resume=True, progress=False)
@@ -220,11 +221,12 @@ def test_adaptive_run_resumed_gives_the_uninterrupted_result(tmp_path):
 
 def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     """Node paths prescribed analytically: y = h + B t^3 has d^3y/dt^3 = 6 B exactly, and
-    x = A sin(w t) has -A w^3 cos(w t) to O(dt); the estimate is |gamma - 1/2| dt^2
-    |d^3x/dt^3| / U, and zero for a node held on the wall."""
+    x = A sin(w t) has -A w^3 cos(w t) to O(dt); the estimate is C(w) dt^2 |d^3x/dt^3| / U
+    with the BDF2 error constant C(1) = 2/9 at equal steps, and zero for a node held on the
+    wall."""
     model = CiliaModel(coarse_case())
     U = model.case.geometry.length / model.case.beat_period
-    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, model.scheme.gamma, U)
+    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, U)
     q0 = model.initial_state().q
     dt, A, w, B, h = 2e-6, 20e-6, 2 * np.pi / 0.01, 5e3, 30e-6
 
@@ -238,7 +240,7 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
     t0 = 3e-3
     states = [state(t0 + k * dt) for k in range(4)]
     err = estimate.local_errors(states[:3], states[3])
-    scale = abs(model.scheme.gamma - 0.5) * dt**2 / U
+    scale = 2.0 / 9.0 * dt**2 / U
     assert np.allclose(err[:, 1:, 1], scale * 6 * B, rtol=1e-6)
     t_mid = t0 + 1.5 * dt
     assert np.allclose(err[:, 1:, 0], scale * A * w**3 * abs(np.cos(w * t_mid)), rtol=1e-3)
@@ -255,7 +257,7 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     their (smooth) paths."""
     model = CiliaModel(coarse_case())
     U = model.case.geometry.length / model.case.beat_period
-    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, model.scheme.gamma, U)
+    estimate = ErrorEstimate(model.mobility.kinked_nodes, model.gap, U)
     q0 = model.initial_state().q
     xv = model.channel.mesh.x_vertices
     edge, width = xv[3], xv[3] - xv[2]
@@ -278,15 +280,19 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)
     err = estimate.local_errors(states[:3], states[3])
-    scale = abs(model.scheme.gamma - 0.5) * dt**2 / U
+    scale = 2.0 / 9.0 * dt**2 / U
     assert np.all(err[:, slow - 1:slow + 2, :] == 0.0)
     assert np.array_equal(estimate.estimated_nodes(states[:3], states[3]), ~expected)
     assert np.allclose(err[~expected][:, 1], scale * 6 * B, rtol=1e-6)
 
 
-def test_adaptive_step_needs_a_dissipative_newmark_scheme():
-    with pytest.raises(ValidationError, match=r"numerics.gamma = 0.5 must be > 0.5"):
-        Case(numerics=dict(adaptive=True, gamma=0.5, beta=0.25))
+def test_the_adaptive_step_is_bdf2_and_the_newmark_parameters_belong_to_newmark():
+    with pytest.raises(ValidationError, match=r'numerics.adaptive = true needs numerics.scheme = "bdf2"'):
+        Case(numerics=dict(adaptive=True, scheme="newmark"))
+    with pytest.raises(ValidationError, match=r'numerics.gamma applies to numerics.scheme = "newmark" only'):
+        Case(numerics=dict(adaptive=False, gamma=0.5, beta=0.25))
+    assert Case(numerics=dict(adaptive=False, scheme="newmark", gamma=0.5, beta=0.25)).numerics.newmark_parameters \
+        == (0.5, 0.25)
 
 
 def test_metachronal_cell_with_many_cilia_in_contact_keeps_every_node_above_the_gap():
@@ -427,15 +433,25 @@ def test_the_coupled_step_converges_at_first_order_in_time(gamma, beta):
     magnetization are taken at the start of the step, a first-order splitting."""
     case = Case(name="order", numerics=dict(COARSE["numerics"], gamma=gamma, beta=beta))
     model = CiliaModel(case)
-    T, tips = 2e-3, []
-    for dt in (8e-6, 4e-6, 2e-6, 1e-6):
-        state = model.initial_state()
-        model.contact_set = None
-        for _ in range(int(round(T / dt))):
-            state, _ = model.step(state, dt)
-        assert state.t == pytest.approx(T)
-        tips.append(state.q[0, -1, :2])
+    tips = [fixed_steps_from_rest(model, 2e-3, dt)[0] for dt in (8e-6, 4e-6, 2e-6, 1e-6)]
     d = [np.linalg.norm(a - b) for a, b in zip(tips, tips[1:])]
     orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
     assert np.all(np.abs(orders - 1.0) < 0.15), orders
     assert d[-1] < 1e-4 * case.geometry.length  # converging, not drifting
+
+
+@pytest.mark.parametrize("coupling", ["points", "boundary-integral"])
+def test_the_bdf2_coupled_step_converges_at_second_order_in_time(coupling):
+    """The same 2 ms from rest as the Newmark test, with BDF2 (the geometry extrapolated to
+    the end of each step) at dt = 8, 4, 2, 1 us: the differences between successive steps
+    in the tip position and in the flow fall by four, an observed order of 2, with either
+    fluid method; nodes leave the wall throughout (contact switches do not spoil it)."""
+    numerics = {k: v for k, v in COARSE["numerics"].items() if k != "scheme"}
+    case = Case(name="order", numerics=dict(numerics, coupling=coupling, scheme="bdf2"))
+    model = CiliaModel(case)
+    runs = [fixed_steps_from_rest(model, 2e-3, dt) for dt in (8e-6, 4e-6, 2e-6, 1e-6)]
+    for quantity in (lambda r: r[0], lambda r: np.array([r[1]])):
+        d = [np.linalg.norm(quantity(a) - quantity(b)) for a, b in zip(runs, runs[1:])]
+        orders = np.log2(np.array(d[:-1]) / np.array(d[1:]))
+        assert np.all(np.abs(orders - 2.0) < 0.25), orders
+    assert np.linalg.norm(runs[-1][0] - runs[-2][0]) < 1e-5 * case.geometry.length

@@ -17,7 +17,7 @@ from magcilia.simulation import run_case
 #: first cycle is a start-up transient: its net flow per cycle runs 0.477, 0.2135, 0.2146,
 #: 0.2135, 0.2135
 COARSE = dict(numerics=dict(beam_elements=10, fluid_elements=(10, 10), dt=5e-6, magnetics="local",
-                            coupling="points", adaptive=False))
+                            coupling="points", adaptive=False, scheme="newmark"))
 
 
 def coarse(**run) -> Case:

@@ -270,6 +270,12 @@ def _other_history(path):
     np.savez(path, **data)
 
 
+def _other_previous(path):
+    data = dict(np.load(path))
+    data["previous_v"] = data["previous_v"][..., :-3]
+    np.savez(path, **data)
+
+
 def _pickled(path):
     data = dict(np.load(path))
     data["q"] = np.array([{"not": "an array"}], dtype=object)
@@ -279,7 +285,7 @@ def _pickled(path):
 @pytest.mark.parametrize("spoil, named", [
     (_truncate, ""), (_empty, ""), (_random, ""), (_without_q, "lacks q"), (_other_shape, "q has shape"),
     (_without_adaptive, "adaptive_dt is missing"), (_short_series, "rec_t"), (_other_history, "history_v has shape"),
-    (_pickled, "Python objects"),
+    (_other_previous, "previous_v has shape"), (_pickled, "Python objects"),
 ])
 def test_a_bad_checkpoint_is_refused_naming_the_file(tmp_path, spoil, named):
     """Unreadable, incomplete or of another case: refused before any step, naming the file
@@ -413,10 +419,12 @@ def test_a_case_estimated_to_run_for_days_is_refused_naming_the_limit(tmp_path):
 
 
 def test_the_step_estimate_of_an_adaptive_run_is_within_a_factor_of_two_of_its_steps(tmp_path):
-    """``info`` estimates an adaptive run's steps from measured steps per beat; the coarse
-    case's run, with either coupling, takes within a factor of two of them."""
-    for numerics in ("", POINTS):
-        case = case_file(tmp_path, COARSE + numerics + "[run]\nbeats = 1\nfigures = false\n")
+    """``info`` estimates an adaptive run's steps from measured steps per beat; a first beat
+    from rest takes within a factor of two of them: the coarse case with the boundary
+    integral, and the point collocation at the resolution its estimate was fitted at (its
+    steps follow the element edges its nodes cross)."""
+    for numerics in (COARSE, "[numerics]\n" + POINTS):
+        case = case_file(tmp_path, numerics + "[run]\nbeats = 1\nfigures = false\n")
         estimate = int(re.search(r"steps ~(\d+)", run_cli("info", case).output).group(1))
         out = tmp_path / f"out{len(numerics)}"
         assert run_cli("run", case, "--out", out, "--no-progress").exit_code == 0

@@ -2,9 +2,9 @@
 
 All values in SI units. Every section and key is optional; the defaults are the
 reference in-phase case of Khaderi et al. (2011) at ``a / L = 1.67``, its numerics those
-of magcilia's accuracy (the boundary-integral coupling and the adaptive step; the paper's
-own, point collocation on the fluid mesh at a fixed step, is ``coupling = "points"``,
-``adaptive = false``). Unknown keys,
+of magcilia's accuracy (the boundary-integral coupling and the adaptive second-order
+step; the paper's own, point collocation on the fluid mesh with a fixed Newmark step, is
+``coupling = "points"``, ``scheme = "newmark"``, ``adaptive = false``). Unknown keys,
 non-finite numbers and values out of range are refused before any work starts, with the
 key and the allowed range. :func:`case_keys` lists every key with its unit, default and
 range (the documentation's reference of the case file is generated from it). The
@@ -16,7 +16,7 @@ sections and their keys::
                  remanent_phase = "in-phase"
     [fluid]      viscosity = 1e-3, pressure_gradient = 0.0
     [field]      protocol = "rotating", amplitude = 22.6e-3, period = 20e-3, phase = "in-phase"   # or "10/3"
-    [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, gamma = 1.0, beta = 0.5,
+    [numerics]   beam_elements = 40, fluid_elements = [28, 30], dt = 1e-6, scheme = "bdf2",
                  magnetics = "integral", coupling = "boundary-integral", adaptive = true,
                  tolerance = 5e-3, contact_gap = 1e-6, ...
     [run]        beats = "periodic", max_beats = 10, output_every = 100, checkpoint_every = 2000, snapshots = [], ...
@@ -237,13 +237,18 @@ class Numerics(_Section):
                                                       "cell (the point collocation's mesh, and the mesh that "
                                                       "reconstructs flow fields)", allowed="each in [4, 2000]")
     dt: StrictFloat = key(1e-6, "s", "time step (adaptive: the first step)", gt=0, le=1e-3)
-    gamma: StrictFloat = key(1.0, "1", "Newmark gamma", ge=0.5, le=2.0)
-    beta: StrictFloat = key(0.5, "1", "Newmark beta", gt=0, le=2.0)
+    scheme: Literal["bdf2", "newmark"] = key(
+        "bdf2", "", "time scheme: the second-order BDF2 with the geometry extrapolated to the end of the step, "
+        "or the reference Newmark step with the geometry at its start (the paper's, first order)")
+    gamma: StrictFloat | None = key(None, "1", "Newmark gamma (scheme = \"newmark\" only; default 1)", ge=0.5,
+                                    le=2.0)
+    beta: StrictFloat | None = key(None, "1", "Newmark beta (scheme = \"newmark\" only; default 1/2)", gt=0, le=2.0)
     magnetics: Literal["integral", "local"] = key("integral", "", "magnetization model: the integral "
                                                   "equation over all cilia, or the local thin strip")
     adaptive: StrictBool = key(True, "", "adapt dt to the local error estimate (false: a fixed step dt)")
-    tolerance: StrictFloat = key(5e-3, "1", "adaptive: local velocity error per step, in units of L / t_beat",
-                           gt=0, le=1.0)
+    tolerance: StrictFloat = key(1e-3, "1", "adaptive: the local position error of a step over the step, in "
+                                 "units of L / t_beat (weighted by dt / t_beat and summed over a beat: its local "
+                                 "position errors in units of L)", gt=0, le=1.0)
     dt_min: StrictFloat = key(1e-8, "s", "adaptive: smallest step", gt=0)
     dt_max: StrictFloat = key(5e-5, "s", "adaptive: largest step", gt=0)
     contact_gap: StrictFloat = key(1e-6, "m", "lowest height of the beam axis above the wall (h0 / 2: the "
@@ -268,6 +273,11 @@ class Numerics(_Section):
         if not (4 <= v[0] <= 2000 and 4 <= v[1] <= 2000):
             raise ValueError(f"fluid_elements must be two integers in [4, 2000], got {v}")
         return v
+
+    @property
+    def newmark_parameters(self) -> tuple[float, float]:
+        """``(gamma, beta)`` of the Newmark scheme: the keys, or the reference (1, 1/2)."""
+        return (1.0 if self.gamma is None else self.gamma, 0.5 if self.beta is None else self.beta)
 
 
 class Run(_Section):
@@ -335,11 +345,15 @@ class Case(_Section):
                 f"geometry.spacing = {g.spacing} must exceed 1.02 * length = {1.02 * g.length}: cilia lying "
                 "along the wall would overlap at rest"
             )
-        if nm.adaptive and nm.gamma <= 0.5:
+        if nm.adaptive and nm.scheme != "bdf2":
             raise ValueError(
-                f"numerics.gamma = {nm.gamma} must be > 0.5 with numerics.adaptive = true: the error estimate "
-                "is the (gamma - 1/2) term of the Newmark velocity update (allowed: 0.5 < gamma <= 2)"
+                f"numerics.adaptive = true needs numerics.scheme = \"bdf2\" (got {nm.scheme!r}): the adaptive step "
+                "estimates the error of the BDF2 step; the Newmark scheme runs at a fixed step (adaptive = false)"
             )
+        newmark_keys = [k for k in ("gamma", "beta") if getattr(nm, k) is not None]
+        if nm.scheme != "newmark" and newmark_keys:
+            raise ValueError(f"numerics.{newmark_keys[0]} applies to numerics.scheme = \"newmark\" only (got "
+                             f"scheme = {nm.scheme!r}); remove it or set scheme = \"newmark\"")
         if nm.coupling == "boundary-integral":
             self._check_arc_nodes()
         if nm.adaptive and nm.dt_min >= nm.dt_max:

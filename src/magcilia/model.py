@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .analytical import point_force_flux
-from .beam import CiliaBeams, CiliumGeometry, Newmark
+from .beam import BDF2, CiliaBeams, CiliumGeometry, Newmark
 from .config import Case
 from .coupling import ChannelDrive, CoupledStep, MagneticCouple, StepOutput
 from .fluid import ArcMobility, ChannelGreen, PeriodicChannel, PointMobility
@@ -53,7 +53,8 @@ class CiliaModel(CoupledStep):
         else:
             reach = min(1.1 * g.length + nm.contact_gap, 0.5 * (g.length + g.height))
             fluid = PointMobility(channel, reach, green_cache=green_cache)
-        super().__init__(beams, Newmark(nm.dt, nm.gamma, nm.beta), fluid, channel, loads, gap=nm.contact_gap,
+        scheme = BDF2(nm.dt) if nm.scheme == "bdf2" else Newmark(nm.dt, *nm.newmark_parameters)
+        super().__init__(beams, scheme, fluid, channel, loads, gap=nm.contact_gap,
                          min_separation=nm.min_separation)
 
     def flux_checks(self, output: StepOutput) -> tuple[float, float]:

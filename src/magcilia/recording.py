@@ -258,11 +258,16 @@ def write_json(path: Path, data: dict) -> Path:
 
 def save_checkpoint(path: Path, step: int, state, recorder: Recorder, config_json: str,
                     extra: dict | None = None) -> None:
-    """State, step, recorded series and ``extra`` arrays (the adaptive step's) in one
-    ``.npz``, written atomically."""
+    """State (with the state before it that a two-step scheme steps from, ``previous_*``,
+    empty where there is none), step, recorded series and ``extra`` arrays (the adaptive
+    step's) in one ``.npz``, written atomically."""
+    before = state.previous
+    previous = ({"previous_t": np.float64(before.t), "previous_q": before.q, "previous_v": before.v,
+                 "previous_a": before.a} if before is not None else
+                {k: np.zeros(0) for k in ("previous_t", "previous_q", "previous_v", "previous_a")})
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, step=step, t=state.t, q=state.q, v=state.v, a=state.a, config=config_json,
+            np.savez(fh, step=step, t=state.t, q=state.q, v=state.v, a=state.a, config=config_json, **previous,
                      **(extra or {}), **recorder.arrays())
 
 
@@ -271,7 +276,8 @@ class CheckpointError(ValueError):
 
 
 #: What every checkpoint holds (the adaptive step adds its own arrays).
-CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "config", "rec_t", "rec_flux", "rec_power", "rec_field_power",
+CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "previous_t", "previous_q", "previous_v", "previous_a", "config",
+                   "rec_t", "rec_flux", "rec_power", "rec_field_power",
                    "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux", "rec_cycle_shapes",
                    "rec_phase_index", "rec_phase_states", "rec_last_cycle_states")
 

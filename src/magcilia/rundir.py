@@ -142,7 +142,10 @@ def resume(out: Path, case: Case, model, stepper) -> tuple[BeamState, int, Recor
         raise ValueError(f"--resume: the checkpoint in {out} belongs to a different case "
                          f"(these keys differ: {', '.join(changed_keys(saved, case)) or 'none'})")
     check_checkpoint(data, case, path)
-    state = BeamState(data["q"], data["v"], data["a"], float(data["t"]))
+    previous = None
+    if data["previous_q"].size:
+        previous = BeamState(data["previous_q"], data["previous_v"], data["previous_a"], float(data["previous_t"]))
+    state = BeamState(data["q"], data["v"], data["a"], float(data["t"]), previous)
     recorder = Recorder.from_arrays(case.run.output_every, data)
     if isinstance(stepper, AdaptiveSteps):
         stepper.restore(data, state)
@@ -191,6 +194,11 @@ def check_checkpoint(data: dict, case: Case, path: Path) -> None:
     array("q", (c, nn, 3))
     for key in ("v", "a"):
         array(key, (c, free))
+    if array("previous_q", (c, nn, 3), empty_ok=True).size:
+        for key in ("previous_v", "previous_a"):
+            array(key, (c, free))
+        if not float(array("previous_t", ())) < t:
+            fail("previous_t", "does not lie before the checkpoint's time t")
     series = [array(key, (None,)) for key in ("rec_t", "rec_flux", "rec_power", "rec_field_power")]
     if any(s.size != step + 1 for s in series):
         fail("rec_t", f"and the other per-step series have {[s.size for s in series]} entries, where {step} steps "
@@ -218,7 +226,6 @@ def check_checkpoint(data: dict, case: Case, path: Path) -> None:
         array("history_q", (h, c, nn, 3), empty_ok=h == 0)
         for key in ("history_v", "history_a"):
             array(key, (h, c, free), empty_ok=h == 0)
-        array("steady", (), "iu")
 
 
 def _output_arrays(output: StepOutput | None) -> dict:

@@ -1,7 +1,8 @@
-"""Cilium mechanics: co-rotational tapered beams, Newmark stepping, wall contact.
+"""Cilium mechanics: co-rotational tapered beams, Newmark and BDF2 stepping, wall contact.
 
 * :class:`CiliumGeometry`, :class:`CiliaBeams` -- sections, element forces, tangent, mass;
-* :class:`Newmark`, :func:`step_relation`, :func:`advance` -- the velocity-form time step;
+* :class:`Newmark`, :class:`BDF2`, :func:`step_relation`, :func:`advance` -- the
+  velocity-form time step (the reference Newmark scheme, and the second-order BDF2);
 * :func:`solve_with_lower_bounds`, :func:`check_separation` -- wall contact, proximity;
 * :class:`BeamStepper`, :func:`static_equilibrium` -- standalone dynamics and statics.
 
@@ -9,6 +10,7 @@ Uses numpy and scipy (and compiled kernels for the step relation's element pass 
 banded solves, :mod:`magcilia.accel`); knows nothing of the fluid or the magnetics.
 """
 
+from .bdf import BDF2, BDF2Step
 from .contact import (
     ContactError,
     ResponseColumns,
@@ -22,6 +24,8 @@ from .newmark import BeamState, Newmark, StepRelation, advance, nodal_drag_matri
 from .stepper import BeamStepper, StaticPath, static_equilibrium, static_path, wall_dofs
 
 __all__ = [
+    "BDF2",
+    "BDF2Step",
     "BeamState",
     "BeamStepper",
     "CiliaBeams",

@@ -77,6 +77,15 @@ class Newmark:
         q_new[:, 1:, :] += dq.reshape(q.shape[0], -1, 3)
         return q_new, acceleration
 
+    @property
+    def mass_factor(self) -> float:
+        """``d(a_{n+1})/d(v_{n+1}) = 1 / (gamma dt)`` [1/s]."""
+        return 1.0 / (self.gamma * self.dt)
+
+    def for_step(self, state: BeamState, dt: float | None = None) -> Newmark:
+        """The scheme of one step of ``dt`` [s] (default: this one's) from ``state``."""
+        return self if dt is None or dt == self.dt else Newmark(dt, self.gamma, self.beta)
+
     def trial(self, q: NDArray, v: NDArray, a: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """The zero-increment trial of a step (:func:`step_relation`): ``v* =``
         :meth:`zero_increment_velocity`, and ``q* = q + dq(v*)``, ``a(v*)``."""
@@ -84,16 +93,28 @@ class Newmark:
         q_star, acceleration = self.end_of_step(q, v, a, v_star)
         return v_star, q_star, acceleration
 
+    def constraint_shape(self, state: BeamState, q_star: NDArray) -> NDArray:
+        """The shape in which the step takes its mobility and loads: the start of the step
+        (the reference's lagged geometry, first order)."""
+        return state.q
+
+    def previous_of(self, state: BeamState) -> None:
+        """What the state after a step from ``state`` keeps of it: nothing (one step)."""
+        return None
+
 
 @dataclass
 class BeamState:
     """Configuration ``q`` (n_cilia, n_nodes, 3), velocities ``v`` and accelerations ``a``
-    (n_cilia, n_free) on the free DOFs, at time ``t`` [s]."""
+    (n_cilia, n_free) on the free DOFs, at time ``t`` [s]; ``previous``: the state one step
+    before (its own ``previous`` dropped), which a two-step scheme
+    (:class:`~magcilia.beam.BDF2`) steps from, or ``None`` (a start, or a one-step scheme)."""
 
     q: NDArray
     v: NDArray
     a: NDArray
     t: float = 0.0
+    previous: BeamState | None = None
 
     @classmethod
     def at_rest(cls, beams: CiliaBeams, q: NDArray | None = None) -> BeamState:
@@ -316,7 +337,7 @@ def step_relation(
         v_star, q_star, acceleration = scheme.trial(state.q, state.v, state.a)
     else:
         q_star, acceleration = scheme.end_of_step(state.q, state.v, state.a, v_star)
-    S, f_int, Ma = beams.step_system(state.q, q_star, 1.0 / (scheme.gamma * scheme.dt), scheme.gain, acceleration)
+    S, f_int, Ma = beams.step_system(state.q, q_star, scheme.mass_factor, scheme.gain, acceleration)
     if isinstance(drag, (int, float)) and drag == 0.0:  # no drag (the coupled step): D adds nothing
         return StepRelation(v_star, S, external - Ma - f_int, q_star)
     D = np.broadcast_to(np.asarray(drag, dtype=float), (beams.n_free,))
@@ -325,7 +346,8 @@ def step_relation(
     return StepRelation(v_star, S, r, q_star)
 
 
-def advance(beams: CiliaBeams, scheme: Newmark, state: BeamState, v_new: NDArray) -> BeamState:
-    """The state at the end of the step for end-of-step velocities ``v_new``."""
+def advance(beams: CiliaBeams, scheme, state: BeamState, v_new: NDArray) -> BeamState:
+    """The state at the end of the step of ``scheme`` (:class:`Newmark`, or one step of
+    :class:`~magcilia.beam.BDF2`) for end-of-step velocities ``v_new``."""
     q, a = scheme.end_of_step(state.q, state.v, state.a, v_new)
-    return BeamState(q, v_new, a, state.t + scheme.dt)
+    return BeamState(q, v_new, a, state.t + scheme.dt, scheme.previous_of(state))

@@ -1,10 +1,13 @@
 """The coupled magneto-mechanical solid-fluid step of beams in the periodic channel.
 
-Per step, with the constraint geometry taken at the start of the step:
+Per step, with the constraint geometry taken in the scheme's shape of the step (the start
+of the step for the reference Newmark scheme, :mod:`magcilia.beam.newmark`; the
+extrapolated end of the step for BDF2, :mod:`magcilia.beam.bdf`, which makes the coupled
+step second order):
 
-1. loads at ``t_{n+1}`` in the current shape (:mod:`magcilia.coupling.loads`): the
+1. loads at ``t_{n+1}`` in that shape (:mod:`magcilia.coupling.loads`): the
    magnetic couple (field, magnetization, couple), an imposed flow;
-2. beam step relation ``S (v - v*) = r + f`` (:mod:`magcilia.beam.newmark`);
+2. beam step relation ``S (v - v*) = r + f`` (:func:`magcilia.beam.step_relation`);
 3. fluid: the coupled system ``M + T`` of the constrained nodes (all beam nodes but the
    clamped ones) factorised by the fluid method (:class:`~magcilia.coupling.solve.FluidMethod`):
    the boundary integral of the cilia as arcs (:class:`magcilia.fluid.ArcMobility`, the
@@ -12,7 +15,7 @@ Per step, with the constraint geometry taken at the start of the step:
    (:class:`magcilia.fluid.PointMobility`, the paper's);
 4. the coupled solve ``(M + T) lam = P v' - u_d`` with wall contact
    (:func:`magcilia.coupling.solve.coupled_solve`);
-5. Newmark update; flux ``q = w . f + q_d`` of the forces ``f`` on the fluid; power into the
+5. the scheme's update; flux ``q = w . f + q_d`` of the forces ``f`` on the fluid; power into the
    fluid ``lam . P v``, power of the loads ``f . v``.
 
 :class:`CoupledStep` is this step for any beams, fluid method and loads in the channel;
@@ -29,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validate import first_outside
-from ..beam import BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
+from ..beam import BDF2, BeamState, CiliaBeams, ContactError, Newmark, advance, check_separation, step_relation
 from ..fluid import ChannelSolution, PeriodicChannel
 from .contact import velocity_bounds
 from .loads import Load
@@ -75,7 +78,7 @@ class CoupledStep:
     repeat the same bits.
     """
 
-    def __init__(self, beams: CiliaBeams, scheme: Newmark, fluid: FluidMethod, channel: PeriodicChannel,
+    def __init__(self, beams: CiliaBeams, scheme: Newmark | BDF2, fluid: FluidMethod, channel: PeriodicChannel,
                  loads: Sequence[Load], gap: float = -np.inf, min_separation: float = 0.0) -> None:
         self.beams, self.scheme, self.channel = beams, scheme, channel
         self.loads = tuple(loads)
@@ -142,18 +145,19 @@ class CoupledStep:
     def step(self, state: BeamState, dt: float | None = None) -> tuple[BeamState, StepOutput]:
         """One coupled step (module docstring) of ``dt`` [s] (default: the scheme's)."""
         b = self.beams
-        sc = self.scheme if dt is None else Newmark(dt, self.scheme.gamma, self.scheme.beta)
+        sc = self.scheme.for_step(state, dt)
         t_new = state.t + sc.dt
-        points = self.constrained_points(state.q)
-        self._check_inside(points, state.t)
         unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
+        shape = sc.constraint_shape(state, unloaded.q_star)
+        points = self.constrained_points(shape)
+        self._check_inside(points, state.t)
         Sinv_Pt = unloaded.unit_response(self.translations)  # S^-1 P^T
         T_blocks = Sinv_Pt[:, self.translations, :]  # T = P S^-1 P^T, one diagonal block per cilium
         try:
             factor = self.mobility.factor(points, T_blocks)
         except np.linalg.LinAlgError as err:
             raise DivergenceError(f"{err} (at t = {t_new:.6e} s)") from err
-        external = self._beam_loads(state.q, t_new)
+        external = self._beam_loads(shape, t_new)
         rel = unloaded.with_load(external)
         v_prime = rel.velocities()  # v' = v* + S^-1 r
         u_d, q_d, drive = self._imposed_flow(points, t_new)

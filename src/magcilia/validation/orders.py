@@ -117,3 +117,17 @@ def extrapolate(h, q, orders: tuple[float, float] = (0.5, 4.0), safety: float = 
     if not asymptotic:
         band = max(band, abs(linear_fit(orders[0])[0] - q_inf) + 2.0 * s)
     return Extrapolation(q_inf, float(band), p, c / h[-1] ** p, asymptotic, triples)
+
+
+def fixed_steps_from_rest(model, duration: float, dt: float) -> tuple[NDArray, float]:
+    """The tips (n_cilia, 2) [m] of a coupled model (:class:`~magcilia.coupling.CoupledStep`)
+    and its flow ``int q dt`` [m^2] (trapezoidal) after ``duration`` [s] of fixed steps
+    ``dt`` [s] from rest: the quantities whose differences under halving ``dt`` give the
+    observed order in time of the coupled step."""
+    state, flow, flux = model.initial_state(), 0.0, 0.0
+    model.contact_set = None
+    for _ in range(int(round(duration / dt))):
+        state, out = model.step(state, dt)
+        flow, flux = flow + 0.5 * dt * (flux + out.flux), out.flux
+    return state.q[:, -1, :2].copy(), flow
+
