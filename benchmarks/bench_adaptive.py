@@ -1,13 +1,14 @@
-"""Benchmark: the adaptive step against fixed steps on the reference case, in one run.
+"""Benchmark: the adaptive BDF2 step against the paper's fixed Newmark step on the reference
+case, in one run.
 
 The reference case with the paper's coupling (in phase, a/L = 1.67, point collocation at
-the reference resolution) for ``--beats`` beats at
-fixed dt = 1 us and 2 us and adaptive at the given tolerances, one after the other (BLAS
-on one thread, as in a run). Per run: accepted steps, coupled solves (accepted and
+the reference resolution) for ``--beats`` beats with the paper's Newmark step at fixed
+dt = 1 us and 2 us, and with the adaptive BDF2 step at the given tolerances, one after the
+other (BLAS on one thread, as in a run). Per run: accepted steps, coupled solves (accepted and
 rejected), wall time, and the net flow of every cycle. Steps and wall times are compared
 as ratios to the dt = 1 us run; ``--json`` writes the runs for the validation page.
 
-Run:  python benchmarks/bench_adaptive.py [--beats 3] [--tolerances 2e-2 1e-2 5e-3]
+Run:  python benchmarks/bench_adaptive.py [--beats 3] [--tolerances 4e-3 2e-3 1e-3]
           [--json docs/figures/validation/adaptive.json]
 """
 
@@ -54,13 +55,14 @@ def run(name: str, out: Path, beats: float, **numerics) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beats", type=float, default=3.0)
-    parser.add_argument("--tolerances", type=float, nargs="+", default=[2e-2, 1e-2, 5e-3])
+    parser.add_argument("--tolerances", type=float, nargs="+", default=[4e-3, 2e-3, 1e-3])
     parser.add_argument("--json", type=Path, default=None, help="write the runs to this file")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        runs = [run("fixed dt = 1 μs", out, args.beats, dt=1e-6), run("fixed dt = 2 μs", out, args.beats, dt=2e-6)]
-        runs += [run(f"adaptive, tolerance {tol:g}", out, args.beats, dt=1e-6, adaptive=True, tolerance=tol)
+        runs = [run(f"Newmark, fixed dt = {dt * 1e6:g} μs", out, args.beats, dt=dt, scheme="newmark")
+                for dt in (1e-6, 2e-6)]
+        runs += [run(f"BDF2, adaptive, tolerance {tol:g}", out, args.beats, dt=1e-6, adaptive=True, tolerance=tol)
                  for tol in args.tolerances]
     ref = runs[0]
     print("| run | steps | solves | wall [s] | steps vs 1 us | wall vs 1 us | net flow per cycle "

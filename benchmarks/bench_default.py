@@ -1,8 +1,8 @@
 """Benchmark: the cost of a beat of the default case against the paper's method, as a ratio.
 
-The default numerics (the boundary-integral coupling, the adaptive step) and the paper's
+The default numerics (the boundary-integral coupling, the adaptive BDF2 step) and the paper's
 (point collocation on the 28 x 30 fluid mesh with its precomputed Green's function, a
-fixed step of 1 us, ``examples/cases/reference_in_phase.toml``) run the same case whole,
+fixed Newmark step of 1 us, ``examples/cases/reference_in_phase.toml``) run the same case whole,
 build and precompute included, one after the other in this process (``magcilia run``'s
 runner, one thread), ``--pairs`` times alternating. The ratio of each pair is the wall
 time of the default over that of the paper's method; its median is the figure.

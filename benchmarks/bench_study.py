@@ -48,7 +48,7 @@ def summarise(sweep_file: Path, out: Path, workers: int | None, wall: float) -> 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep", nargs="?", type=Path,
-                    default=Path(__file__).resolve().parents[1] / "examples/study/reference_study_tol2e-2.toml")
+                    default=Path(__file__).resolve().parents[1] / "examples/study/reference_study_default.toml")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--workers", type=int, default=None)
     a = ap.parse_args()

@@ -206,20 +206,7 @@ def write_performance_tables(source: Path, target: Path) -> None:
         rows.append("| the whole step | " + " | ".join(f"{r['step_ms']:.3f} ms" for r in kernels) + " |")
         (target / name).write_text("\n".join(rows) + "\n")
 
-    default, points = source / "study_subset_default.json", source / "study_subset_points.json"
-    if default.exists() and points.exists():
-        d, p = json.loads(default.read_text())["per_case"], json.loads(points.read_text())["per_case"]
-        rows = ["| case | default: beats, steps, wall time | the study's numerics: beats, steps, wall time | ratio |",
-                "|---|---|---|---|"]
-        for cid in sorted(d):
-            a, b = d[cid], p[cid]
-            rows.append(f"| `{cid}` | {a['cycles_completed']}, {a['steps']}, {a['wall_time_s']:.0f} s | "
-                        f"{b['cycles_completed']}, {b['steps']}, {b['wall_time_s']:.0f} s | "
-                        f"{a['wall_time_s'] / b['wall_time_s']:.2f} |")
-        total_a, total_b = (sum(x["wall_time_s"] for x in r.values()) for r in (d, p))
-        rows.append(f"| all | {total_a / 60:.1f} core-minutes | {total_b / 60:.1f} core-minutes | "
-                    f"**{total_a / total_b:.2f}** |")
-        (target / "performance_study_subset.md").write_text("\n".join(rows) + "\n")
+    write_study_cost(HERE / "study" / "study.csv", target / "performance_study.md")
 
     threads = json.loads((source / "threads.json").read_text())
     rows = ["| case | blocks of steps | one thread against the fluid thread of the earlier version, median (range) |",
@@ -291,6 +278,27 @@ def write_magnetics_table(source: Path, target: Path) -> None:
                     f"{r['distance_over_L']:.4f} |")
     target.mkdir(parents=True, exist_ok=True)
     (target / "magnetics_models.md").write_text("\n".join(rows) + "\n")
+
+
+def write_study_cost(study_csv: Path, target: Path) -> None:
+    """The cost of the reference study per fluid coupling, from its ``study.csv``: cases,
+    case time, beats and steps a beat (mean and largest), rejected steps."""
+    import csv
+
+    if not study_csv.exists():
+        return
+    with study_csv.open() as f:
+        cases = [c for c in csv.DictReader(f) if c["status"] == "ok"]
+    rows = ["| coupling | cases | case time | beats a case, mean (largest) | steps a beat, mean (largest) |",
+            "|---|---|---|---|---|"]
+    for coupling in sorted({c["coupling"] for c in cases}):
+        group = [c for c in cases if c["coupling"] == coupling]
+        beats = [float(c["cycles"]) for c in group]
+        per_beat = [float(c["steps"]) / float(c["cycles"]) for c in group]
+        minutes = sum(float(c["wall_time"]) for c in group) / 60
+        rows.append(f"| `{coupling}` | {len(group)} | {minutes:.0f} core-minutes | {sum(beats) / len(beats):.2f} "
+                    f"({max(beats):.0f}) | {sum(per_beat) / len(per_beat):.0f} ({max(per_beat):.0f}) |")
+    target.write_text("\n".join(rows) + "\n")
 
 
 def write_accuracy_tables(source: Path, target: Path) -> None:
@@ -383,11 +391,34 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
     for name, defaults in (("arc-nodes", {"arc_nodes": nodes, "arc_fine_nodes": fine}),
                            ("tolerance", {"tolerance": default.numerics.tolerance})):
         _write_sweep_table(source / name / "study.csv", defaults, target / f"accuracy_{name}.md")
+    roundoff = HERE / "figures" / "accuracy" / "roundoff.json"
+    if roundoff.exists():
+        data = json.loads(roundoff.read_text())
+        ref = data["reference"]
+        rows = ["| first step `numerics.dt` | net flow | effectiveness | change of the net flow | beats | steps |",
+                "|---|---|---|---|---|---|",
+                f"| unchanged | {ref['net_flow']:.5f} | {ref['effectiveness']:.5f} | – | {ref['cycles']} | "
+                f"{ref['steps']} |"]
+        rows += [f"| × (1 {r['relative_change_of_dt']:+.0e}) | {r['net_flow']:.5f} | {r['effectiveness']:.5f} | "
+                 f"{100 * r['net_flow_change']:.3f} % | {r['cycles']} | {r['steps']} |" for r in data["runs"]]
+        rows += ["", f"Largest change of the net flow: **{100 * data['largest_net_flow_change']:.3f} %**."]
+        (target / "accuracy_roundoff.md").write_text("\n".join(rows) + "\n")
+    orders = [(HERE / "figures" / "accuracy" / f"order_{name}.json") for name in ("in_phase", "12_1")]
+    if all(p.exists() for p in orders):
+        rows = ["| cell | scheme | observed order of the tips | observed order of the flow |", "|---|---|---|---|"]
+        for path in orders:
+            data = json.loads(path.read_text())
+            for scheme, name in (("bdf2", "BDF2 (default)"), ("newmark", "Newmark γ = 1, β = ½")):
+                r = data["schemes"][scheme]
+                rows.append(f"| {data['phase']}, {_cilia(r['n_cilia'])} | {name} | "
+                            + ", ".join(f"{x:.2f}" for x in r["tip_order"]) + " | "
+                            + ", ".join(f"{x:.2f}" for x in r["flow_order"]) + " |")
+        (target / "accuracy_order.md").write_text("\n".join(rows) + "\n")
     default_cost = HERE / "figures" / "accuracy" / "default_cost.json"
     if default_cost.exists():
         data = json.loads(default_cost.read_text())
-        names = {"paper": "the paper's method: points on the 28 × 30 mesh, dt = 1 μs",
-                 "default": "the default: boundary integral, adaptive step"}
+        names = {"paper": "the paper's method: points on the 28 × 30 mesh, Newmark, dt = 1 μs",
+                 "default": "the default: boundary integral, adaptive BDF2 step"}
         rows = ["| numerics | wall time of the run [s] | steps | net flow |", "|---|---|---|---|"]
         for k in range(len(data["ratios"])):
             for key in ("paper", "default"):

@@ -264,8 +264,8 @@ def test_shipped_sweep_files_are_valid():
     files = sorted(root.glob("study/*.toml")) + sorted(root.glob("validation/sensitivity_*.toml"))
     assert len(files) >= 6
     sizes = {f.stem: len(Sweep.load(f).cases) for f in files}
-    assert (sizes["reference_study"] == sizes["reference_study_adaptive"] == sizes["reference_study_tol2e-2"]
-            == sizes["quick_study"] == 30)  # 10 x 3
+    assert sizes["reference_study"] == sizes["quick_study"] == 30  # 10 x 3
+    assert sizes["reference_study_default"] == 60  # 10 x 3, each with both couplings
     phases = Sweep.load(root / "study" / "reference_study.toml").axes["field.phase"]
     kinds = {Case(field={"phase": p}).wave()[1] for p in phases}
     assert kinds == {"in-phase", "AM", "standing", "SM"}
@@ -276,7 +276,7 @@ def test_sweeps_submit_the_cases_with_most_cilia_first():
     from magcilia.study import longest_first
 
     root = Path(__file__).resolve().parents[1] / "examples"
-    sweep = Sweep.load(root / "study" / "reference_study_adaptive.toml")
+    sweep = Sweep.load(root / "study" / "reference_study.toml")
     order = longest_first(sweep.cases)
     cilia = [c.case.unit_cell.n_cilia for c, _ in order]
     assert [cost for _, cost in order] == sorted((cost for _, cost in order), reverse=True)

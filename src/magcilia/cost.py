@@ -5,11 +5,10 @@ The estimates are fits to measured runs, not bounds:
 
 * the wall time of one coupled step, fitted to ``benchmarks/bench_coupled.py``
   (:func:`step_seconds`);
-* the steps of an adaptive run, from the steps per beat that the study subset took
-  (``benchmarks/bench_study.py``, ``docs/figures/performance/study_subset_*.json``),
-  linear in the cilia per cell and scaled with the tolerance by the exponent the
-  tolerance sweep of ``docs/figures/validation/adaptive.json`` measured
-  (:func:`adaptive_steps_per_beat`). Cases far from those (another field, stiffness or
+* the steps of an adaptive run, from the steps per beat that the reference study took
+  (``docs/study/study.csv``), linear in the cilia per cell and scaled with the tolerance
+  by the exponent that the default case's tolerance sweep measured
+  (``docs/accuracy/tolerance``; :func:`adaptive_steps_per_beat`). Cases far from those (another field, stiffness or
   viscosity) may take a few times more or fewer;
 * a periodic run's steps and time over ``run.max_beats``: at most that, usually half.
 """
@@ -25,10 +24,12 @@ ARC_STEP = (6.43e-4, 1.2e-7, 1.23e-10)
 #: the fit of :func:`step_seconds` for point collocation: fixed [s], per (beam node of the cell)^2
 POINT_STEP = (0.906e-3, 1.75e-7)
 #: steps per beat of the adaptive step: ``(a, b, tolerance)`` of ``a + b c`` at that tolerance,
-#: ``c`` the cilia per cell (least squares over the study subset's eight cases per method)
-ADAPTIVE_STEPS = {"boundary-integral": (2504.0, 382.4, 5e-3), "points": (856.9, 222.7, 2e-2)}
-#: steps per beat grow as tolerance^-TOLERANCE_EXPONENT (tolerances 2e-2, 1e-2, 5e-3)
-TOLERANCE_EXPONENT = 0.64
+#: ``c`` the cilia per cell (least squares over the reference study's 30 cases per coupling,
+#: ``docs/study/study.csv``)
+ADAPTIVE_STEPS = {"boundary-integral": (318.2, 483.9, 1e-3), "points": (1094.8, 1251.3, 1e-3)}
+#: steps per beat grow as tolerance^-TOLERANCE_EXPONENT (the default case at the tolerances
+#: 2e-3 to 2.5e-4 of ``docs/accuracy/tolerance``; 1/2 is BDF2's, the error ~ dt^2)
+TOLERANCE_EXPONENT = 0.49
 #: the default refusal limit of a run's estimated wall time [h] (``--max-hours``)
 MAX_HOURS = 24.0
 
@@ -69,7 +70,7 @@ def step_seconds(case: Case) -> float:
 
 
 def adaptive_steps_per_beat(case: Case) -> float:
-    """Steps a beat of the adaptive step, ``(a + b c) (tol / tol_fit)^-0.64``
+    """Steps a beat of the adaptive step, ``(a + b c) (tol / tol_fit)^-TOLERANCE_EXPONENT``
     (:data:`ADAPTIVE_STEPS`), held within what ``dt_min`` and ``dt_max`` allow."""
     a, b, tol_fit = ADAPTIVE_STEPS[case.numerics.coupling]
     nm = case.numerics
@@ -115,9 +116,23 @@ def case_info(case: Case) -> dict:
         "periodic_tolerance": case.run.periodic_tolerance,
         "steps": steps,
         "adaptive": case.numerics.adaptive,
+        "time_scheme": _scheme_text(case),
         "estimated_memory_GiB": memory_bytes(case) / 2**30,
         "estimated_wall_time_s": steps * step_seconds(case),
     }
+
+
+def _scheme_text(case: Case) -> str:
+    """The time scheme and its step in words."""
+    nm = case.numerics
+    if nm.scheme == "bdf2":
+        scheme = "BDF2 (second order)"
+    else:
+        gamma, beta = nm.newmark_parameters
+        scheme = f"Newmark gamma = {gamma:g}, beta = {beta:g} (first order)"
+    if nm.adaptive:
+        return f"{scheme}, adaptive steps at tolerance {nm.tolerance:g} in [{nm.dt_min:g}, {nm.dt_max:g}] s"
+    return f"{scheme}, fixed step {nm.dt:g} s"
 
 
 def _field_text(case: Case) -> str:
@@ -179,6 +194,7 @@ def format_info(info: dict) -> str:
            if info["magnet_offset_rad"] else ""),
         f"metachronal wave: {wave}",
         f"coupling: {coupling}",
+        f"time: {info['time_scheme']}",
         ("beats: until a cycle repeats the one before to "
          f"{info['periodic_tolerance']:g}, at most {info['most_beats']:g} (run.beats = \"periodic\")"
          if periodic else f"beats: {info['beats']:g}"),

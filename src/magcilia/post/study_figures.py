@@ -100,9 +100,28 @@ def _plot_against_axes(ds, out: Path) -> list[Path]:
     return paths
 
 
+#: The study's axis over the fluid coupling, whose values get a table each
+COUPLING_AXIS = "coupling"
+COUPLING_NAMES = {"boundary-integral": "the boundary integral (the default)",
+                  "points": "point collocation on the finite-element mesh (the paper's coupling)"}
+
+
 def study_table(ds) -> str:
-    """The study as a Markdown table: net flow and effectiveness per spacing and phase, each
-    with the bound of its discretisation error where the sweep ran error bars."""
+    """The study as Markdown: net flow and effectiveness per spacing and phase, each with the
+    bound of its discretisation error where the sweep ran error bars; one table per fluid
+    coupling where the study runs both (:data:`COUPLING_AXIS`)."""
+    if COUPLING_AXIS not in ds.dims:
+        return _one_table(ds)
+    parts = []
+    for value in ds[COUPLING_AXIS].values:
+        name = COUPLING_NAMES.get(str(value), str(value))
+        parts.append(f"**`numerics.coupling = \"{value}\"`**: {name}\n\n"
+                     + _one_table(ds.sel({COUPLING_AXIS: value})))
+    return "\n".join(parts)
+
+
+def _one_table(ds) -> str:
+    """:func:`study_table` of a study over the phase and the spacing."""
     groups = _by_spacing(ds)
     head = "| Δφ / π | n | wave | " + " | ".join(f"{label}: net flow, effectiveness" for label, _ in groups) + " |"
     rule = "|---|---|---|" + "---|" * len(groups)

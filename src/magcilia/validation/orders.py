@@ -119,15 +119,14 @@ def extrapolate(h, q, orders: tuple[float, float] = (0.5, 4.0), safety: float = 
     return Extrapolation(q_inf, float(band), p, c / h[-1] ** p, asymptotic, triples)
 
 
-def fixed_steps_from_rest(model, duration: float, dt: float) -> tuple[NDArray, float]:
+def fixed_steps_from_rest(model, duration: float, dt: float, start=None) -> tuple[NDArray, float]:
     """The tips (n_cilia, 2) [m] of a coupled model (:class:`~magcilia.coupling.CoupledStep`)
     and its flow ``int q dt`` [m^2] (trapezoidal) after ``duration`` [s] of fixed steps
-    ``dt`` [s] from rest: the quantities whose differences under halving ``dt`` give the
-    observed order in time of the coupled step."""
-    state, flow, flux = model.initial_state(), 0.0, 0.0
+    ``dt`` [s] from rest (or from the state ``start``): the quantities whose differences
+    under halving ``dt`` give the observed order in time of the coupled step."""
+    state, flow, flux = model.initial_state() if start is None else start, 0.0, 0.0
     model.contact_set = None
     for _ in range(int(round(duration / dt))):
         state, out = model.step(state, dt)
         flow, flux = flow + 0.5 * dt * (flux + out.flux), out.flux
     return state.q[:, -1, :2].copy(), flow
-
