@@ -68,6 +68,10 @@ class ErrorEstimate:
         method's mobility (with the point collocation, an isolated
         crossing of a fluid element edge, with its neighbours on the beam:
         :meth:`~magcilia.fluid.PointMobility.kinked_nodes`)."""
+        return self.errors_and_coverage(history, new)[0]
+
+    def errors_and_coverage(self, history: Sequence[BeamState], new: BeamState) -> tuple[NDArray, NDArray]:
+        """:meth:`local_errors` and :meth:`estimated_nodes` of one window, formed once."""
         t, x = self._window(history, new)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
@@ -75,8 +79,9 @@ class ErrorEstimate:
         dt = t[3] - t[2]
         constant = error_constant(dt / (t[2] - t[1]))
         err = constant * dt**2 * np.abs(jerk) / self.velocity_scale
-        err[~self._estimated(x)] = 0.0
-        return err
+        seen = self._estimated(x)
+        err[~seen] = 0.0
+        return err, seen
 
     def estimated_nodes(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
         """Mask (n_cilia, n_free nodes) of the nodes that :meth:`local_errors` estimates over
@@ -194,23 +199,20 @@ class AdaptiveSteps:
             if len(self.history) < 3 or state.previous is None:
                 self.history = [*self.history, new]
                 return new, output
-            err = float(np.max(est.local_errors(self.history, new)))
+            errors, seen = est.errors_and_coverage(self.history, new)
+            err = float(np.max(errors))
             factor = SAFETY * np.sqrt(self.tol / max(err, 1e-300))
             if err > REJECT * self.tol and dt > self.dt_min:
                 self.rejected += 1
                 self.dt = max(dt * max(SHRINK, factor), self.dt_min)
                 continue
-            if factor > 1.0 and not self._sees_any(new):
+            if factor > 1.0 and not np.any(seen):  # an estimate that sees no node: no ground for growth
                 factor = 1.0
             proposal = float(np.clip(dt * min(GROWTH, factor), self.dt_min, self.dt_max))
             # a step cut short by a landing says how large the next may be, not how small
             self.dt = proposal if dt >= self.dt else min(self.dt, max(proposal, dt))
             self.history = [*self.history[-2:], new]
             return new, output
-
-    def _sees_any(self, new: BeamState) -> bool:
-        """Whether the estimate of the step to ``new`` covers at least one node."""
-        return bool(np.any(self.estimate.estimated_nodes(self.history, new)))
 
 
 def time_stepper(case, kinks: Callable[[NDArray], NDArray]) -> FixedSteps | AdaptiveSteps:

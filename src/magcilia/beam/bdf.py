@@ -111,8 +111,6 @@ class BDF2Step:
         """``a1 q_n + a2 q_{n-1}`` on the free DOFs (n_cilia, n_free) and ``a1 v_n + a2 v_{n-1}``."""
         a1, a2, _ = self._coefficients
         nc = q.shape[0]
-        if self.ratio == 0.0:
-            return q[:, 1:, :].reshape(nc, -1), v
         return (a1 * q[:, 1:, :].reshape(nc, -1) + a2 * self.q_prev[:, 1:, :].reshape(nc, -1),
                 a1 * v + a2 * self.v_prev)
 
@@ -129,7 +127,7 @@ class BDF2Step:
         extrapolation ``q* = q_n + w (q_n - q_{n-1})`` (``q_n`` for the first step), ``q*``
         and ``a(v*)``."""
         q_base, v_base = self._history(q, v)
-        q_star = q + self.ratio * (q - self.q_prev) if self.ratio else q.copy()
+        q_star = q + self.ratio * (q - self.q_prev)
         v_star = (q_star[:, 1:, :].reshape(q.shape[0], -1) - q_base) / self.gain
         return v_star, q_star, (v_star - v_base) * self.mass_factor
 
