@@ -45,6 +45,34 @@ def test_green_function_is_reciprocal(u):
     assert np.allclose(green.matrix(x, x0)[0, 0], green.matrix(x0, x)[0, 0].T, rtol=0, atol=1e-12 * scale)
 
 
+def test_the_kernel_of_arcs_formed_once_a_pair_is_the_kernel_of_every_pair():
+    """The kernel of three arcs (nodes on one set of points: each pair formed once and
+    mirrored by reciprocity) against the same sums with the sources a copy of the targets
+    (every pair formed on its own, which is reciprocal in itself): the same to round-off."""
+    from magcilia.fluid.green import chebyshev_nodes
+
+    green = ChannelGreen(W, H, MU)
+    rng = np.random.default_rng(7)
+    n = 12
+    t = np.tile(chebyshev_nodes(n), 3)
+    labels = np.repeat(np.arange(3), n)
+    x = np.stack([rng.uniform(0, W, 3 * n), rng.uniform(0.01 * H, 0.6 * H, 3 * n)], axis=1)
+    x_t = rng.normal(size=(3 * n, 2)) * 1e-5
+    once = green.arcs_kernel(x, x_t, labels, t)
+    every = np.zeros_like(once)
+    copy = x.copy()
+    green._mean(x, copy, every)
+    green._top_wall(x, copy, green.modes(x[:, 1].max()), every)
+    speed = np.linalg.norm(x_t, axis=1)
+    from magcilia.fluid.green import _bottom_wall_pairs, _row_pairs
+
+    scale = 1 / (2 * MU * W)
+    _row_pairs(x, copy, green.kappa, scale, labels, labels, t, t, True, x_t / speed[:, None], speed, False, every)
+    _bottom_wall_pairs(x, copy, green.kappa, scale, np.full(3 * n, -1), np.full(3 * n, -1), False, every)
+    assert np.allclose(once, every, rtol=0, atol=1e-12 * np.abs(every).max())
+    assert np.allclose(every, every.transpose(1, 0, 3, 2), rtol=0, atol=1e-12 * np.abs(every).max())
+
+
 @pytest.mark.parametrize("y0", [0.02 * H, 0.3 * H, 0.9 * H])
 def test_flux_through_a_cross_section_is_that_of_the_reciprocal_theorem(y0):
     """int_0^H u_x dy at x - x0 = W/2 of the Green's function equals F_x y0 (H - y0) / (2 mu W)

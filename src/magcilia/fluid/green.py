@@ -54,7 +54,9 @@ Chebyshev nodes converges spectrally for a smooth arc. The flux is ``q = int w f
 with the point-force flux weight ``w(y) = y (H - y) / (2 mu W)``.
 
 The sums over all pairs are compiled kernels (:func:`_row_pairs`, :func:`_bottom_wall_pairs`,
-:func:`_top_wall_pairs`): from per-point half angles ``cos, sin(kappa x / 2)`` and
+:func:`_top_wall_pairs`); where the sources are the targets (the same array), each pair is
+formed once and mirrored, ``G(x_j, x_i) = G(x_i, x_j)^T`` (the Green's function and each of
+its parts are reciprocal). From per-point half angles ``cos, sin(kappa x / 2)`` and
 ``exp(-kappa y)`` a pair needs no transcendental function but a logarithm, and ``D = (1 -
 q)^2 + 4 q sin^2(kappa xi / 2)`` keeps its digits as ``r -> 0``; the top wall's 4 x 4 system
 of a mode is inverted once for all sources. ``tests/reference_forms.py`` holds their numpy
@@ -109,7 +111,8 @@ class ChannelGreen:
     def _bottom_wall(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         """Add ``G_0``, the bottom wall's part of ``G_walls`` in closed form (module docstring)."""
         _bottom_wall_pairs(x, x0, self.kappa, 1 / (2 * self.viscosity * self.width),
-                           np.full(x.shape[0], -1, dtype=np.int64), np.full(x0.shape[0], -1, dtype=np.int64), out)
+                           np.full(x.shape[0], -1, dtype=np.int64), np.full(x0.shape[0], -1, dtype=np.int64),
+                           x0 is x, out)
 
     def _walls(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
         """Add ``G_walls`` for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out`` (n, m, 2, 2):
@@ -119,7 +122,7 @@ class ChannelGreen:
 
     def _top_wall(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
         """Add the top wall's part of ``G_walls``, ``modes`` terms of its series (:func:`_top_wall_pairs`)."""
-        _top_wall_pairs(x, x0, self.kappa, self.height, 2 / (self.viscosity * self.width), modes, out)
+        _top_wall_pairs(x, x0, self.kappa, self.height, 2 / (self.viscosity * self.width), modes, x0 is x, out)
 
     def _mean(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
@@ -141,7 +144,7 @@ class ChannelGreen:
         speed = np.ones(x.shape[0]) if speed is None else speed
         tangent = np.zeros_like(x) if tangent is None else np.asarray(tangent, dtype=float)
         _row_pairs(x, x0, self.kappa, 1 / (2 * self.viscosity * self.width), targets, sources, t, t,
-                   by_parameter, tangent, speed, out)
+                   by_parameter, tangent, speed, x0 is x, out)
 
     def arcs_kernel(self, x: NDArray, x_t: NDArray, labels: NDArray, t: NDArray, own_image: bool = True,
                     out: NDArray | None = None) -> NDArray:
@@ -158,7 +161,7 @@ class ChannelGreen:
         speed = np.linalg.norm(x_t, axis=1)
         self._row(x, x, out, labels=labels, tangent=x_t / speed[:, None], t=t, speed=speed)
         _bottom_wall_pairs(x, x, self.kappa, 1 / (2 * self.viscosity * self.width), *(
-            (labels, labels) if not own_image else (np.full(x.shape[0], -1, dtype=np.int64),) * 2), out)
+            (labels, labels) if not own_image else (np.full(x.shape[0], -1, dtype=np.int64),) * 2), True, out)
         return out
 
     def matrix(self, x: NDArray, x0: NDArray, modes: int | None = None) -> NDArray:
@@ -226,9 +229,12 @@ def _half_angles(x: NDArray, kappa: float) -> tuple[NDArray, NDArray, NDArray]:
 
 @kernel
 def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDArray, labels0: NDArray,
-               t: NDArray, t0: NDArray, by_parameter: bool, tangent: NDArray, speed: NDArray, out: NDArray) -> None:
+               t: NDArray, t0: NDArray, by_parameter: bool, tangent: NDArray, speed: NDArray, symmetric: bool,
+               out: NDArray) -> None:
     """Add ``G_row`` (module docstring) for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
-    ``out`` (n, m, 2, 2), ``scale = 1 / (2 mu W)``.
+    ``out`` (n, m, 2, 2), ``scale = 1 / (2 mu W)``. ``symmetric``: ``x0`` is ``x`` (with
+    its labels and parameters), and each pair is formed once, ``G(x_j, x_i) = G(x_i,
+    x_j)^T`` (reciprocity).
 
     For a pair on one arc (``labels[i] == labels0[j] >= 0``) the logarithm ``-log r / (4 pi mu)``
     of the free-space Stokeslet is taken out: with ``by_parameter`` it is replaced by
@@ -241,7 +247,7 @@ def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDAr
     ch, sh, e = _half_angles(x, kappa)
     ch0, sh0, e0 = _half_angles(x0, kappa)
     for i in range(x.shape[0]):
-        for j in range(x0.shape[0]):
+        for j in range(i if symmetric else 0, x0.shape[0]):
             xi, s = x[i, 0] - x0[j, 0], x[i, 1] - x0[j, 1]
             own = labels[i] >= 0 and labels[i] == labels0[j]
             if own and xi == 0.0 and s == 0.0:
@@ -266,13 +272,20 @@ def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDAr
             out[i, j, 1, 1] += scale * (log + s1)
             out[i, j, 0, 1] += scale * t1
             out[i, j, 1, 0] += scale * t1
+            if symmetric and j != i:
+                out[j, i, 0, 0] += scale * (log - s1)
+                out[j, i, 1, 1] += scale * (log + s1)
+                out[j, i, 0, 1] += scale * t1
+                out[j, i, 1, 0] += scale * t1
 
 
 @kernel
-def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, out: NDArray) -> None:
+def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, symmetric: bool,
+                    out: NDArray) -> None:
     """Add the top wall's part of ``G_walls`` (``h - h_0``, module docstring), modes ``k = m kappa``
     for ``m = 1 .. modes``, for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out``
-    (n, m, 2, 2), ``scale = 2 / (mu W)``.
+    (n, m, 2, 2), ``scale = 2 / (mu W)``; ``symmetric``: ``x0`` is ``x``, each pair formed
+    once (``h`` and ``h_0`` are each reciprocal, so their difference is).
 
     A mode's ``h = sum_p e_p(y) c_p(y0)`` with ``e = (e^{-ky}, y e^{-ky}, e^{-k(H-y)}, (H - y)
     e^{-k(H-y)})``; the four coefficients ``c`` (and their ``y0``-derivatives) make ``g_inf
@@ -282,69 +295,86 @@ def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: floa
     ``G_yx = scale sum k h_{y0} sin``, ``G_yy = scale sum k^2 h cos`` of ``k (x - x0)``.
     """
     n, m = x.shape[0], x0.shape[0]
-    c, c_y0 = np.empty((m, 4)), np.empty((m, 4))
-    e, e_y = np.empty(4), np.empty(4)
+    c, c_y0 = np.empty((m, modes, 4)), np.empty((m, modes, 4))  # per source and mode
+    e, e_y = np.empty((n, modes, 4)), np.empty((n, modes, 4))  # per target and mode
+    cos, sin = np.empty((n, modes)), np.empty((n, modes))
+    cos0, sin0 = np.empty((m, modes)), np.empty((m, modes))
     g, g_y0 = np.empty(4), np.empty(4)
     A = np.empty((4, 4))
-    for mode in range(1, modes + 1):
-        k = mode * kappa
+    for mode in range(modes):
+        k = (mode + 1) * kappa
         E = np.exp(-k * H)
         A[0, 0], A[0, 1], A[0, 2], A[0, 3] = 1.0, 0.0, E, H * E  # h(0), h_y(0), h(H), h_y(H) in (a, b, c, d)
         A[1, 0], A[1, 1], A[1, 2], A[1, 3] = -k, 1.0, k * E, (k * H - 1.0) * E
         A[2, 0], A[2, 1], A[2, 2], A[2, 3] = E, H * E, 1.0, 0.0
         A[3, 0], A[3, 1], A[3, 2], A[3, 3] = -k * E, (1.0 - k * H) * E, k, -1.0
         A_inv = np.linalg.inv(A)
-        cos0, sin0 = np.cos(k * x0[:, 0]), np.sin(k * x0[:, 0])
         for j in range(m):
             y0 = x0[j, 1]
+            cos0[j, mode], sin0[j, mode] = np.cos(k * x0[j, 0]), np.sin(k * x0[j, 0])
             e0, eH, up = np.exp(-k * y0), np.exp(-k * (H - y0)), H - y0
             g[0], g[1] = (1.0 + k * y0) * e0 / (4 * k**3), y0 * e0 / (4 * k)  # g_inf, g_inf_y on the walls
             g[2], g[3] = (1.0 + k * up) * eH / (4 * k**3), -up * eH / (4 * k)
             g_y0[0], g_y0[1] = -y0 * e0 / (4 * k), (1.0 - k * y0) * e0 / (4 * k)
             g_y0[2], g_y0[3] = up * eH / (4 * k), (1.0 - k * up) * eH / (4 * k)
             for p in range(4):
-                c[j, p] = -(A_inv[p, 0] * g[0] + A_inv[p, 1] * g[1] + A_inv[p, 2] * g[2] + A_inv[p, 3] * g[3])
-                c_y0[j, p] = -(A_inv[p, 0] * g_y0[0] + A_inv[p, 1] * g_y0[1] + A_inv[p, 2] * g_y0[2]
-                               + A_inv[p, 3] * g_y0[3])
+                c[j, mode, p] = -(A_inv[p, 0] * g[0] + A_inv[p, 1] * g[1] + A_inv[p, 2] * g[2] + A_inv[p, 3] * g[3])
+                c_y0[j, mode, p] = -(A_inv[p, 0] * g_y0[0] + A_inv[p, 1] * g_y0[1] + A_inv[p, 2] * g_y0[2]
+                                     + A_inv[p, 3] * g_y0[3])
             # h_0 = -exp(-k (y + y0)) (1 + k (y + y0) + 2 k^2 y y0) / (4 k^3), the bottom wall's alone
-            c[j, 0] += (1.0 + k * y0) * e0 / (4 * k**3)
-            c[j, 1] += (1.0 + 2.0 * k * y0) * e0 / (4 * k**2)
-            c_y0[j, 0] -= y0 * e0 / (4 * k)
-            c_y0[j, 1] += (1.0 - 2.0 * k * y0) * e0 / (4 * k)
+            c[j, mode, 0] += (1.0 + k * y0) * e0 / (4 * k**3)
+            c[j, mode, 1] += (1.0 + 2.0 * k * y0) * e0 / (4 * k**2)
+            c_y0[j, mode, 0] -= y0 * e0 / (4 * k)
+            c_y0[j, mode, 1] += (1.0 - 2.0 * k * y0) * e0 / (4 * k)
         for i in range(n):
             y = x[i, 1]
             below, above = np.exp(-k * y), np.exp(-k * (H - y))
-            e[0], e[1], e[2], e[3] = below, y * below, above, (H - y) * above
-            e_y[0], e_y[1], e_y[2], e_y[3] = -k * below, (1.0 - k * y) * below, k * above, (k * (H - y) - 1.0) * above
-            cos, sin = np.cos(k * x[i, 0]), np.sin(k * x[i, 0])
-            for j in range(m):
+            e[i, mode, 0], e[i, mode, 1], e[i, mode, 2], e[i, mode, 3] = below, y * below, above, (H - y) * above
+            e_y[i, mode, 0], e_y[i, mode, 1] = -k * below, (1.0 - k * y) * below
+            e_y[i, mode, 2], e_y[i, mode, 3] = k * above, (k * (H - y) - 1.0) * above
+            cos[i, mode], sin[i, mode] = np.cos(k * x[i, 0]), np.sin(k * x[i, 0])
+    for i in range(n):  # each pair once, its modes summed in place
+        for j in range(i if symmetric else 0, m):
+            xx = xy = yx = yy = 0.0
+            for mode in range(modes):
+                k = (mode + 1) * kappa
                 h = h_y = h_y0 = h_yy0 = 0.0
                 for p in range(4):
-                    h += e[p] * c[j, p]
-                    h_y += e_y[p] * c[j, p]
-                    h_y0 += e[p] * c_y0[j, p]
-                    h_yy0 += e_y[p] * c_y0[j, p]
-                cos_d = cos * cos0[j] + sin * sin0[j]
-                sin_d = sin * cos0[j] - cos * sin0[j]
-                out[i, j, 0, 0] += scale * h_yy0 * cos_d
-                out[i, j, 0, 1] -= scale * k * h_y * sin_d
-                out[i, j, 1, 0] += scale * k * h_y0 * sin_d
-                out[i, j, 1, 1] += scale * k * k * h * cos_d
+                    h += e[i, mode, p] * c[j, mode, p]
+                    h_y += e_y[i, mode, p] * c[j, mode, p]
+                    h_y0 += e[i, mode, p] * c_y0[j, mode, p]
+                    h_yy0 += e_y[i, mode, p] * c_y0[j, mode, p]
+                cos_d = cos[i, mode] * cos0[j, mode] + sin[i, mode] * sin0[j, mode]
+                sin_d = sin[i, mode] * cos0[j, mode] - cos[i, mode] * sin0[j, mode]
+                xx += h_yy0 * cos_d
+                xy -= k * h_y * sin_d
+                yx += k * h_y0 * sin_d
+                yy += k * k * h * cos_d
+            out[i, j, 0, 0] += scale * xx
+            out[i, j, 0, 1] += scale * xy
+            out[i, j, 1, 0] += scale * yx
+            out[i, j, 1, 1] += scale * yy
+            if symmetric and j != i:
+                out[j, i, 0, 0] += scale * xx
+                out[j, i, 1, 0] += scale * xy
+                out[j, i, 0, 1] += scale * yx
+                out[j, i, 1, 1] += scale * yy
 
 
 @kernel
 def _bottom_wall_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDArray, labels0: NDArray,
-                       out: NDArray) -> None:
+                       symmetric: bool, out: NDArray) -> None:
     """Add ``G_0`` (module docstring) for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
     ``out`` (n, m, 2, 2), ``scale = 1 / (2 mu W)``, except the pairs on one arc
-    (``labels[i] == labels0[j] >= 0``). With ``z = q e^{i kappa xi}`` and ``w = 1 - z``:
+    (``labels[i] == labels0[j] >= 0``); ``symmetric``: ``x0`` is ``x`` (its labels too),
+    each pair formed once (reciprocity). With ``z = q e^{i kappa xi}`` and ``w = 1 - z``:
     ``Re P_-1 = -log|w|``, ``P_0 = z / w``, ``P_1 = P_0 / w``, ``|w|^2 = (1 - q)^2 + 4 q
     sin^2(kappa xi / 2)``."""
     ch, sh, e = _half_angles(x, kappa)
     ch0, sh0, e0 = _half_angles(x0, kappa)
     for i in range(x.shape[0]):
         y = x[i, 1]
-        for j in range(x0.shape[0]):
+        for j in range(i if symmetric else 0, x0.shape[0]):
             if labels[i] >= 0 and labels[i] == labels0[j]:
                 continue
             y0 = x0[j, 1]
@@ -359,7 +389,16 @@ def _bottom_wall_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labe
             p_1 = -0.5 * np.log(w2)
             p0r, p0i = (zr * wr + zi * wi) / w2, (zi * wr - zr * wi) / w2  # z / w
             p1r, p1i = (p0r * wr + p0i * wi) / w2, (p0i * wr - p0r * wi) / w2  # P_0 / w
-            out[i, j, 0, 0] -= scale * (p_1 / kappa - Y * p0r + 2.0 * yy0 * kappa * p1r)
-            out[i, j, 1, 1] -= scale * (p_1 / kappa + Y * p0r + 2.0 * yy0 * kappa * p1r)
-            out[i, j, 0, 1] += scale * ((y0 - y) * p0i - 2.0 * yy0 * kappa * p1i)
-            out[i, j, 1, 0] += scale * ((y0 - y) * p0i + 2.0 * yy0 * kappa * p1i)
+            xx = -scale * (p_1 / kappa - Y * p0r + 2.0 * yy0 * kappa * p1r)
+            yy = -scale * (p_1 / kappa + Y * p0r + 2.0 * yy0 * kappa * p1r)
+            xy = scale * ((y0 - y) * p0i - 2.0 * yy0 * kappa * p1i)
+            yx = scale * ((y0 - y) * p0i + 2.0 * yy0 * kappa * p1i)
+            out[i, j, 0, 0] += xx
+            out[i, j, 1, 1] += yy
+            out[i, j, 0, 1] += xy
+            out[i, j, 1, 0] += yx
+            if symmetric and j != i:
+                out[j, i, 0, 0] += xx
+                out[j, i, 1, 1] += yy
+                out[j, i, 1, 0] += xy
+                out[j, i, 0, 1] += yx
