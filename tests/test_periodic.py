@@ -56,18 +56,45 @@ def test_cycle_changes_of_a_decaying_transient():
     assert list(periodic_cycles(changes, 0.12)) == [False, False, False, True, True]
 
 
-def test_a_periodic_run_stops_at_the_first_cycle_that_repeats_and_equals_the_fixed_run(tmp_path):
-    """``beats = "periodic"`` runs the coarse case until a cycle repeats the one before to 1 %
-    (the third, of at most eight), and its results are those of a run of that many beats:
-    the stop decides only where the run ends."""
+def test_a_periodic_run_stops_at_the_first_beat_that_repeats_and_equals_the_fixed_run(tmp_path):
+    """``beats = "periodic"`` runs the coarse case until the beat that ends at a phase sample
+    repeats the one before it to 1 % (of at most eight beats). Its results are those of a
+    fixed run of as many beats: the stop decides only where the run ends; and a fixed run
+    one phase sample shorter is not yet periodic, so the stop is the first."""
+    from magcilia.recording import PHASES
+
     summary = run_case(coarse(beats="periodic", max_beats=8, periodic_tolerance=1e-2), tmp_path / "p", progress=False)
     report = summary["periodicity"]
-    assert report["periodic"] and report["cycles"] == summary["cycles_completed"] == 3
-    assert report["first_periodic_cycle"] == 3 and report["flow_change"] < 1e-2 and report["shape_change"] < 1e-2
-    fixed = run_case(coarse(beats=3.0, periodic_tolerance=1e-2), tmp_path / "f", progress=False)
+    assert report["periodic"] and report["flow_change"] < 1e-2 and report["shape_change"] < 1e-2
+    end = report["ends_at_beat"]
+    assert summary["metrics_of_beats"] == pytest.approx([end - 1, end]) and 2 <= end < 4
+    assert summary["beats_run"] == pytest.approx(end, abs=1e-3)  # the step that took the sample
+    fixed = run_case(coarse(beats=summary["beats_run"], periodic_tolerance=1e-2), tmp_path / "f", progress=False)
     assert fixed["periodicity"]["periodic"] and fixed["steps"] == summary["steps"]
+    assert fixed["net_flow_normalised"] == summary["net_flow_normalised"]
     a, b = (xr.open_dataset(tmp_path / d / "results.nc") for d in ("p", "f"))
     assert np.array_equal(a.flux.values, b.flux.values) and np.array_equal(a.net_flow.values, b.net_flow.values)
+    shorter = run_case(coarse(beats=end - 1.0 / PHASES, periodic_tolerance=1e-2), tmp_path / "s", progress=False)
+    assert not shorter["periodicity"]["periodic"]
+    assert shorter["periodicity"]["ends_at_beat"] == pytest.approx(end - 1.0 / PHASES)
+
+
+def test_the_last_beat_of_a_steady_periodic_flux_between_any_two_phases():
+    """A flux ``q = a + b sin(2 pi t / T)`` from t = 0, sampled at uneven steps: every beat,
+    whatever its start, moves ``Q_p - Q_n = -a T`` and the same ``Q_p``, ``Q_n``, so the
+    last beat ending between two steps repeats the one before to round-off, and its
+    flows are those of the analytic integrals (``Q_n = int max(q, 0) dt``)."""
+    from magcilia.recording import last_beat
+
+    T, a, b = 0.01, 0.3, 1.0
+    t = np.sort(np.concatenate([[0.0], np.random.default_rng(3).uniform(0, 3 * T, 30000)]))
+    q = a + b * np.sin(2 * np.pi * t / T)
+    beat = last_beat(t, q, 2.37 * T, None, T, 1e-4)
+    alpha = np.arcsin(a / b)  # q < 0 for 2 pi t / T in (pi + alpha, 2 pi - alpha)
+    qp = T / (2 * np.pi) * (2 * b * np.cos(alpha) - a * (np.pi - 2 * alpha))
+    assert beat["Q_p"] == pytest.approx(qp, rel=1e-6)
+    assert beat["Q_n"] - beat["Q_p"] == pytest.approx(a * T, rel=1e-6)
+    assert beat["flow_change"] < 1e-6 and beat["shape_change"] is None
 
 
 def test_a_run_that_is_not_periodic_within_its_beats_says_so(tmp_path):
@@ -77,7 +104,7 @@ def test_a_run_that_is_not_periodic_within_its_beats_says_so(tmp_path):
     res, summary = run_coarse_cli(tmp_path, "transient", '[run]\nbeats = "periodic"\nmax_beats = 2\n'
                                   'periodic_tolerance = 1e-2\nfigures = false')
     report = summary["periodicity"]
-    assert not report["periodic"] and report["cycles"] == 2 and report["first_periodic_cycle"] is None
+    assert not report["periodic"] and summary["cycles_completed"] == 2 and report["ends_at_beat"] == 2.0
     assert report["flow_change"] > 0.1
     assert "NOT PERIODIC" in res.output and "run.periodic_tolerance = 0.01" in res.output
 
@@ -95,22 +122,31 @@ def test_periodic_keys_are_checked():
 
 
 def test_phase_samples_are_the_motion_at_evenly_spaced_times_whatever_the_steps():
-    """A motion linear in time within each step, ``q(t) = q_a + t q_b``, sampled through
-    uneven steps: the samples are ``q`` at ``k t_beat / PHASES`` exactly, and a cycle's
-    samples become the last cycle's when the next cycle starts."""
+    """A motion linear in time within each step, ``q(t) = q_a + t q_b`` (its rate ``q_b``),
+    sampled through uneven steps up to 2.3 beats: the samples are ``q`` at ``k t_beat /
+    PHASES`` exactly with the rate ``q_b``; the latest beat holds at each phase its latest
+    sample (the third beat's up to 0.3 of it, the second's after), and the configurations
+    a beat apart are those at the latest sample and a beat before."""
     from magcilia.recording import PHASES, Recorder
 
     T = 0.01
     qa, qb = np.random.default_rng(1).normal(size=(2, 1, 4, 3))
-    times = np.sort(np.concatenate([[0.0, T, 2 * T], np.random.default_rng(2).uniform(0, 2 * T, 357)]))
+    times = np.sort(np.concatenate([[0.0, T, 2 * T, 2.3 * T], np.random.default_rng(2).uniform(0, 2.3 * T, 357)]))
     r = Recorder(10)
-    r.record_phases(0.0, qa, 0.0, qa, T)
+    r.record_phases(0.0, qa, qb, 0.0, qa, qb, T)
     for t0, t1 in zip(times, times[1:]):
-        r.record_phases(t0, qa + t0 * qb, t1, qa + t1 * qb, T)
-    expected = qa + (T + T * np.arange(PHASES) / PHASES)[:, None, None, None] * qb  # the second cycle
-    assert r.last_cycle_states.shape == (PHASES, 1, 4, 3)
-    assert np.allclose(r.last_cycle_states, expected, rtol=0, atol=1e-12)
-    assert list(r.phase_states) == [0] and np.allclose(r.phase_states[0], qa + 2 * T * qb, atol=1e-12)
+        r.record_phases(t0, qa + t0 * qb, qb, t1, qa + t1 * qb, qb, T)
+    k = int(np.floor(2.3 * PHASES))
+    assert r.latest_sample == k
+    phases = np.arange(PHASES)
+    latest = np.where(phases <= k - 2 * PHASES, 2 * T, T) + T * phases / PHASES
+    states, rates = r.latest_beat()
+    assert states.shape == (PHASES, 1, 4, 3)
+    assert np.allclose(states, qa + latest[:, None, None, None] * qb, rtol=0, atol=1e-12)
+    assert np.allclose(rates, qb, rtol=0, atol=1e-12)
+    now, before = r.beat_apart()
+    assert np.allclose(now, qa + k * T / PHASES * qb, atol=1e-12)
+    assert np.allclose(before, qa + (k - PHASES) * T / PHASES * qb, atol=1e-12)
 
 
 def test_a_warm_start_from_the_in_phase_beat_shortens_the_transient(tmp_path):
@@ -140,6 +176,35 @@ def test_a_warm_start_from_the_in_phase_beat_shortens_the_transient(tmp_path):
     second_rest = float(xr.open_dataset(tmp_path / "rest" / "results.nc").net_flow[1])
     assert abs(second_rest / periodic - 1) > 0.1
     assert abs(warm["net_flow_normalised"] / periodic - 1) < 0.01
+
+
+def test_a_start_from_its_own_periodic_beat_with_its_rates_repeats_it_at_once(tmp_path):
+    """The coarse ``4/1`` case run to periodicity (its fourth beat repeats the third to
+    1e-4), then started again from its own beat: with the source's rates its first beat
+    repeats the source's last to 2.4e-4 (bound 5e-4), within the periodic tolerance; from
+    rest in the same shapes the impulse moves it by 3.3e-3 (more than 2e-3)."""
+    import shutil
+
+    from magcilia.recording import flow_changes
+
+    cell = dict(field=dict(phase="4/1"))
+    def case(**run):
+        return Case(name="self", **COARSE, **cell, run=dict(figures=False, checkpoint_every=100000, **run))
+
+    run_case(case(beats=4.0), tmp_path / "source", progress=False)
+    source = xr.load_dataset(tmp_path / "source" / "results.nc")
+    assert source.flow_change.values[-1] < 2e-4
+    (tmp_path / "no-rates").mkdir()
+    source.drop_vars("cycle_rates").to_netcdf(tmp_path / "no-rates" / "results.nc")
+    changes = {}
+    for name, start in (("rates", "source"), ("rest", "no-rates")):
+        run_case(case(beats=1.0, start_from=str(tmp_path / start)), tmp_path / name, progress=False)
+        first = xr.load_dataset(tmp_path / name / "results.nc")
+        qp = np.array([source.Q_p.values[-1], first.Q_p.values[0]])
+        qn = np.array([source.Q_n.values[-1], first.Q_n.values[0]])
+        changes[name] = flow_changes(qp, qn, np.zeros(2, dtype=bool))[1]
+    shutil.rmtree(tmp_path / "no-rates")
+    assert changes["rates"] < 5e-4 and changes["rest"] > 2e-3
 
 
 def test_a_start_from_a_run_that_is_not_there_is_refused_before_any_work(tmp_path):

@@ -126,9 +126,9 @@ POINTS = 'coupling = "points"\n'
 def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how, numerics):
     """Killed (-9), terminated (what a batch scheduler sends first) or interrupted (Ctrl-C)
     after its first checkpoint, the run resumes and ends with the arrays of an
-    uninterrupted run, equal to the last bit, with either coupling and either step; a
-    terminated or interrupted run writes a checkpoint as it stops (exit 143, 130) and says
-    where it is."""
+    uninterrupted run, equal to the last bit, with either coupling and either step, and
+    the same count of steps and rejected steps; a terminated or interrupted run writes a
+    checkpoint as it stops (exit 143, 130) and says where it is."""
     case = case_file(tmp_path, COARSE + numerics + "[run]\nbeats = 1.5\ncheckpoint_every = 40\noutput_every = 10\n"
                      "figures = false\n")  # 3000 steps: seconds, so that the signal comes mid-run
     assert run_cli("run", case, "--out", tmp_path / "full", "--no-progress").exit_code == 0
@@ -152,6 +152,8 @@ def test_a_killed_or_terminated_run_resumes_to_the_same_bits(tmp_path, how, nume
     assert res.exit_code == 0, res.output
     for uninterrupted, resumed in zip(_arrays(tmp_path / "full"), _arrays(cut)):
         assert np.array_equal(uninterrupted, resumed)
+    full, resumed = (json.loads((d / "summary.json").read_text()) for d in (tmp_path / "full", cut))
+    assert (full["steps"], full["rejected_steps"]) == (resumed["steps"], resumed["rejected_steps"])
 
 
 def test_a_sweep_with_failed_cases_exits_non_zero_and_counts_them(tmp_path):

@@ -284,12 +284,13 @@ class Run(_Section):
     """What a run does and writes."""
 
     beats: StrictFloat | Literal["periodic"] = key(
-        "periodic", "1", "beat cycles to run (t_beat = t_ref / 2), a number in (0, 1000], or \"periodic\": until a "
-        "cycle repeats the one before to run.periodic_tolerance, at most run.max_beats",
+        "periodic", "1", "beat cycles to run (t_beat = t_ref / 2), a number in (0, 1000], or \"periodic\": until the "
+        "last beat repeats the one before to run.periodic_tolerance (checked every 1/64 of a beat), at most "
+        "run.max_beats",
         allowed='> 0, <= 1000, or "periodic"')
     max_beats: StrictInt = key(10, "1", "with beats = \"periodic\": the most beat cycles to run", ge=2, le=1000)
-    periodic_tolerance: StrictFloat = key(1e-3, "1", "a cycle is periodic when its Q_p, Q_n and net flow change "
-                                          "by less than this from the cycle before (relative) and its end shape "
+    periodic_tolerance: StrictFloat = key(1e-3, "1", "a beat is periodic when its Q_p, Q_n and net flow change "
+                                          "by less than this from the beat before (relative) and its end shape "
                                           "lies this close to its start shape (in units of L)", gt=0, lt=1)
     output_every: StrictInt = key(100, "1", "steps between recorded shapes and flux checks", ge=1)
     checkpoint_every: StrictInt = key(2000, "1", "steps between checkpoints", ge=1)

@@ -44,9 +44,12 @@ class Recorder:
         self.check_flux: list[tuple[float, float, float]] = []
         self.cycle_shapes: list[NDArray] = []  # the shape (n_cilia, n_nodes, 2) at each beat boundary, from t = 0
         #: the configurations (n_cilia, n_nodes, 3) at PHASES evenly spaced times of the cycle
-        #: under way (``phase_states``, by phase index) and of the last complete one
+        #: under way (``phase_states``, by phase index) and of the last complete one, and their
+        #: rates (the same layout, [m/s, rad/s]: ``phase_rates``, ``last_cycle_rates``)
         self.phase_states: dict[int, NDArray] = {}
+        self.phase_rates: dict[int, NDArray] = {}
         self.last_cycle_states: NDArray | None = None
+        self.last_cycle_rates: NDArray | None = None
 
     def record_step(self, step: int, t: float, out, q: NDArray, checks=None) -> None:
         """Record a step; at shape steps also the flux checks ``checks(out) -> (field, identity)``."""
@@ -64,29 +67,68 @@ class Recorder:
         self.shape_t.append(t)
         self.shapes.append(q[..., :2].copy())
 
-    def record_phases(self, t0: float, q0: NDArray, t1: float, q1: NDArray, beat_period: float) -> bool:
-        """Keep the configuration at each of the :data:`PHASES` evenly spaced times of a beat
-        in ``(t0, t1]`` [s] (and at ``t0 = 0``), linearly interpolated between the states
-        ``q0`` at ``t0`` and ``q1`` at ``t1`` (n_cilia, n_nodes, 3); the samples of a cycle
-        become :attr:`last_cycle_states` when the next cycle's first one is taken, and the
-        shape at every beat boundary joins :attr:`cycle_shapes`. Second order in the step,
-        and the same whatever the steps' sizes; whether a beat boundary after ``t = 0`` was
-        reached."""
+    def record_phases(self, t0: float, q0: NDArray, v0: NDArray, t1: float, q1: NDArray, v1: NDArray,
+                      beat_period: float) -> bool:
+        """Keep the configuration and its rate at each of the :data:`PHASES` evenly spaced
+        times of a beat in ``(t0, t1]`` [s] (and at ``t0 = 0``), linearly interpolated
+        between the states ``q0``, ``v0`` at ``t0`` and ``q1``, ``v1`` at ``t1`` (n_cilia,
+        n_nodes, 3 each); the samples of a cycle become :attr:`last_cycle_states` and
+        :attr:`last_cycle_rates` when the next cycle's first one is taken, and the shape at
+        every beat boundary joins :attr:`cycle_shapes`. Second order in the step, and the
+        same whatever the steps' sizes; whether a sample was taken."""
         h = beat_period / PHASES
         first = 0 if t0 == 0.0 and not self.phase_states and self.last_cycle_states is None else \
             int(np.floor(t0 / h * (1 + 1e-12) + 1e-9)) + 1
-        boundary = False
-        for j in range(first, int(np.floor(t1 / h * (1 + 1e-12) + 1e-9)) + 1):
+        last = int(np.floor(t1 / h * (1 + 1e-12) + 1e-9))
+        for j in range(first, last + 1):
             w = 1.0 if t1 == t0 else min(max((j * h - t0) / (t1 - t0), 0.0), 1.0)
             sample = (1.0 - w) * q0 + w * q1
             if j % PHASES == 0:
                 self.cycle_shapes.append(sample[..., :2])
                 if j > 0:
                     self.last_cycle_states = np.array([self.phase_states[k] for k in range(PHASES)])
-                    self.phase_states = {}
-                    boundary = True
+                    self.last_cycle_rates = np.array([self.phase_rates[k] for k in range(PHASES)])
+                    self.phase_states, self.phase_rates = {}, {}
             self.phase_states[j % PHASES] = sample
-        return boundary
+            self.phase_rates[j % PHASES] = (1.0 - w) * v0 + w * v1
+        return last >= first
+
+    def last_beat(self, beat_period: float, length: float) -> dict | None:
+        """:func:`last_beat` of the beat that ends at the latest phase sample (``end`` [s]
+        added; None before a whole beat)."""
+        k = self.latest_sample
+        if k < PHASES:
+            return None
+        end = k * beat_period / PHASES
+        return {"end": end, **last_beat(np.asarray(self.t), np.asarray(self.flux), end, self.beat_apart(),
+                                        beat_period, length)}
+
+    @property
+    def latest_sample(self) -> int:
+        """The index ``k`` of the latest phase sample, at ``k t_beat / PHASES`` (-1: none)."""
+        if not self.phase_states:
+            return -1
+        return PHASES * (len(self.cycle_shapes) - 1) + max(self.phase_states)
+
+    def beat_apart(self) -> tuple[NDArray, NDArray] | None:
+        """The configurations (n_cilia, n_nodes, 3) at the latest phase sample and a beat
+        before it; None before the second beat."""
+        k = self.latest_sample
+        if k < PHASES:
+            return None
+        return self.phase_states[k % PHASES], self.last_cycle_states[k % PHASES]
+
+    def latest_beat(self) -> tuple[NDArray, NDArray] | None:
+        """The configurations and their rates (PHASES, n_cilia, n_nodes, 3 each) at the
+        :data:`PHASES` phases of the beat, each the latest sample at its phase: the beat
+        that ends at the latest sample (the start of another run); None before every phase
+        has been sampled."""
+        if self.latest_sample < PHASES - 1:
+            return None
+        def by_phase(now, last):
+            return np.array([now[j] if j in now else last[j] for j in range(PHASES)])
+        return (by_phase(self.phase_states, self.last_cycle_states),
+                by_phase(self.phase_rates, self.last_cycle_rates))
 
     # --- checkpoint round trip ---------------------------------------------------------
     def arrays(self) -> dict[str, NDArray]:
@@ -98,7 +140,9 @@ class Recorder:
             "rec_cycle_shapes": np.asarray(self.cycle_shapes),
             "rec_phase_index": np.array(sorted(self.phase_states), dtype=np.int64),
             "rec_phase_states": np.array([self.phase_states[k] for k in sorted(self.phase_states)]),
+            "rec_phase_rates": np.array([self.phase_rates[k] for k in sorted(self.phase_rates)]),
             "rec_last_cycle_states": np.zeros(0) if self.last_cycle_states is None else self.last_cycle_states,
+            "rec_last_cycle_rates": np.zeros(0) if self.last_cycle_rates is None else self.last_cycle_rates,
         }
 
     @classmethod
@@ -110,8 +154,10 @@ class Recorder:
         r.check_t, r.check_flux = list(data["rec_check_t"]), [tuple(x) for x in data["rec_check_flux"]]
         r.cycle_shapes = list(data["rec_cycle_shapes"])
         r.phase_states = {int(k): q for k, q in zip(data["rec_phase_index"], data["rec_phase_states"])}
-        last = data["rec_last_cycle_states"]
+        r.phase_rates = {int(k): v for k, v in zip(data["rec_phase_index"], data["rec_phase_rates"])}
+        last, rates = data["rec_last_cycle_states"], data["rec_last_cycle_rates"]
         r.last_cycle_states = None if last.size == 0 else last
+        r.last_cycle_rates = None if rates.size == 0 else rates
         return r
 
 
@@ -126,52 +172,90 @@ def accumulated(t: NDArray, q: NDArray) -> NDArray:
 ROUND_OFF_FLOW = 1e-10
 
 
-def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> dict[str, NDArray]:
-    """Per complete beat cycle: ``Q_p``, ``Q_n`` [m^2], normalised net flow, effectiveness
-    (NaN for a cycle whose flows are at round-off, :data:`ROUND_OFF_FLOW`), ``at_round_off``,
-    and the change of the net flow from the previous cycle (periodicity check)."""
-    n = int(np.floor(t[-1] / beat_period + 1e-9))
-    qp, qn = np.zeros(n), np.zeros(n)
-    for k in range(n):
-        sel = (t >= k * beat_period - 1e-15) & (t <= (k + 1) * beat_period + 1e-15)
-        tt, qq = t[sel], q[sel]
+def beat_flows(t: NDArray, q: NDArray, starts: NDArray, beat_period: float) -> tuple[NDArray, NDArray]:
+    """``Q_p``, ``Q_n`` [m^2] of the beats ``(s, s + t_beat)`` for each start ``s`` in
+    ``starts`` [s]: the trapezoidal rule over the per-step flux ``q`` [m^2/s] at the times
+    ``t``, linearly interpolated at the beat's two ends (where no step ends; the steps land
+    on the beat boundaries, so a cycle's ends are steps)."""
+    starts = np.atleast_1d(np.asarray(starts, dtype=float))
+    qp, qn = np.zeros(starts.size), np.zeros(starts.size)
+    for k, a in enumerate(starts):
+        b = a + beat_period
+        inside = (t > a * (1 + 1e-12) + 1e-15) & (t < b * (1 - 1e-12) - 1e-15)
+        tt = np.concatenate([[a], t[inside], [b]])
+        qq = np.concatenate([[np.interp(a, t, q)], q[inside], [np.interp(b, t, q)]])
         qp[k] = np.trapezoid(np.maximum(-qq, 0.0), tt)
         qn[k] = np.trapezoid(np.maximum(qq, 0.0), tt)
+    return qp, qn
+
+
+def flow_metrics(qp: NDArray, qn: NDArray, length: float) -> dict[str, NDArray]:
+    """From the flows ``Q_p``, ``Q_n`` [m^2] of beats: the normalised net flow ``(Q_p - Q_n) /
+    (pi L^2 / 2)`` and the effectiveness ``(Q_p - Q_n) / (Q_p + Q_n)``, NaN for a beat whose
+    flows are at round-off (``at_round_off``, :data:`ROUND_OFF_FLOW`)."""
     scale = np.pi * length**2 / 2
     round_off = (qp + qn) < ROUND_OFF_FLOW * scale
     net = np.where(round_off, np.nan, (qp - qn) / scale)
     with np.errstate(invalid="ignore", divide="ignore"):
         eff = np.where(round_off, np.nan, (qp - qn) / (qp + qn))
-    change = np.concatenate([[np.nan], np.diff(net)]) if n else np.zeros(0)
-    return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "net_flow_change": change,
-            "at_round_off": round_off}
+    return {"Q_p": qp, "Q_n": qn, "net_flow": net, "effectiveness": eff, "at_round_off": round_off}
+
+
+def cycle_metrics(t: NDArray, q: NDArray, beat_period: float, length: float) -> dict[str, NDArray]:
+    """Per complete beat cycle ``(k t_beat, (k + 1) t_beat)``: :func:`flow_metrics` of its
+    :func:`beat_flows`, and the change of the net flow from the previous cycle."""
+    n = int(np.floor(t[-1] / beat_period + 1e-9))
+    metrics = flow_metrics(*beat_flows(t, q, beat_period * np.arange(n), beat_period), length)
+    metrics["net_flow_change"] = np.concatenate([[np.nan], np.diff(metrics["net_flow"])]) if n else np.zeros(0)
+    return metrics
+
+
+def flow_changes(qp: NDArray, qn: NDArray, at_round_off: NDArray) -> NDArray:
+    """How far the flows of each beat of a sequence are from those of the beat before: the
+    largest of the relative changes of ``Q_p``, ``Q_n`` and ``Q_p - Q_n``, each relative to
+    its own size in this beat, or to 1 % of the flow moved ``Q_p + Q_n`` where that is
+    larger (a flow near zero has no relative change of its own); NaN for the first beat, 0
+    where both beats move nothing but round-off (:data:`ROUND_OFF_FLOW`)."""
+    flow = np.full(qp.size, np.nan)
+    floor = 0.01 * (qp + qn)
+    for values in (qp, qn, qp - qn):
+        change = np.abs(np.diff(values)) / np.maximum(np.abs(values[1:]), floor[1:])
+        flow[1:] = np.fmax(flow[1:], change)
+    flow[1:][at_round_off[1:] & at_round_off[:-1]] = 0.0
+    return flow
+
+
+def shape_distance(a: NDArray, b: NDArray, length: float) -> float:
+    """The largest distance between the nodes of two shapes (..., 2) [m], in units of ``length``."""
+    return float(np.linalg.norm(np.asarray(a)[..., :2] - np.asarray(b)[..., :2], axis=-1).max() / length)
 
 
 def periodicity(metrics: dict[str, NDArray], cycle_shapes: NDArray, length: float) -> dict[str, NDArray]:
     """How far each complete cycle is from repeating the one before, (n_cycles,) each:
-
-    * ``flow_change``: the largest of the relative changes of ``Q_p``, ``Q_n`` and ``Q_p -
-      Q_n`` from the cycle before, each relative to its own size in this cycle, or to 1 % of
-      the flow moved ``Q_p + Q_n`` where that is larger (a flow near zero has no relative
-      change of its own); NaN for the first cycle, 0 where both cycles move nothing but
-      round-off (:data:`ROUND_OFF_FLOW`);
-    * ``shape_change``: the largest distance of a beam node at the end of the cycle from
-      where it was at its start, in units of ``length`` [m].
-
-    ``metrics``: :func:`cycle_metrics`; ``cycle_shapes`` (n_cycles + 1, ..., 2) [m]: the
-    shapes at the beat boundaries, from the start."""
-    qp, qn = metrics["Q_p"], metrics["Q_n"]
-    n = qp.size
-    flow = np.full(n, np.nan)
-    floor = 0.01 * (qp + qn)
-    for key_values in (qp, qn, qp - qn):
-        change = np.abs(np.diff(key_values)) / np.maximum(np.abs(key_values[1:]), floor[1:])
-        flow[1:] = np.fmax(flow[1:], change)
-    still = metrics["at_round_off"]
-    flow[1:][still[1:] & still[:-1]] = 0.0
+    ``flow_change`` (:func:`flow_changes`) and ``shape_change``, the largest distance of a
+    beam node at the end of the cycle from where it was at its start, in units of
+    ``length`` [m]. ``metrics``: :func:`cycle_metrics`; ``cycle_shapes`` (n_cycles + 1, ...,
+    2) [m]: the shapes at the beat boundaries, from the start."""
+    n = metrics["Q_p"].size
     shapes = np.asarray(cycle_shapes)[: n + 1]
-    moved = np.linalg.norm(np.diff(shapes, axis=0), axis=-1).reshape(shapes.shape[0] - 1, -1) if n else np.zeros((0, 1))
-    return {"flow_change": flow, "shape_change": moved.max(axis=1) / length}
+    return {"flow_change": flow_changes(metrics["Q_p"], metrics["Q_n"], metrics["at_round_off"]),
+            "shape_change": np.array([shape_distance(shapes[k + 1], shapes[k], length) for k in range(n)])}
+
+
+def last_beat(t: NDArray, q: NDArray, end: float, shapes: tuple[NDArray, NDArray] | None, beat_period: float,
+              length: float) -> dict:
+    """The beat ``(end - t_beat, end)`` [s] of a run: its :func:`flow_metrics` (scalars),
+    and how far it is from repeating the beat before it (``flow_change``,
+    :func:`flow_changes`, and ``shape_change``, :func:`shape_distance` of the ``shapes`` at
+    ``end`` and a beat before; None where the run has no beat before it, or no shapes)."""
+    two = end >= 2 * beat_period * (1 - 1e-12)
+    starts = [end - 2 * beat_period, end - beat_period] if two else [end - beat_period]
+    metrics = flow_metrics(*beat_flows(t, q, starts, beat_period), length)
+    out = {key: value[-1].item() for key, value in metrics.items()}
+    out["flow_change"] = float(flow_changes(metrics["Q_p"], metrics["Q_n"], metrics["at_round_off"])[-1]) \
+        if two else None
+    out["shape_change"] = shape_distance(*shapes, length) if two and shapes is not None else None
+    return out
 
 
 def periodic_cycles(changes: dict[str, NDArray], tolerance: float) -> NDArray:
@@ -189,6 +273,7 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
     shapes = np.asarray(recorder.shapes)
     metrics = cycle_metrics(t, q, case.beat_period, case.geometry.length)
     changes = periodicity(metrics, recorder.cycle_shapes, case.geometry.length)
+    beat = recorder.latest_beat()
     ds = xr.Dataset(
         {
             "flux": ("time", q, {"long_name": "instantaneous flux int u_x dy (+x convention)", "units": "m2 s-1"}),
@@ -216,10 +301,13 @@ def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_t
             "flow_change": ("cycle", changes["flow_change"],
                             {"long_name": "largest relative change of Q_p, Q_n, Q_p - Q_n from the previous cycle",
                              "units": "1"}),
-            **({} if recorder.last_cycle_states is None else {"cycle_states": (
-                ("phase", "cilium", "node", "dof"), recorder.last_cycle_states,
-                {"long_name": "beam configuration (x [m], y [m], angle [rad]) at evenly spaced times of the last "
-                 "complete cycle, from its start"})}),
+            **({} if beat is None else {
+                "cycle_states": (("phase", "cilium", "node", "dof"), beat[0],
+                                 {"long_name": "beam configuration (x [m], y [m], angle [rad]) at evenly spaced phases "
+                                  "of the beat, each the latest sample at its phase: the beat that ends at the "
+                                  "latest sample"}),
+                "cycle_rates": (("phase", "cilium", "node", "dof"), beat[1],
+                                {"long_name": "rate of cycle_states (dx/dt [m/s], dy/dt [m/s], d angle/dt [rad/s])"})}),
             "shape_change": ("cycle", changes["shape_change"],
                              {"long_name": "largest node distance between the cycle's end and start shapes / L",
                               "units": "1"}),
@@ -279,7 +367,8 @@ class CheckpointError(ValueError):
 CHECKPOINT_KEYS = ("step", "t", "q", "v", "a", "previous_t", "previous_q", "previous_v", "previous_a", "config",
                    "rec_t", "rec_flux", "rec_power", "rec_field_power",
                    "rec_shape_t", "rec_shapes", "rec_check_t", "rec_check_flux", "rec_cycle_shapes",
-                   "rec_phase_index", "rec_phase_states", "rec_last_cycle_states")
+                   "rec_phase_index", "rec_phase_states", "rec_phase_rates", "rec_last_cycle_states",
+                   "rec_last_cycle_rates")
 
 
 def load_checkpoint(path: Path) -> dict:

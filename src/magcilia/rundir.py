@@ -214,7 +214,10 @@ def check_checkpoint(data: dict, case: Case, path: Path) -> None:
     if np.any((index < 0) | (index >= PHASES)):
         fail("rec_phase_index", f"holds phases outside [0, {PHASES})")
     array("rec_phase_states", (index.size, c, nn, 3), empty_ok=index.size == 0)
-    array("rec_last_cycle_states", (PHASES, c, nn, 3), empty_ok=True)
+    array("rec_phase_rates", (index.size, c, nn, 3), empty_ok=index.size == 0)
+    last = array("rec_last_cycle_states", (PHASES, c, nn, 3), empty_ok=True)
+    if array("rec_last_cycle_rates", (PHASES, c, nn, 3), empty_ok=True).size != last.size:
+        fail("rec_last_cycle_rates", "does not match rec_last_cycle_states")
     f = array("last_forces", (None, 2), empty_ok=True).reshape(-1, 2).shape[0]
     array("last_points", (f, 2), empty_ok=f == 0)
     array("last_drive", ())
@@ -222,6 +225,8 @@ def check_checkpoint(data: dict, case: Case, path: Path) -> None:
         dt = float(array("adaptive_dt", ()))
         if not case.numerics.dt_min <= dt <= case.numerics.dt_max * (1 + 1e-12) and dt != case.numerics.dt:
             fail("adaptive_dt", f"= {dt:.3e} s lies outside [numerics.dt_min, numerics.dt_max]")
+        if int(array("adaptive_rejected", (), "iu")) < 0:
+            fail("adaptive_rejected", "is negative")
         h = array("history_t", (None,)).size
         array("history_q", (h, c, nn, 3), empty_ok=h == 0)
         for key in ("history_v", "history_a"):

@@ -20,9 +20,6 @@ from .recording import (
     SIGN_CONVENTION,
     SNAPSHOT_DIR,
     Recorder,
-    cycle_metrics,
-    periodic_cycles,
-    periodicity,
     results_dataset,
     write_collection,
     write_json,
@@ -161,7 +158,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
         return write_checkpoint(out, case, step, state, recorder, stepper, model, last_output)
 
     error = None
-    periodic_now = case.run.periodic and _last_cycle_periodic(case, recorder)
+    periodic_now = case.run.periodic and _beat_repeats(case, recorder)
     snapshots = sorted(t for t in case.run.snapshots if t > state.t * (1 + 1e-12))
     with _progress(progress, t_end, step, state.t) as advance, stops.between_steps() as stop:
         try:
@@ -170,9 +167,10 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
                 state, output = stepper.step(model, state)
                 step += 1
                 recorder.record_step(step, state.t, output, state.q, model.flux_checks)
-                boundary = recorder.record_phases(previous.t, previous.q, state.t, state.q, beat)
-                if boundary and case.run.periodic:
-                    periodic_now = _last_cycle_periodic(case, recorder)
+                sampled = recorder.record_phases(previous.t, previous.q, model.beams.node_rates(previous.v),
+                                                 state.t, state.q, model.beams.node_rates(state.v), beat)
+                if sampled and case.run.periodic:
+                    periodic_now = _beat_repeats(case, recorder)
                 while snapshots and snapshots[0] <= state.t * (1 + 1e-12):
                     when = snapshots.pop(0)
                     field, q = _between(model, previous, last_output, state, output, when)
@@ -194,7 +192,7 @@ def _run_case(case: Case, model: CiliaModel, out: Path, resume: bool, progress: 
     if finished and (not recorder.shape_t or recorder.shape_t[-1] < state.t):
         recorder.record_shape(state.t, state.q)  # the final shape is always in the results
     checkpoint()
-    summary = _write_outputs(case, recorder, out, step, time.perf_counter() - wall0, error)
+    summary = _write_outputs(case, recorder, out, step, stepper.rejected, time.perf_counter() - wall0, error)
     if (out / SNAPSHOT_DIR).is_dir():
         write_collection(out / SNAPSHOT_DIR)
     if error is not None:
@@ -217,14 +215,19 @@ def _between(model: CiliaModel, s0: BeamState, out0, s1: BeamState, out1, t: flo
     return model.flow_field(mixed), (1.0 - w) * s0.q + w * s1.q
 
 
-def _last_cycle_periodic(case: Case, recorder: Recorder) -> bool:
-    """Whether the last complete cycle recorded repeats the one before within
-    ``run.periodic_tolerance`` (:func:`~magcilia.recording.periodic_cycles`)."""
-    metrics = cycle_metrics(np.asarray(recorder.t), np.asarray(recorder.flux), case.beat_period, case.geometry.length)
-    if metrics["Q_p"].size < 2:
-        return False
-    changes = periodicity(metrics, recorder.cycle_shapes, case.geometry.length)
-    return bool(periodic_cycles(changes, case.run.periodic_tolerance)[-1])
+def _beat_repeats(case: Case, recorder: Recorder) -> bool:
+    """Whether the beat that ends at the latest phase sample repeats the beat before it
+    within ``run.periodic_tolerance``, in its flows and in its shape
+    (:meth:`~magcilia.recording.Recorder.last_beat`). Checked at every phase sample, not
+    only at the beat boundaries: the start-up transient of a warm start dies out within
+    part of a beat, and any beat of a periodic motion has the flows of every other."""
+    beat = recorder.last_beat(case.beat_period, case.geometry.length)
+    return beat is not None and _repeats(beat, case.run.periodic_tolerance)
+
+
+def _repeats(beat: dict, tolerance: float) -> bool:
+    return beat["flow_change"] is not None and beat["shape_change"] is not None and \
+        beat["flow_change"] < tolerance and beat["shape_change"] < tolerance
 
 
 def _fresh_start(case: Case, model: CiliaModel):
@@ -233,68 +236,71 @@ def _fresh_start(case: Case, model: CiliaModel):
     recorder = Recorder(case.run.output_every)
     state = model.initial_state() if case.run.start_from is None else start_state(case, model.beams)
     recorder.record_shape(0.0, state.q)
-    recorder.record_phases(0.0, state.q, 0.0, state.q, case.beat_period)
+    rates = model.beams.node_rates(state.v)
+    recorder.record_phases(0.0, state.q, rates, 0.0, state.q, rates, case.beat_period)
     return state, 0, recorder, None
 
 
-def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, wall: float, error: str | None) -> dict:
+def _write_outputs(case: Case, recorder: Recorder, out: Path, steps: int, rejected: int, wall: float,
+                   error: str | None) -> dict:
     groups = case.dimensionless_groups()
     ds, metrics = results_dataset(case, recorder, groups, __version__, wall)
     write_results(out, ds)
-    n = metrics["Q_p"].size
-    def last(key):  # null: no complete cycle, or a metric undefined (flows at round-off)
-        return float(metrics[key][-1]) if n and np.isfinite(metrics[key][-1]) else None
+    beat = recorder.last_beat(case.beat_period, case.geometry.length)
+    def last(key):  # null: no whole beat, or a metric undefined (flows at round-off)
+        return float(beat[key]) if beat is not None and np.isfinite(beat[key]) else None
 
+    t_beat = case.beat_period
     summary = {
         "case": case.name,
         "net_flow_normalised": last("net_flow"),
         "effectiveness": last("effectiveness"),
         "Q_p_m2": last("Q_p"),
         "Q_n_m2": last("Q_n"),
-        "cycles_completed": n,
-        "metrics_of_cycle": n if n else None,  # the cycle (from 1) that the figures above are of
+        # the beat (in beats from the start) that the figures above are of: the last one run
+        "metrics_of_beats": None if beat is None else [beat["end"] / t_beat - 1.0, beat["end"] / t_beat],
+        "cycles_completed": int(metrics["Q_p"].size),
+        "beats_run": float(recorder.t[-1]) / t_beat,
         "steps": steps,
+        "rejected_steps": rejected,
         "simulated_time_s": float(recorder.t[-1]),
         "wall_time_s": wall,
         "dimensionless": groups,
         "sign_convention": SIGN_CONVENTION,
         "status": "ok" if error is None else f"stopped: {error}",
-        "periodicity": periodicity_report(case, metrics, ds),
+        "periodicity": periodicity_report(case, beat),
     }
-    if n and metrics["at_round_off"][-1]:
-        summary["warning"] = (f"the last cycle moved Q_p + Q_n = {metrics['Q_p'][-1] + metrics['Q_n'][-1]:.3g} m^2, "
+    if beat is not None and beat["at_round_off"]:
+        summary["warning"] = (f"the last beat moved Q_p + Q_n = {beat['Q_p'] + beat['Q_n']:.3g} m^2, "
                               "below 1e-10 of pi L^2 / 2: round-off, no pumping; its net flow and effectiveness are "
                               "undefined (null)")
     write_json(out / "summary.json", summary)
     return summary
 
 
-def periodicity_report(case: Case, metrics: dict, ds) -> dict:
-    """Whether the run's last cycle repeats the one before within ``run.periodic_tolerance``:
-    ``periodic``, the ``tolerance``, the last cycle's ``flow_change`` and ``shape_change``
-    (:func:`~magcilia.recording.periodicity`), the ``first_periodic_cycle`` (from 1; null
-    for none) and a plain ``verdict``."""
+def periodicity_report(case: Case, beat: dict | None) -> dict:
+    """Whether the run's last beat (:meth:`~magcilia.recording.Recorder.last_beat`, None
+    for a run shorter than a beat) repeats the beat before it within
+    ``run.periodic_tolerance``: ``periodic``, the ``tolerance``, its ``flow_change`` and
+    ``shape_change`` (:func:`~magcilia.recording.last_beat`), ``ends_at_beat`` (the end of
+    that beat, in beats from the start) and a plain ``verdict``."""
     tol = case.run.periodic_tolerance
-    n = metrics["Q_p"].size
-    flow = ds["flow_change"].values if n else np.zeros(0)
-    shape = ds["shape_change"].values if n else np.zeros(0)
-    repeats = periodic_cycles({"flow_change": flow, "shape_change": shape}, tol)
-    first = int(np.argmax(repeats)) + 1 if repeats.any() else None
-    periodic = bool(n >= 2 and repeats[-1])
-    last_flow = float(flow[-1]) if n >= 2 else None
-    last_shape = float(shape[-1]) if n else None
+    flow = None if beat is None else beat["flow_change"]
+    shape = None if beat is None else beat["shape_change"]
+    end = None if beat is None else beat["end"] / case.beat_period
+    periodic = beat is not None and _repeats(beat, tol)
     if periodic:
-        verdict = (f"periodic: cycle {n} repeats cycle {n - 1} within {tol:g} (flows {last_flow:.1e}, "
-                   f"shape {last_shape:.1e} L)")
-    elif n < 2:
-        verdict = (f"NOT SHOWN PERIODIC: {n} complete cycle(s), two are needed to compare; the results may be a "
+        verdict = (f"periodic: the beat ending at {end:.3g} beats repeats the one before within {tol:g} (flows "
+                   f"{flow:.1e}, shape {shape:.1e} L)")
+    elif flow is None:
+        verdict = ("NOT SHOWN PERIODIC: less than two whole beats, two are needed to compare; the results may be a "
                    "start-up transient (run.beats = \"periodic\" runs until they repeat)")
     else:
-        verdict = (f"NOT PERIODIC: cycle {n} differs from cycle {n - 1} by {last_flow:.1e} in its flows and "
-                   f"{last_shape:.1e} L in its shape, more than run.periodic_tolerance = {tol:g}; the results "
+        verdict = (f"NOT PERIODIC: the beat ending at {end:.3g} beats differs from the one before by {flow:.1e} in its "
+                   f"flows and {shape:.1e} L in its shape, more than run.periodic_tolerance = {tol:g}; the results "
                    "are still a transient (run more beats, or run.beats = \"periodic\")")
-    return {"periodic": periodic, "tolerance": tol, "cycles": n, "flow_change": last_flow,
-            "shape_change": last_shape, "first_periodic_cycle": first, "verdict": verdict}
+    return {"periodic": periodic, "tolerance": tol, "flow_change": flow, "shape_change": shape,
+            "ends_at_beat": end, "verdict": verdict}
 
 
 class _progress:

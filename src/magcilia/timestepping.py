@@ -161,15 +161,17 @@ class AdaptiveSteps:
         return t >= self.t_end * (1.0 - 1e-12)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """What a checkpoint needs to continue exactly: the next dt and the history."""
+        """What a checkpoint needs to continue exactly: the next dt, the history, and the
+        steps rejected so far."""
         h = self.history
-        return dict(adaptive_dt=np.float64(self.dt), history_t=np.array([s.t for s in h]),
-                    history_q=np.array([s.q for s in h]), history_v=np.array([s.v for s in h]),
-                    history_a=np.array([s.a for s in h]))
+        return dict(adaptive_dt=np.float64(self.dt), adaptive_rejected=np.int64(self.rejected),
+                    history_t=np.array([s.t for s in h]), history_q=np.array([s.q for s in h]),
+                    history_v=np.array([s.v for s in h]), history_a=np.array([s.a for s in h]))
 
     def restore(self, data, state: BeamState) -> None:
         """Continue from :meth:`arrays` saved with ``state`` (the last state of the history)."""
         self.dt = float(data["adaptive_dt"])
+        self.rejected = int(data["adaptive_rejected"])
         h = [BeamState(q, v, a, float(t)) for t, q, v, a in
              zip(data["history_t"], data["history_q"], data["history_v"], data["history_a"])]
         self.history = [*h[:-1], state]

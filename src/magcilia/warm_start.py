@@ -10,9 +10,13 @@ time ``(phi_i - phi_src) / w`` later (a hard-magnetic cilium whose magnetization
 by ``alpha_i`` from cilium 0's, as if its lag were ``phi_i + alpha_i``): it starts in the
 source's shape at the fraction ``frac(-(phi_i - phi_src) / (w t_beat))`` of its cycle
 (``w t_beat`` is a half-turn where the couple is even in ``B``, a turn otherwise), moved
-to its own base and interpolated between the two nearest kept times (:func:`_between_shapes`). It starts at
-rest: the inertia of the cilia is small (``In``), and the fluid sets their velocities
-within a few steps.
+to its own base and interpolated between the two nearest kept times (:func:`_between_shapes`),
+with the source's rates there (``cycle_rates``, linearly interpolated, scaled by the ratio
+of the beat periods). A start at rest in the right shapes is an impulse: the cilia's
+inertia is small (``In``) and the fluid sets their velocities within a few steps, but those
+steps move the flow of the first cycle by a few 1e-3, more than a run's periodicity
+tolerance, so a case started from its own periodic beat at rest needs a third cycle to be
+shown periodic. With the rates, such a start repeats its source's cycle to a few 1e-4.
 
 Only the geometry of the beams must agree with the source's (their nodes and bases'
 height); the field, the fluid and the numerics may differ: the source gives a start, not
@@ -34,10 +38,11 @@ if TYPE_CHECKING:
     from .config import Case
 
 
-def source_cycle(directory: str | Path) -> tuple[NDArray, Case]:
-    """The last complete cycle of the finished run in ``directory``: configurations
-    (phases, n_cilia, n_nodes, 3) and its :class:`~magcilia.config.Case`; ``ValueError``
-    naming ``run.start_from`` where there is none."""
+def source_cycle(directory: str | Path) -> tuple[NDArray, NDArray | None, Case]:
+    """The last complete cycle of the finished run in ``directory``: configurations and
+    their rates (phases, n_cilia, n_nodes, 3 each; the rates None where the results hold
+    none) and its :class:`~magcilia.config.Case`; ``ValueError`` naming ``run.start_from``
+    where there is none."""
     import xarray as xr
 
     path = Path(directory) / "results.nc"
@@ -50,19 +55,20 @@ def source_cycle(directory: str | Path) -> tuple[NDArray, Case]:
                 raise ValueError(f"run.start_from = {str(directory)!r}: its results hold no complete beat cycle "
                                  "(cycle_states); run that case for at least one beat")
             states = ds["cycle_states"].values
+            rates = ds["cycle_rates"].values if "cycle_rates" in ds else None
             config = json.loads(ds.attrs["config_json"])
     except (OSError, KeyError) as err:
         raise ValueError(f"run.start_from = {str(directory)!r}: {path} cannot be read ({err})") from err
     from .config import Case
 
-    return states, Case.model_validate(config)
+    return states, rates, Case.model_validate(config)
 
 
 def start_state(case, beams: CiliaBeams) -> BeamState:
-    """The state at rest (t = 0) in which ``case``'s beams ``beams`` start from the beat of
-    the run in ``case.run.start_from`` (module docstring); ``ValueError`` naming the key
-    where that run's beams do not match."""
-    states, source_case = source_cycle(case.run.start_from)
+    """The state (t = 0) in which ``case``'s beams ``beams`` start from the beat of the run
+    in ``case.run.start_from`` (module docstring); ``ValueError`` naming the key where that
+    run's beams do not match."""
+    states, rates, source_case = source_cycle(case.run.start_from)
     phase0 = source_case.unit_cell.phases[0]
     n_phases = states.shape[0]
     if states.shape[2] != beams.n_nodes:
@@ -74,10 +80,12 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
             raise ValueError(f"run.start_from = {case.run.start_from!r}: its geometry.{key} = {theirs}, this case's "
                              f"{getattr(case.geometry, key)} (the cilia must be the same)")
     source = states[:, 0]  # (phases, n_nodes, 3): the source's first cilium
+    source_rates = None if rates is None else rates[:, 0] * (source_case.beat_period / case.beat_period)
     if not np.allclose(source[:, 0, 1], beams.bases[0, 1], rtol=0.0, atol=1e-12):
         raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia are clamped at another height "
                          "(numerics.contact_gap must agree)")
     q = beams.q_rest.copy()
+    v = np.zeros((beams.n_cilia, beams.n_nodes, 3))
     cell = case.unit_cell
     turned = cell.magnet_angles if case.material.remanence > 0.0 else (0.0,) * cell.n_cilia
     beat_angle = 2.0 * np.pi * case.beat_period / case.field.period
@@ -87,8 +95,9 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
         j = int(np.floor(k)) % n_phases
         w = k - np.floor(k)
         q[i] = _between_shapes(source[j], source[(j + 1) % n_phases], w, beams.bases[i])
-    z = np.zeros((beams.n_cilia, beams.n_free))
-    return BeamState(q, z, z.copy(), 0.0)
+        if source_rates is not None:
+            v[i] = (1.0 - w) * source_rates[j] + w * source_rates[(j + 1) % n_phases]
+    return BeamState(q, beams.free(v.reshape(beams.n_cilia, -1)), np.zeros((beams.n_cilia, beams.n_free)), 0.0)
 
 
 def _between_shapes(a: NDArray, b: NDArray, w: float, base: NDArray) -> NDArray:

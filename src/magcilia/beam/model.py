@@ -342,6 +342,12 @@ class CiliaBeams:
         """Free part (drop the clamped node's three DOFs) of (..., n_dofs) vectors."""
         return vector[..., 3:]
 
+    def node_rates(self, v: NDArray) -> NDArray:
+        """The rates ``v`` (n_cilia, n_free) of the free DOFs as nodal rates (n_cilia,
+        n_nodes, 3) [m/s, rad/s], the clamped node's zero (the layout of ``q``)."""
+        v = np.asarray(v, dtype=float)
+        return np.concatenate([np.zeros(v.shape[:-1] + (3,)), v], axis=-1).reshape(v.shape[:-1] + (self.n_nodes, 3))
+
     def free_matrix(self, matrix: NDArray) -> NDArray:
         return matrix[..., 3:, 3:]
 
