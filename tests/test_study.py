@@ -92,6 +92,30 @@ def test_bad_sweeps_are_refused_before_any_work(tmp_path):
         Sweep.load(bad)
 
 
+def test_cases_start_from_their_neighbour_along_the_warm_start_axis():
+    """``warm_start_along = "geometry.spacing"``: a case at the second or third spacing
+    starts from the same phase at the spacing before; at the first spacing a phase-lagged
+    case starts from its in-phase case, which starts from rest. An axis that changes the
+    cilia, or one that is not of the sweep, is refused naming the key."""
+    base = {"numerics": COARSE}
+    axes = {"field.phase": ("in-phase", "4/1"), "geometry.spacing": (167e-6, 250e-6, 500e-6)}
+    sweep = Sweep(SweepSpec(name="s", base=base, axes=axes, warm_start_along="geometry.spacing"))
+    ids = {c.values: c.id for c in sweep.cases}
+    expected = {ids[("4/1", 167e-6)]: ids[("in-phase", 167e-6)],
+                **{ids[(p, b)]: ids[(p, a)] for p in ("in-phase", "4/1") for a, b in ((167e-6, 250e-6),
+                                                                                    (250e-6, 500e-6))}}
+    assert sweep.sources == expected
+    plain = Sweep(SweepSpec(name="s", base=base, axes=axes))
+    assert plain.sources == {ids[("4/1", s)]: ids[("in-phase", s)] for s in (167e-6, 250e-6, 500e-6)}
+    with pytest.raises(ValueError, match="warm_start_along.*other cilia"):
+        Sweep(SweepSpec(name="s", base=base, axes={"numerics.beam_elements": (10, 12)},
+                        warm_start_along="numerics.beam_elements"))
+    with pytest.raises(ValueError, match="warm_start_along.*not an axis"):
+        SweepSpec(name="s", base=base, axes=axes, warm_start_along="field.amplitude")
+    with pytest.raises(ValueError, match="warm_start_along.*numbers"):
+        SweepSpec(name="s", base=base, axes=axes, warm_start_along="field.phase")
+
+
 def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     """Two worker processes; the cases at B0 = 0.5 T fail (the step is too large for so strong
     a field) and are recorded as failed while the others finish; the table holds what the

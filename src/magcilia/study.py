@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ._atomic import atomic_path
 from .config import Case, describe_validation_error
@@ -69,6 +69,10 @@ class SweepSpec(BaseModel):
     error_bars: ErrorBars | None = None
     warm_start: bool = Field(True, description="start each case with a phase lag from the beat of the sweep's "
                              "in-phase case that differs from it in field.phase alone (run.start_from)")
+    warm_start_along: str | None = Field(None, description="an axis of numbers (e.g. \"geometry.spacing\"): each "
+                                         "case not at its first value starts from the beat of the case at the value "
+                                         "before it, the other values alike (run.start_from); the cases at its first "
+                                         "value start as warm_start says")
 
     @field_validator("axes")
     @classmethod
@@ -85,6 +89,26 @@ class SweepSpec(BaseModel):
             if repeated is not None:
                 raise ValueError(f"{key!r} gives the value {repeated!r} twice; each value once")
         return v
+
+    @model_validator(mode="after")
+    def _along(self):
+        key = self.warm_start_along
+        if key is None:
+            return self
+        if not self.warm_start:
+            raise ValueError("warm_start_along needs warm_start = true")
+        if key not in self.axes:
+            raise ValueError(f"warm_start_along = {key!r} is not an axis of this sweep; its axes are {list(self.axes)}")
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in self.axes[key]):
+            raise ValueError(f"warm_start_along = {key!r}: its values {list(self.axes[key])} must all be numbers")
+        return self
+
+
+def _same_cilia(a: Case, b: Case) -> bool:
+    """Whether two cases' cilia are alike enough for one to start from the other's beat
+    (:func:`magcilia.warm_start.start_state`)."""
+    return all(getattr(a.geometry, k) == getattr(b.geometry, k) for k in ("length", "h0", "h1")) and all(
+        getattr(a.numerics, k) == getattr(b.numerics, k) for k in ("beam_elements", "contact_gap"))
 
 
 def _merge(base: dict, overrides: dict) -> dict:
@@ -144,10 +168,12 @@ class Sweep:
         self.sources = self._beat_sources() if spec.warm_start else {}
 
     def _beat_sources(self) -> dict[str, str]:
-        """Per case id, the id of the sweep's in-phase case that differs from it in
-        ``field.phase`` and ``material.remanent_phase`` alone (and whose beat it starts from,
-        :mod:`magcilia.warm_start`), for the cases that have one and set no
-        ``run.start_from`` of their own."""
+        """Per case id, the id of the case whose beat it starts from (:mod:`magcilia.warm_start`),
+        for the cases that set no ``run.start_from`` of their own: along ``warm_start_along``
+        the case at the value before (the other values alike); else the sweep's in-phase
+        case that differs from it in ``field.phase`` and ``material.remanent_phase`` alone.
+        ``ValueError`` naming ``warm_start_along`` where its neighbours' cilia differ (a
+        beat is passed on between cilia of one geometry and beam mesh only)."""
         def without_phase(case: Case) -> str:
             data = case.model_dump()
             data["field"].pop("phase")
@@ -157,9 +183,23 @@ class Sweep:
 
         in_phase = {without_phase(c.case): c.id for c in self.all_cases if c.case.unit_cell.n_cilia == 1
                     and c.case.unit_cell.phase_difference == 0.0 and c.case.unit_cell.magnet_offset == 0.0}
-        return {c.id: in_phase[without_phase(c.case)] for c in self.all_cases
-                if c.case.run.start_from is None and c.id not in in_phase.values()
-                and without_phase(c.case) in in_phase}
+        sources = {c.id: in_phase[without_phase(c.case)] for c in self.all_cases
+                   if c.case.run.start_from is None and c.id not in in_phase.values()
+                   and without_phase(c.case) in in_phase}
+        along = self.spec.warm_start_along
+        if along is not None:
+            axis = list(self.axes).index(along)
+            by_index = {c.index: c for c in self.cases}
+            for c in self.cases:
+                if c.index[axis] == 0 or c.case.run.start_from is not None:
+                    continue
+                before = by_index[c.index[:axis] + (c.index[axis] - 1,) + c.index[axis + 1:]]
+                if not _same_cilia(before.case, c.case):
+                    raise ValueError(f"warm_start_along = {along!r}: the cases {before.id} and {c.id} have other "
+                                     "cilia (geometry.length, h0, h1, numerics.beam_elements and contact_gap must "
+                                     "agree for one to start from the other's beat)")
+                sources[c.id] = before.id
+        return sources
 
     def _error_bar_levels(self, spec: ErrorBars | None) -> dict[str, list[SweepCase]]:
         """Per case with error bars, its levels (the case itself at factor 1), ids ``<case>__<level>``."""

@@ -18,9 +18,12 @@ def _save_both(fig, out: Path, stem: str) -> list[Path]:
 
 def _by_spacing(ds):
     """(label, 1-D sub-dataset over phase sorted by phase difference) for every combination
-    of the other axes (typically the spacing, labelled by a / L)."""
+    of the other axes (typically the spacing, labelled by a / L, from the closest; a sweep
+    may run its spacings in another order, for its warm starts)."""
     import itertools
 
+    if "spacing" in ds.dims:
+        ds = ds.sortby("spacing")
     others = [d for d in ds.dims if d != "phase"]
     if not others:  # a sweep over the phase alone: one group, labelled by its spacing
         label = f"a/L = {float(np.ravel(ds.a_over_L.values)[0]):.3g}" if "a_over_L" in ds else "all cases"
@@ -121,7 +124,35 @@ def study_table(ds) -> str:
 
 
 def _one_table(ds) -> str:
-    """:func:`study_table` of a study over the phase and the spacing."""
+    """:func:`study_table` of a study over the phase and the spacing, followed, where the
+    cases report them, by the beats each ran and its accepted and rejected steps."""
+    return _flow_table(ds) + ("" if "beats" not in ds else "\n" + _cost_table(ds))
+
+
+def _cost_table(ds) -> str:
+    """Per case: the beats it ran until its last beat repeated the one before (or its
+    most), and its accepted and rejected steps."""
+    groups = _by_spacing(ds)
+    head = "| Δφ / π | n | " + " | ".join(f"{label}: beats, steps (rejected)" for label, _ in groups) + " |"
+    rule = "|---|---|" + "---|" * len(groups)
+    first = groups[0][1]
+    rows = []
+    for k in range(first.sizes["phase"]):
+        cells = []
+        for _, g in groups:
+            if str(g.status.values[k]) != "ok":
+                cells.append(str(g.status.values[k]).split(":")[0])
+                continue
+            rejected = float(g.rejected.values[k]) if "rejected" in g else np.nan
+            cells.append(f"{float(g.beats.values[k]):.2f}, {int(g.steps.values[k])}"
+                         + (f" ({int(rejected)})" if np.isfinite(rejected) else ""))
+        rows.append(f"| {float(first.phase_difference.values[k]) / np.pi:.3f} | {first.phase.values[k]} | "
+                    + " | ".join(cells) + " |")
+    return "\n".join([head, rule, *rows]) + "\n"
+
+
+def _flow_table(ds) -> str:
+    """Net flow and effectiveness per phase and spacing, with the error bounds where run."""
     groups = _by_spacing(ds)
     head = "| Δφ / π | n | wave | " + " | ".join(f"{label}: net flow, effectiveness" for label, _ in groups) + " |"
     rule = "|---|---|---|" + "---|" * len(groups)
