@@ -72,7 +72,8 @@ from .._validate import positive, positive_int
 from ..accel import kernel
 from ..analytical import point_force_flux
 
-#: the top wall's series is summed until its terms fall below exp(-SERIES_DECAY) of the first
+#: the top wall's series is summed, for each pair of points, until its terms fall below
+#: exp(-SERIES_DECAY) of the pair's first
 SERIES_DECAY = 36.0
 
 
@@ -122,7 +123,8 @@ class ChannelGreen:
 
     def _top_wall(self, x: NDArray, x0: NDArray, modes: int, out: NDArray) -> None:
         """Add the top wall's part of ``G_walls``, ``modes`` terms of its series (:func:`_top_wall_pairs`)."""
-        _top_wall_pairs(x, x0, self.kappa, self.height, 2 / (self.viscosity * self.width), modes, x0 is x, out)
+        _top_wall_pairs(x, x0, self.kappa, self.height, 2 / (self.viscosity * self.width), modes, SERIES_DECAY,
+                        x0 is x, out)
 
     def _mean(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         y, y0 = x[:, 1][:, None], x0[:, 1][None, :]
@@ -280,12 +282,15 @@ def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDAr
 
 
 @kernel
-def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, symmetric: bool,
-                    out: NDArray) -> None:
+def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, decay: float,
+                    symmetric: bool, out: NDArray) -> None:
     """Add the top wall's part of ``G_walls`` (``h - h_0``, module docstring), modes ``k = m kappa``
-    for ``m = 1 .. modes``, for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to ``out``
-    (n, m, 2, 2), ``scale = 2 / (mu W)``; ``symmetric``: ``x0`` is ``x``, each pair formed
-    once (``h`` and ``h_0`` are each reciprocal, so their difference is).
+    for ``m = 1 .. modes`` at most, for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
+    ``out`` (n, m, 2, 2), ``scale = 2 / (mu W)``: for each pair the modes until its terms,
+    which fall as ``exp(-k (2H - y - y0))``, fall below ``exp(-decay)`` of its first (a pair
+    low in the channel needs fewer than one near mid-height); ``symmetric``: ``x0`` is
+    ``x``, each pair formed once (``h`` and ``h_0`` are each reciprocal, so their
+    difference is).
 
     A mode's ``h = sum_p e_p(y) c_p(y0)`` with ``e = (e^{-ky}, y e^{-ky}, e^{-k(H-y)}, (H - y)
     e^{-k(H-y)})``; the four coefficients ``c`` (and their ``y0``-derivatives) make ``g_inf
@@ -335,8 +340,11 @@ def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: floa
             cos[i, mode], sin[i, mode] = np.cos(k * x[i, 0]), np.sin(k * x[i, 0])
     for i in range(n):  # each pair once, its modes summed in place
         for j in range(i if symmetric else 0, m):
+            # the pair's own terms fall as exp(-k (2H - y - y0)): those below exp(-decay) of its first are left out
+            clearance = max(2.0 * H - x[i, 1] - x0[j, 1], 1e-6 * H)
+            pair_modes = min(modes, max(4, int(np.ceil(decay / (kappa * clearance)))))
             xx = xy = yx = yy = 0.0
-            for mode in range(modes):
+            for mode in range(pair_modes):
                 k = (mode + 1) * kappa
                 h = h_y = h_y0 = h_yy0 = 0.0
                 for p in range(4):
