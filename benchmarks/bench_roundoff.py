@@ -1,10 +1,10 @@
 """Benchmark: how far round-off moves the default case's result through the adaptive step.
 
 The default case (``magcilia run`` with no case file: in phase, a/L = 1.67, the boundary
-integral, the adaptive BDF2 step, run until a cycle repeats) with its first step
+integral, the adaptive BDF2 step, run until a beat repeats) with its first step
 ``numerics.dt`` changed by the relative amounts ``--perturbations``: a change far below
 any error of the method, which reaches the result only through the steps the controller
-then takes. Per run: the steps, the cycles, the net flow and effectiveness, and their
+then takes. Per run: the steps, the beats, the net flow and effectiveness, and their
 change from the unperturbed run, relative. ``--json`` writes them for the accuracy page.
 
 Run:  python benchmarks/bench_roundoff.py [--perturbations 1e-7 -1e-7 4e-7 -4e-7 1e-6]
@@ -30,7 +30,7 @@ def run(relative: float) -> dict:
                                 "run": {**base.run.model_dump(), "figures": False}})
     with tempfile.TemporaryDirectory() as out:
         s = run_case(case, Path(out), progress=False)
-    return {"relative_change_of_dt": relative, "steps": s["steps"], "cycles": s["cycles_completed"],
+    return {"relative_change_of_dt": relative, "steps": s["steps"], "beats": s["beats_run"],
             "net_flow": s["net_flow_normalised"], "effectiveness": s["effectiveness"]}
 
 
@@ -51,10 +51,10 @@ if __name__ == "__main__":
     args = parser.parse_args()
     result = main(args.perturbations)
     ref = result["reference"]
-    print(f"unperturbed: net flow {ref['net_flow']:.6f}, {ref['steps']} steps, {ref['cycles']} cycles")
+    print(f"unperturbed: net flow {ref['net_flow']:.6f}, {ref['steps']} steps, {ref['beats']:.3f} beats")
     for r in result["runs"]:
         print(f"dt x (1 {r['relative_change_of_dt']:+.1e}): net flow {r['net_flow']:.6f} "
-              f"({100 * r['net_flow_change']:.3f} %), {r['steps']} steps, {r['cycles']} cycles")
+              f"({100 * r['net_flow_change']:.3f} %), {r['steps']} steps, {r['beats']:.3f} beats")
     print(f"largest change of the net flow: {100 * result['largest_net_flow_change']:.3f} %")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))

@@ -207,6 +207,7 @@ def write_performance_tables(source: Path, target: Path) -> None:
         (target / name).write_text("\n".join(rows) + "\n")
 
     write_study_cost(HERE / "study" / "study.csv", target / "performance_study.md")
+    write_warm_start_table(source, target)
 
     threads = json.loads((source / "threads.json").read_text())
     rows = ["| case | blocks of steps | one thread against the fluid thread of the earlier version, median (range) |",
@@ -289,16 +290,47 @@ def write_study_cost(study_csv: Path, target: Path) -> None:
         return
     with study_csv.open() as f:
         cases = [c for c in csv.DictReader(f) if c["status"] == "ok"]
-    rows = ["| coupling | cases | case time | beats a case, mean (largest) | steps a beat, mean (largest) |",
-            "|---|---|---|---|---|"]
+    rows = ["| coupling | cases | case time | beats a case, mean (largest) | steps a beat, mean (largest) | "
+            "rejected steps, all cases |", "|---|---|---|---|---|---|"]
     for coupling in sorted({c["coupling"] for c in cases}):
         group = [c for c in cases if c["coupling"] == coupling]
-        beats = [float(c["cycles"]) for c in group]
-        per_beat = [float(c["steps"]) / float(c["cycles"]) for c in group]
+        beats = [_beats(c) for c in group]
+        per_beat = [float(c["steps"]) / b for c, b in zip(group, beats)]
         minutes = sum(float(c["wall_time"]) for c in group) / 60
+        rejected = sum(int(float(c["rejected"])) for c in group) if "rejected" in group[0] else "–"
         rows.append(f"| `{coupling}` | {len(group)} | {minutes:.0f} core-minutes | {sum(beats) / len(beats):.2f} "
-                    f"({max(beats):.0f}) | {sum(per_beat) / len(per_beat):.0f} ({max(per_beat):.0f}) |")
+                    f"({max(beats):.2f}) | {sum(per_beat) / len(per_beat):.0f} ({max(per_beat):.0f}) | {rejected} |")
     target.write_text("\n".join(rows) + "\n")
+
+
+def _beats(case: dict) -> float:
+    """The beats a case of a ``study.csv`` ran (its complete cycles, where the table is older)."""
+    return float(case["beats"]) if case.get("beats") else float(case["cycles"])
+
+
+def write_warm_start_table(source: Path, target: Path) -> None:
+    """The sweeps tutorial's table of starts, from ``benchmarks/bench_warm_start.py --json``."""
+    import json
+
+    path = source / "warm_start.json"
+    if not path.exists():
+        return
+    starts = ("rest", "in-phase beat", "neighbouring spacing")
+    names = {"rest": "from rest", "in-phase beat": "from the in-phase beat",
+             "neighbouring spacing": "from the same phase at a/L = 2.5"}
+    rows = ["| case | " + " | ".join(f"{names[s]}: beats, steps, net flow" for s in starts) + " |",
+            "|---|---|---|---|"]
+    for row in json.loads(path.read_text()):
+        cells = [f"{row[s]['beats']:.2f}, {row[s]['steps']}, {row[s]['net_flow']:.5f}" for s in starts]
+        rows.append(f"| `{row['phase']}` | " + " | ".join(cells) + " |")
+    rows.append("")
+    for row in json.loads(path.read_text()):
+        rows.append(f"Net flow per complete cycle of `{row['phase']}`: "
+                    + "; ".join(f"{names[s]}: " + ", ".join(f"{x:.4f}" for x in row[s]["net_flow_per_cycle"])
+                                for s in starts) + ".")
+        rows.append("")
+    target.mkdir(parents=True, exist_ok=True)
+    (target / "warm_start.md").write_text("\n".join(rows))
 
 
 def write_accuracy_tables(source: Path, target: Path) -> None:
@@ -397,10 +429,10 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
         ref = data["reference"]
         rows = ["| first step `numerics.dt` | net flow | effectiveness | change of the net flow | beats | steps |",
                 "|---|---|---|---|---|---|",
-                f"| unchanged | {ref['net_flow']:.5f} | {ref['effectiveness']:.5f} | – | {ref['cycles']} | "
+                f"| unchanged | {ref['net_flow']:.5f} | {ref['effectiveness']:.5f} | – | {ref['beats']:.3f} | "
                 f"{ref['steps']} |"]
         rows += [f"| × (1 {r['relative_change_of_dt']:+.0e}) | {r['net_flow']:.5f} | {r['effectiveness']:.5f} | "
-                 f"{100 * r['net_flow_change']:.3f} % | {r['cycles']} | {r['steps']} |" for r in data["runs"]]
+                 f"{100 * r['net_flow_change']:.3f} % | {r['beats']:.3f} | {r['steps']} |" for r in data["runs"]]
         rows += ["", f"Largest change of the net flow: **{100 * data['largest_net_flow_change']:.3f} %**."]
         (target / "accuracy_roundoff.md").write_text("\n".join(rows) + "\n")
     orders = [(HERE / "figures" / "accuracy" / f"order_{name}.json") for name in ("in_phase", "12_1")]
@@ -447,6 +479,6 @@ def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
                f"{_pct(float(c['effectiveness']) / float(base['effectiveness']) - 1)}") if c is not base else "–"
         rows.append("| " + " | ".join(f"{float(c[k]):g}" for k in keys)
                     + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} | "
-                    f"{int(float(c['cycles']))}{'' if c.get('periodic', '1') == '1' else ' (not periodic)'} | "
+                    f"{_beats(c):g}{'' if c.get('periodic', '1') == '1' else ' (not periodic)'} | "
                     f"{int(float(c['steps']))} |")
     target.write_text("\n".join(rows) + "\n")

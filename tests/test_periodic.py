@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from magcilia.cli import app
 from magcilia.config import Case
-from magcilia.recording import cycle_metrics, periodic_cycles, periodicity
+from magcilia.recording import cycle_metrics, periodicity
 from magcilia.simulation import run_case
 
 #: the coarse in-phase case of the paper's method (a beat in about two seconds), whose
@@ -53,7 +53,8 @@ def test_cycle_changes_of_a_decaying_transient():
     assert np.allclose(changes["flow_change"][1:], np.abs(np.diff(c)) / c[1:], rtol=1e-5)
     assert np.allclose(changes["shape_change"], 3.0 ** -np.arange(cycles), rtol=1e-12)
     # periodic to 0.12 where both the flow (1 / (2^k + 1)) and the shape (3^-k) changes fall below it
-    assert list(periodic_cycles(changes, 0.12)) == [False, False, False, True, True]
+    periodic = (changes["flow_change"] < 0.12) & (changes["shape_change"] < 0.12)
+    assert list(periodic) == [False, False, False, True, True]
 
 
 def test_a_periodic_run_stops_at_the_first_beat_that_repeats_and_equals_the_fixed_run(tmp_path):

@@ -153,8 +153,13 @@ def test_tiny_sweep_on_a_local_distributed_cluster(tmp_path):
     assert {"net_flow_effectiveness.pdf", "net_flow_effectiveness.png", "flows_Qp_Qn.pdf", "flows_Qp_Qn.png",
             "flux_in_phase_standing_AM.png"} <= names
     assert all(p.stat().st_size > 5_000 for p in paths if p.suffix in (".png", ".pdf"))
-    table = (out / "table.md").read_text().splitlines()
-    assert len(table) == 2 + 2 and "failed" in table[2] and table[3].count("standing") == 1
+    flows, cost = (part.splitlines() for part in (out / "table.md").read_text().split("\n\n"))
+    assert len(flows) == 2 + 2 and "failed" in flows[2] and flows[3].count("standing") == 1
+    # the cost of each case: its beats (one, as asked), accepted and rejected steps (a fixed step)
+    steps = {c: json.loads((out / "cases" / c / "summary.json").read_text())["steps"]
+             for c in ds.case_id.values[:, 0]}
+    assert len(cost) == 2 + 2 and "failed" in cost[2]
+    assert cost[2].split("|")[3].strip() == f"1.00, {steps[ds.case_id.values[0, 0]]} (0)"
 
 
 def test_sweep_on_an_existing_scheduler_by_address(tmp_path):

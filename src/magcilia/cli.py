@@ -349,7 +349,7 @@ def converge(
         raise typer.Exit(1) from err
     console.print(format_convergence(result))
     if result.not_periodic:
-        console.print(escape(f"NOT PERIODIC: the last cycle of the levels of {list(result.not_periodic)} beam "
+        console.print(escape(f"NOT PERIODIC: the last beat of the levels of {list(result.not_periodic)} beam "
                              "elements differs from the one before by more than run.periodic_tolerance; their "
                              "difference mixes the transient with the discretisation error (run.beats = "
                              "\"periodic\")"), style="bold yellow")

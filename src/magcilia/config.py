@@ -299,10 +299,10 @@ class Run(_Section):
     snapshot_every: StrictInt = key(0, "1", "steps between flow field snapshots, for animations and particle "
                               "paths (0: none)", ge=0)
     figures: StrictBool = key(True, "", "write flux.png, tips.png, shapes.png at the end")
-    start_from: str | None = key(None, "", "a finished run's directory (its results.nc) whose last cycle gives "
-                                 "the start: each cilium in the shape of that run's first cilium at the time "
-                                 "of the beat its phase lag asks for, at rest (default: the straight cilia "
-                                 "at rest)")
+    start_from: str | None = key(None, "", "a finished run's directory (its results.nc) whose last beat gives "
+                                 "the start: each cilium in the shape, and with the rates, of that run's first "
+                                 "cilium at the time of the beat its phase lag asks for (default: the straight "
+                                 "cilia at rest)")
 
     @field_validator("beats")
     @classmethod

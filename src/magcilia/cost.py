@@ -10,7 +10,8 @@ The estimates are fits to measured runs, not bounds:
   by the exponent that the default case's tolerance sweep measured
   (``docs/accuracy/tolerance``; :func:`adaptive_steps_per_beat`). Cases far from those (another field, stiffness or
   viscosity) may take a few times more or fewer;
-* a periodic run's steps and time over ``run.max_beats``: at most that, usually half.
+* a periodic run's steps and time over ``run.max_beats``: at most that; such a run
+  usually ends after three or four beats from rest, about 2.5 from a neighbour's beat.
 """
 
 from __future__ import annotations
@@ -20,13 +21,13 @@ import numpy as np
 from .config import Case
 
 #: the fit of :func:`step_seconds` for the boundary integral: fixed [s], per node^2, per node^3
-ARC_STEP = (6.43e-4, 1.2e-7, 1.23e-10)
+ARC_STEP = (7.79e-4, 1.29e-7, 2.84e-11)
 #: the fit of :func:`step_seconds` for point collocation: fixed [s], per (beam node of the cell)^2
 POINT_STEP = (0.906e-3, 1.75e-7)
 #: steps per beat of the adaptive step: ``(a, b, tolerance)`` of ``a + b c`` at that tolerance,
 #: ``c`` the cilia per cell (least squares over the reference study's 30 cases per coupling,
-#: ``docs/study/study.csv``)
-ADAPTIVE_STEPS = {"boundary-integral": (318.2, 483.9, 1e-3), "points": (1094.8, 1251.3, 1e-3)}
+#: their steps over their beats in ``docs/study/study.csv``)
+ADAPTIVE_STEPS = {"boundary-integral": (433.4, 467.6, 1e-3), "points": (1558.8, 1189.2, 1e-3)}
 #: steps per beat grow as tolerance^-TOLERANCE_EXPONENT (the default case at the tolerances
 #: 2e-3 to 2.5e-4 of ``docs/accuracy/tolerance``; 1/2 is BDF2's, the error ~ dt^2)
 TOLERANCE_EXPONENT = 0.49
@@ -179,7 +180,7 @@ def format_info(info: dict) -> str:
         coupling = (f"boundary integral, {info['arc_nodes'][0]} nodes a cilium (wall image on "
                     f"{info['arc_nodes'][1]}), {info['fluid_unknowns']} fluid unknowns")
     steps = (f"steps ~{info['steps']}" + (" (estimated from measured adaptive runs)" if info["adaptive"] else "")
-             + (f" over the most beats, {info['most_beats']:g}; a periodic run usually stops at half" if periodic
+             + (f" over the most beats, {info['most_beats']:g}; a periodic run usually stops at 2.5 to 3.5" if periodic
                 else ""))
     return "\n".join([
         f"case {info['case']}: L = {p['L_m']:.4g} m, h = {p['h0_m']:.3g} -> {p['h1_m']:.3g} m, "
@@ -195,7 +196,7 @@ def format_info(info: dict) -> str:
         f"metachronal wave: {wave}",
         f"coupling: {coupling}",
         f"time: {info['time_scheme']}",
-        ("beats: until a cycle repeats the one before to "
+        ("beats: until a beat repeats the one before to "
          f"{info['periodic_tolerance']:g}, at most {info['most_beats']:g} (run.beats = \"periodic\")"
          if periodic else f"beats: {info['beats']:g}"),
         steps,

@@ -10,6 +10,7 @@ stroke) and ``Q_n = int max(q, 0) dt`` per beat cycle; the net area flow per cyc
 
 from __future__ import annotations
 
+import bisect
 import json
 from pathlib import Path
 
@@ -100,8 +101,9 @@ class Recorder:
         if k < PHASES:
             return None
         end = k * beat_period / PHASES
-        return {"end": end, **last_beat(np.asarray(self.t), np.asarray(self.flux), end, self.beat_apart(),
-                                        beat_period, length)}
+        first = max(bisect.bisect_left(self.t, end - 2 * beat_period) - 1, 0)  # the two beats' steps alone
+        return {"end": end, **last_beat(np.asarray(self.t[first:]), np.asarray(self.flux[first:]), end,
+                                        self.beat_apart(), beat_period, length)}
 
     @property
     def latest_sample(self) -> int:
@@ -256,12 +258,6 @@ def last_beat(t: NDArray, q: NDArray, end: float, shapes: tuple[NDArray, NDArray
         if two else None
     out["shape_change"] = shape_distance(*shapes, length) if two and shapes is not None else None
     return out
-
-
-def periodic_cycles(changes: dict[str, NDArray], tolerance: float) -> NDArray:
-    """Mask (n_cycles,) of the cycles that repeat the one before within ``tolerance``
-    (:func:`periodicity`): flows and the end shape both."""
-    return (changes["flow_change"] < tolerance) & (changes["shape_change"] < tolerance)
 
 
 def results_dataset(case, recorder: Recorder, groups: dict, version: str, wall_time: float):

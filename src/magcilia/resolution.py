@@ -100,7 +100,7 @@ class Convergence:
     fits: dict[str, Extrapolation]
     wall_times: tuple[float, ...]
     memory_gib: tuple[float, ...]
-    #: the beam elements of the levels whose last cycle was not periodic to run.periodic_tolerance
+    #: the beam elements of the levels whose last beat was not periodic to run.periodic_tolerance
     not_periodic: tuple[int, ...] = ()
 
     @property

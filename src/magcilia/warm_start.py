@@ -1,9 +1,10 @@
 """A run's start from the periodic beat of another run (``run.start_from``).
 
-From rest, a case takes two or three beats before its cycle repeats (the cilium first
+From rest, a case takes three or four beats before its beat repeats (the cilium first
 has to lift off the wall and find its beat). A related case that has run already knows
-the beat: its results hold the configurations at :data:`~magcilia.recording.PHASES`
-evenly spaced times of its last complete cycle (``cycle_states``). The field turns every
+the beat: its results hold the configurations and their rates at
+:data:`~magcilia.recording.PHASES` evenly spaced phases of its last beat
+(``cycle_states``, ``cycle_rates``). The field turns every
 cilium ``i`` of a cell by ``a_i(t) = w t - phi_i`` (:class:`~magcilia.magnetics.RotatingField`),
 so, the cilia's interaction aside, cilium ``i`` beats as the source's first cilium does a
 time ``(phi_i - phi_src) / w`` later (a hard-magnetic cilium whose magnetization is turned
@@ -14,13 +15,13 @@ to its own base and interpolated between the two nearest kept times (:func:`_bet
 with the source's rates there (``cycle_rates``, linearly interpolated, scaled by the ratio
 of the beat periods). A start at rest in the right shapes is an impulse: the cilia's
 inertia is small (``In``) and the fluid sets their velocities within a few steps, but those
-steps move the flow of the first cycle by a few 1e-3, more than a run's periodicity
-tolerance, so a case started from its own periodic beat at rest needs a third cycle to be
-shown periodic. With the rates, such a start repeats its source's cycle to a few 1e-4.
+steps move the flows of the first beat by a few 1e-3, more than a run's periodicity
+tolerance. With the rates, a case started from its own periodic beat repeats it to a few
+1e-4 from its first beat on.
 
 Only the geometry of the beams must agree with the source's (their nodes and bases'
 height); the field, the fluid and the numerics may differ: the source gives a start, not
-a result, and the run's periodicity report says when its own cycle repeats.
+a result, and the run's periodicity report says when its own beat repeats.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ if TYPE_CHECKING:
 
 
 def source_cycle(directory: str | Path) -> tuple[NDArray, NDArray | None, Case]:
-    """The last complete cycle of the finished run in ``directory``: configurations and
+    """The last beat of the finished run in ``directory``: configurations and
     their rates (phases, n_cilia, n_nodes, 3 each; the rates None where the results hold
     none) and its :class:`~magcilia.config.Case`; ``ValueError`` naming ``run.start_from``
     where there is none."""
