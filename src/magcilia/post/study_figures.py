@@ -124,51 +124,39 @@ def study_table(ds) -> str:
 
 
 def _one_table(ds) -> str:
-    """:func:`study_table` of a study over the phase and the spacing, followed, where the
-    cases report them, by the beats each ran and its accepted and rejected steps."""
-    return _flow_table(ds) + ("" if "beats" not in ds else "\n" + _cost_table(ds))
+    """:func:`study_table` of a study over the phase and the spacing: net flow and
+    effectiveness, with the error bounds where run, and, where the cases report them, the
+    beats each ran (until its last beat repeated the one before, or its most) and its
+    accepted and rejected steps."""
+    flows = _phase_table(ds, "net flow, effectiveness", _flow_cell, wave=True)
+    return flows if "beats" not in ds else flows + "\n" + _phase_table(ds, "beats, steps (rejected)", _cost_cell)
 
 
-def _cost_table(ds) -> str:
-    """Per case: the beats it ran until its last beat repeated the one before (or its
-    most), and its accepted and rejected steps."""
+def _flow_cell(g, k: int) -> str:
+    return (f"{float(g.net_flow.values[k]):.4f}{_bound(g, 'net_flow', k)}, "
+            f"{float(g.effectiveness.values[k]):.3f}{_bound(g, 'effectiveness', k)}")
+
+
+def _cost_cell(g, k: int) -> str:
+    rejected = float(g.rejected.values[k]) if "rejected" in g else np.nan
+    return f"{float(g.beats.values[k]):.2f}, {int(g.steps.values[k])}" + (
+        f" ({int(rejected)})" if np.isfinite(rejected) else "")
+
+
+def _phase_table(ds, what: str, cell, wave: bool = False) -> str:
+    """A Markdown table of the cases, a row a phase and a column a spacing (and the other
+    axes): ``cell(group, k)`` for each case that finished, its status for the others."""
     groups = _by_spacing(ds)
-    head = "| Δφ / π | n | " + " | ".join(f"{label}: beats, steps (rejected)" for label, _ in groups) + " |"
-    rule = "|---|---|" + "---|" * len(groups)
+    head = ("| Δφ / π | n | " + ("wave | " if wave else "")
+            + " | ".join(f"{label}: {what}" for label, _ in groups) + " |")
+    rule = "|---|---|" + ("---|" if wave else "") + "---|" * len(groups)
     first = groups[0][1]
     rows = []
     for k in range(first.sizes["phase"]):
-        cells = []
-        for _, g in groups:
-            if str(g.status.values[k]) != "ok":
-                cells.append(str(g.status.values[k]).split(":")[0])
-                continue
-            rejected = float(g.rejected.values[k]) if "rejected" in g else np.nan
-            cells.append(f"{float(g.beats.values[k]):.2f}, {int(g.steps.values[k])}"
-                         + (f" ({int(rejected)})" if np.isfinite(rejected) else ""))
+        cells = [cell(g, k) if str(g.status.values[k]) == "ok" else str(g.status.values[k]).split(":")[0]
+                 for _, g in groups]
         rows.append(f"| {float(first.phase_difference.values[k]) / np.pi:.3f} | {first.phase.values[k]} | "
-                    + " | ".join(cells) + " |")
-    return "\n".join([head, rule, *rows]) + "\n"
-
-
-def _flow_table(ds) -> str:
-    """Net flow and effectiveness per phase and spacing, with the error bounds where run."""
-    groups = _by_spacing(ds)
-    head = "| Δφ / π | n | wave | " + " | ".join(f"{label}: net flow, effectiveness" for label, _ in groups) + " |"
-    rule = "|---|---|---|" + "---|" * len(groups)
-    first = groups[0][1]
-    rows = []
-    for k in range(first.sizes["phase"]):
-        cells = []
-        for _, g in groups:
-            status = str(g.status.values[k])
-            if status == "ok":
-                cells.append(f"{float(g.net_flow.values[k]):.4f}{_bound(g, 'net_flow', k)}, "
-                             f"{float(g.effectiveness.values[k]):.3f}{_bound(g, 'effectiveness', k)}")
-            else:
-                cells.append(status.split(":")[0])
-        rows.append(f"| {float(first.phase_difference.values[k]) / np.pi:.3f} | {first.phase.values[k]} | "
-                    f"{first.wave_type.values[k]} | " + " | ".join(cells) + " |")
+                    + (f"{first.wave_type.values[k]} | " if wave else "") + " | ".join(cells) + " |")
     return "\n".join([head, rule, *rows]) + "\n"
 
 
