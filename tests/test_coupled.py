@@ -132,7 +132,7 @@ def test_full_beat_end_to_end(tmp_path):
                                    "--out", str(tmp_path), "--no-progress"])
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["cycles_completed"] == 1 and summary["metrics_of_cycle"] == 1
+    assert summary["cycles_completed"] == 1 and summary["metrics_of_beats"] == [0.0, 1.0]
     ds = xr.open_dataset(tmp_path / "results.nc")
     assert summary["net_flow_normalised"] == pytest.approx(float(ds.net_flow[0]), rel=1e-15)
     checks = ds.flux_check.values
