@@ -239,13 +239,12 @@ def test_adaptive_error_estimate_is_the_third_derivative_of_the_node_paths():
 
     t0 = 3e-3
     states = [state(t0 + k * dt) for k in range(4)]
-    err = estimate.local_errors(states[:3], states[3])
+    err, seen = estimate.local_errors(states[:3], states[3])
     scale = 2.0 / 9.0 * dt**2 / U
     assert np.allclose(err[:, 1:, 1], scale * 6 * B, rtol=1e-6)
     t_mid = t0 + 1.5 * dt
     assert np.allclose(err[:, 1:, 0], scale * A * w**3 * abs(np.cos(w * t_mid)), rtol=1e-3)
     assert np.all(err[:, 0, :] == 0.0)
-    seen = estimate.estimated_nodes(states[:3], states[3])
     assert not np.any(seen[:, 0]) and np.all(seen[:, 1:])
 
 
@@ -279,10 +278,10 @@ def test_adaptive_error_estimate_skips_a_node_crossing_a_fluid_element_edge():
     expected = np.zeros_like(kinked)
     expected[:, slow - 1:slow + 2] = True
     assert np.array_equal(kinked, expected)
-    err = estimate.local_errors(states[:3], states[3])
+    err, seen = estimate.local_errors(states[:3], states[3])
     scale = 2.0 / 9.0 * dt**2 / U
     assert np.all(err[:, slow - 1:slow + 2, :] == 0.0)
-    assert np.array_equal(estimate.estimated_nodes(states[:3], states[3]), ~expected)
+    assert np.array_equal(seen, ~expected)
     assert np.allclose(err[~expected][:, 1], scale * 6 * B, rtol=1e-6)
 
 

@@ -58,20 +58,16 @@ class ErrorEstimate:
     def __init__(self, kinks: Callable[[NDArray], NDArray], gap: float, velocity_scale: float) -> None:
         self.kinks, self.gap, self.velocity_scale = kinks, gap, velocity_scale
 
-    def local_errors(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
+    def local_errors(self, history: Sequence[BeamState], new: BeamState) -> tuple[NDArray, NDArray]:
         """The estimate (n_cilia, n_free nodes, 2) of the step to ``new`` from the last three
-        accepted states ``history`` (oldest first). Zero for the nodes on the wall in any of
+        accepted states ``history`` (oldest first), and the mask (n_cilia, n_free nodes) of
+        the nodes it estimates. It leaves out (estimate zero) the nodes on the wall in any of
         the four states (a node landing on or leaving the wall has a velocity jump that the
-        constraint makes exact, not a truncation error), for all nodes of a cilium with a
-        node landing or leaving within the four states (the jump is a kink in the path of
-        every node of the cilium), and for a node whose path crosses a kink of the fluid
-        method's mobility (with the point collocation, an isolated
-        crossing of a fluid element edge, with its neighbours on the beam:
-        :meth:`~magcilia.fluid.PointMobility.kinked_nodes`)."""
-        return self.errors_and_coverage(history, new)[0]
-
-    def errors_and_coverage(self, history: Sequence[BeamState], new: BeamState) -> tuple[NDArray, NDArray]:
-        """:meth:`local_errors` and :meth:`estimated_nodes` of one window, formed once."""
+        constraint makes exact, not a truncation error), all nodes of a cilium with a node
+        landing or leaving within the four states (the jump is a kink in the path of every
+        node of the cilium), and a node whose path crosses a kink of the fluid method's
+        mobility (with the point collocation, an isolated crossing of a fluid element edge,
+        with its neighbours on the beam: :meth:`~magcilia.fluid.PointMobility.kinked_nodes`)."""
         t, x = self._window(history, new)
         d1 = np.diff(x, axis=0) / np.diff(t)[:, None, None, None]
         d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])[:, None, None, None]
@@ -82,12 +78,6 @@ class ErrorEstimate:
         seen = self._estimated(x)
         err[~seen] = 0.0
         return err, seen
-
-    def estimated_nodes(self, history: Sequence[BeamState], new: BeamState) -> NDArray:
-        """Mask (n_cilia, n_free nodes) of the nodes that :meth:`local_errors` estimates over
-        the window ``history`` + ``new``: off the wall in all four states, of a cilium whose
-        contact set stays the same, and not at a kink of the mobility."""
-        return self._estimated(self._window(history, new)[1])
 
     @staticmethod
     def _window(history: Sequence[BeamState], new: BeamState) -> tuple[NDArray, NDArray]:
@@ -201,7 +191,7 @@ class AdaptiveSteps:
             if len(self.history) < 3 or state.previous is None:
                 self.history = [*self.history, new]
                 return new, output
-            errors, seen = est.errors_and_coverage(self.history, new)
+            errors, seen = est.local_errors(self.history, new)
             err = float(np.max(errors))
             factor = SAFETY * np.sqrt(self.tol / max(err, 1e-300))
             if err > REJECT * self.tol and dt > self.dt_min:
