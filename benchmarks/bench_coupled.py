@@ -29,7 +29,6 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from magcilia.beam import step_relation
 from magcilia.config import Case
 from magcilia.model import CiliaModel
 
@@ -37,9 +36,8 @@ from magcilia.model import CiliaModel
 def monolithic_velocities(model: CiliaModel, state) -> np.ndarray:
     """The beam velocities of one step from one sparse LU of the whole coupled system."""
     b = model.beams
-    sc = model.scheme.for_step(state)  # the step's scheme, its geometry where the step takes it
-    shape = sc.constraint_shape(state, step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free))).q_star)
-    rel = step_relation(b, sc, state, model._beam_loads(shape, state.t + sc.dt))
+    sc, unloaded, shape = model.step_geometry(state)  # the step's scheme, and where it couples
+    rel = unloaded.with_load(model._beam_loads(shape, state.t + sc.dt))
     ch = model.channel
     C = ch.interpolation_matrix(model.constrained_points(shape))
     C = sp.hstack([C, sp.csr_matrix((C.shape[0], ch.n_unknowns - C.shape[1]))])

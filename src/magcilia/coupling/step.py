@@ -142,13 +142,20 @@ class CoupledStep:
         """The velocity and pressure field of a step (one sparse solve with its point forces)."""
         return self.channel.solve_point_forces(output.points, output.forces, drive=output.drive)
 
+    def step_geometry(self, state: BeamState, dt: float | None = None):
+        """The scheme of the step of ``dt`` [s] from ``state``, its step relation without
+        loads (:func:`~magcilia.beam.step_relation`) and the shape (n_cilia, n_nodes, 3) in
+        which the step takes its mobility and loads (the scheme's ``constraint_shape``)."""
+        b = self.beams
+        sc = self.scheme.for_step(state, dt)
+        unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
+        return sc, unloaded, sc.constraint_shape(state, unloaded.q_star)
+
     def step(self, state: BeamState, dt: float | None = None) -> tuple[BeamState, StepOutput]:
         """One coupled step (module docstring) of ``dt`` [s] (default: the scheme's)."""
         b = self.beams
-        sc = self.scheme.for_step(state, dt)
+        sc, unloaded, shape = self.step_geometry(state, dt)
         t_new = state.t + sc.dt
-        unloaded = step_relation(b, sc, state, np.zeros((b.n_cilia, b.n_free)))
-        shape = sc.constraint_shape(state, unloaded.q_star)
         points = self.constrained_points(shape)
         self._check_inside(points, state.t)
         Sinv_Pt = unloaded.unit_response(self.translations)  # S^-1 P^T
