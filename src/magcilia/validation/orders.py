@@ -123,10 +123,16 @@ def fixed_steps_from_rest(model, duration: float, dt: float, start=None) -> tupl
     """The tips (n_cilia, 2) [m] of a coupled model (:class:`~magcilia.coupling.CoupledStep`)
     and its flow ``int q dt`` [m^2] (trapezoidal) after ``duration`` [s] of fixed steps
     ``dt`` [s] from rest (or from the state ``start``): the quantities whose differences
-    under halving ``dt`` give the observed order in time of the coupled step."""
-    state, flow, flux = model.initial_state() if start is None else start, 0.0, 0.0
+    under halving ``dt`` give the observed order in time of the coupled step. From rest the
+    flux at ``t = 0`` is zero; a moving ``start`` has a flux of its own that no step gives,
+    taken as ``2 q(dt) - q(2 dt)`` (second order, as the trapezoidal rule: a zero there
+    would be an error of ``q dt / 2``, first order in ``dt``)."""
+    state = model.initial_state() if start is None else start
     model.contact_set = None
+    fluxes = []
     for _ in range(int(round(duration / dt))):
         state, out = model.step(state, dt)
-        flow, flux = flow + 0.5 * dt * (flux + out.flux), out.flux
-    return state.q[:, -1, :2].copy(), flow
+        fluxes.append(out.flux)
+    q = np.array(fluxes)
+    q0 = 0.0 if start is None else 2.0 * q[0] - q[1]
+    return state.q[:, -1, :2].copy(), float(dt * (0.5 * q0 + q[:-1].sum() + 0.5 * q[-1]))
