@@ -106,8 +106,7 @@ class ChannelGreen:
 
     def modes(self, highest_height: float) -> int:
         """Modes of the top wall's series for sources and targets no higher than ``highest_height``."""
-        clearance = max(2 * (self.height - highest_height), 1e-6 * self.height)
-        return max(4, int(np.ceil(SERIES_DECAY / (self.kappa * clearance))))
+        return _series_modes(self.kappa, 2 * (self.height - highest_height), self.height, 10**9, SERIES_DECAY)
 
     def _bottom_wall(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         """Add ``G_0``, the bottom wall's part of ``G_walls`` in closed form (module docstring)."""
@@ -281,16 +280,23 @@ def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDAr
                 out[j, i, 1, 0] += scale * t1
 
 
+@kernel(inline=True)
+def _series_modes(kappa: float, clearance: float, H: float, modes: int, decay: float) -> int:
+    """Modes of the top wall's series, at most ``modes``, until its terms, which fall as
+    ``exp(-k clearance)`` (``clearance = 2H - y - y0`` for a pair), fall below ``exp(-decay)``
+    of its first; at least four."""
+    return min(modes, max(4, int(np.ceil(decay / (kappa * max(clearance, 1e-6 * H))))))
+
+
 @kernel
 def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: float, modes: int, decay: float,
                     symmetric: bool, out: NDArray) -> None:
     """Add the top wall's part of ``G_walls`` (``h - h_0``, module docstring), modes ``k = m kappa``
     for ``m = 1 .. modes`` at most, for targets ``x`` (n, 2) and sources ``x0`` (m, 2) to
-    ``out`` (n, m, 2, 2), ``scale = 2 / (mu W)``: for each pair the modes until its terms,
-    which fall as ``exp(-k (2H - y - y0))``, fall below ``exp(-decay)`` of its first (a pair
-    low in the channel needs fewer than one near mid-height); ``symmetric``: ``x0`` is
-    ``x``, each pair formed once (``h`` and ``h_0`` are each reciprocal, so their
-    difference is).
+    ``out`` (n, m, 2, 2), ``scale = 2 / (mu W)``: for each pair the modes until its terms
+    fall below ``exp(-decay)`` of its first (:func:`_series_modes`; a pair low in the
+    channel needs fewer than one near mid-height); ``symmetric``: ``x0`` is ``x``, each
+    pair formed once (``h`` and ``h_0`` are each reciprocal, so their difference is).
 
     A mode's ``h = sum_p e_p(y) c_p(y0)`` with ``e = (e^{-ky}, y e^{-ky}, e^{-k(H-y)}, (H - y)
     e^{-k(H-y)})``; the four coefficients ``c`` (and their ``y0``-derivatives) make ``g_inf
@@ -298,13 +304,18 @@ def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: floa
     not depend on ``y0``), inverted once; then ``h_0`` is taken out of ``c``. The velocity
     components: ``G_xx = scale sum h_{y y0} cos``, ``G_xy = -scale sum k h_y sin``,
     ``G_yx = scale sum k h_{y0} sin``, ``G_yy = scale sum k^2 h cos`` of ``k (x - x0)``.
+
+    The per-point factors of the modes follow from those of the first by products
+    (``e^{-(m + 1) kappa y} = e^{-m kappa y} e^{-kappa y}``, the angle addition for ``cos,
+    sin(m kappa x)``). The sources are ordered from the highest, so that the pairs of a
+    target that still need a mode are a leading run of them, and the modes are summed
+    over that run, one contiguous slice of each factor (a loop the compiler vectorises).
     """
     n, m = x.shape[0], x0.shape[0]
-    c, c_y0 = np.empty((m, modes, 4)), np.empty((m, modes, 4))  # per source and mode
-    e, e_y = np.empty((n, modes, 4)), np.empty((n, modes, 4))  # per target and mode
-    cos, sin = np.empty((n, modes)), np.empty((n, modes))
-    cos0, sin0 = np.empty((m, modes)), np.empty((m, modes))
-    g, g_y0 = np.empty(4), np.empty(4)
+    order0 = np.argsort(-x0[:, 1])  # the sources from the highest: a target's pairs need ever fewer modes
+    order = order0 if symmetric else np.arange(n)
+    A_inv = np.empty((modes, 4, 4))
+    quarter = np.empty((modes, 3))  # 1 / (4 k), 1 / (4 k^2), 1 / (4 k^3)
     A = np.empty((4, 4))
     for mode in range(modes):
         k = (mode + 1) * kappa
@@ -313,60 +324,96 @@ def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: floa
         A[1, 0], A[1, 1], A[1, 2], A[1, 3] = -k, 1.0, k * E, (k * H - 1.0) * E
         A[2, 0], A[2, 1], A[2, 2], A[2, 3] = E, H * E, 1.0, 0.0
         A[3, 0], A[3, 1], A[3, 2], A[3, 3] = -k * E, (1.0 - k * H) * E, k, -1.0
-        A_inv = np.linalg.inv(A)
-        for j in range(m):
-            y0 = x0[j, 1]
-            cos0[j, mode], sin0[j, mode] = np.cos(k * x0[j, 0]), np.sin(k * x0[j, 0])
-            e0, eH, up = np.exp(-k * y0), np.exp(-k * (H - y0)), H - y0
-            g[0], g[1] = (1.0 + k * y0) * e0 / (4 * k**3), y0 * e0 / (4 * k)  # g_inf, g_inf_y on the walls
-            g[2], g[3] = (1.0 + k * up) * eH / (4 * k**3), -up * eH / (4 * k)
-            g_y0[0], g_y0[1] = -y0 * e0 / (4 * k), (1.0 - k * y0) * e0 / (4 * k)
-            g_y0[2], g_y0[3] = up * eH / (4 * k), (1.0 - k * up) * eH / (4 * k)
+        A_inv[mode] = np.linalg.inv(A)
+        quarter[mode, 0], quarter[mode, 1], quarter[mode, 2] = 0.25 / k, 0.25 / (k * k), 0.25 / (k * k * k)
+    c, c_y0 = np.empty((modes, 4, m)), np.empty((modes, 4, m))  # per mode and source (in order0)
+    cos0, sin0 = np.empty((modes, m)), np.empty((modes, m))
+    g, g_y0 = np.empty(4), np.empty(4)
+    heights0 = np.empty(m)
+    for jj in range(m):
+        j = order0[jj]
+        y0 = heights0[jj] = x0[j, 1]
+        up = H - y0
+        c1, s1, b1, a1 = np.cos(kappa * x0[j, 0]), np.sin(kappa * x0[j, 0]), np.exp(-kappa * y0), np.exp(-kappa * up)
+        cm, sm, e0, eH = 1.0, 0.0, 1.0, 1.0
+        for mode in range(modes):
+            k = (mode + 1) * kappa
+            r1, r2, r3 = quarter[mode, 0], quarter[mode, 1], quarter[mode, 2]
+            cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1  # cos, sin of k x0
+            e0, eH = e0 * b1, eH * a1  # exp(-k y0), exp(-k (H - y0))
+            cos0[mode, jj], sin0[mode, jj] = cm, sm
+            g[0], g[1] = (1.0 + k * y0) * e0 * r3, y0 * e0 * r1  # g_inf, g_inf_y on the walls
+            g[2], g[3] = (1.0 + k * up) * eH * r3, -up * eH * r1
+            g_y0[0], g_y0[1] = -y0 * e0 * r1, (1.0 - k * y0) * e0 * r1
+            g_y0[2], g_y0[3] = up * eH * r1, (1.0 - k * up) * eH * r1
+            M = A_inv[mode]
             for p in range(4):
-                c[j, mode, p] = -(A_inv[p, 0] * g[0] + A_inv[p, 1] * g[1] + A_inv[p, 2] * g[2] + A_inv[p, 3] * g[3])
-                c_y0[j, mode, p] = -(A_inv[p, 0] * g_y0[0] + A_inv[p, 1] * g_y0[1] + A_inv[p, 2] * g_y0[2]
-                                     + A_inv[p, 3] * g_y0[3])
+                c[mode, p, jj] = -(M[p, 0] * g[0] + M[p, 1] * g[1] + M[p, 2] * g[2] + M[p, 3] * g[3])
+                c_y0[mode, p, jj] = -(M[p, 0] * g_y0[0] + M[p, 1] * g_y0[1] + M[p, 2] * g_y0[2] + M[p, 3] * g_y0[3])
             # h_0 = -exp(-k (y + y0)) (1 + k (y + y0) + 2 k^2 y y0) / (4 k^3), the bottom wall's alone
-            c[j, mode, 0] += (1.0 + k * y0) * e0 / (4 * k**3)
-            c[j, mode, 1] += (1.0 + 2.0 * k * y0) * e0 / (4 * k**2)
-            c_y0[j, mode, 0] -= y0 * e0 / (4 * k)
-            c_y0[j, mode, 1] += (1.0 - 2.0 * k * y0) * e0 / (4 * k)
-        for i in range(n):
-            y = x[i, 1]
-            below, above = np.exp(-k * y), np.exp(-k * (H - y))
-            e[i, mode, 0], e[i, mode, 1], e[i, mode, 2], e[i, mode, 3] = below, y * below, above, (H - y) * above
-            e_y[i, mode, 0], e_y[i, mode, 1] = -k * below, (1.0 - k * y) * below
-            e_y[i, mode, 2], e_y[i, mode, 3] = k * above, (k * (H - y) - 1.0) * above
-            cos[i, mode], sin[i, mode] = np.cos(k * x[i, 0]), np.sin(k * x[i, 0])
-    for i in range(n):  # each pair once, its modes summed in place
-        for j in range(i if symmetric else 0, m):
-            # the pair's own terms fall as exp(-k (2H - y - y0)): those below exp(-decay) of its first are left out
-            clearance = max(2.0 * H - x[i, 1] - x0[j, 1], 1e-6 * H)
-            pair_modes = min(modes, max(4, int(np.ceil(decay / (kappa * clearance)))))
-            xx = xy = yx = yy = 0.0
-            for mode in range(pair_modes):
-                k = (mode + 1) * kappa
-                h = h_y = h_y0 = h_yy0 = 0.0
-                for p in range(4):
-                    h += e[i, mode, p] * c[j, mode, p]
-                    h_y += e_y[i, mode, p] * c[j, mode, p]
-                    h_y0 += e[i, mode, p] * c_y0[j, mode, p]
-                    h_yy0 += e_y[i, mode, p] * c_y0[j, mode, p]
-                cos_d = cos[i, mode] * cos0[j, mode] + sin[i, mode] * sin0[j, mode]
-                sin_d = sin[i, mode] * cos0[j, mode] - cos[i, mode] * sin0[j, mode]
-                xx += h_yy0 * cos_d
-                xy -= k * h_y * sin_d
-                yx += k * h_y0 * sin_d
-                yy += k * k * h * cos_d
-            out[i, j, 0, 0] += scale * xx
-            out[i, j, 0, 1] += scale * xy
-            out[i, j, 1, 0] += scale * yx
-            out[i, j, 1, 1] += scale * yy
+            c[mode, 0, jj] += (1.0 + k * y0) * e0 * r3
+            c[mode, 1, jj] += (1.0 + 2.0 * k * y0) * e0 * r2
+            c_y0[mode, 0, jj] -= y0 * e0 * r1
+            c_y0[mode, 1, jj] += (1.0 - 2.0 * k * y0) * e0 * r1
+    e, e_y = np.empty((modes, 4, n)), np.empty((modes, 4, n))  # per mode and target (in order)
+    cos, sin = np.empty((modes, n)), np.empty((modes, n))
+    for ii in range(n):
+        i = order[ii]
+        y = x[i, 1]
+        c1, s1, b1, a1 = np.cos(kappa * x[i, 0]), np.sin(kappa * x[i, 0]), np.exp(-kappa * y), np.exp(-kappa * (H - y))
+        cm, sm, below, above = 1.0, 0.0, 1.0, 1.0
+        for mode in range(modes):
+            k = (mode + 1) * kappa
+            cm, sm = cm * c1 - sm * s1, sm * c1 + cm * s1
+            below, above = below * b1, above * a1
+            e[mode, 0, ii], e[mode, 1, ii], e[mode, 2, ii], e[mode, 3, ii] = below, y * below, above, (H - y) * above
+            e_y[mode, 0, ii], e_y[mode, 1, ii] = -k * below, (1.0 - k * y) * below
+            e_y[mode, 2, ii], e_y[mode, 3, ii] = k * above, (k * (H - y) - 1.0) * above
+            cos[mode, ii], sin[mode, ii] = cm, sm
+    xx, xy, yx, yy = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
+    for ii in range(n):
+        i = order[ii]
+        y = x[i, 1]
+        start = ii if symmetric else 0
+        xx[start:], xy[start:], yx[start:], yy[start:] = 0.0, 0.0, 0.0, 0.0
+        end = m
+        for mode in range(modes):
+            while end > start and _series_modes(kappa, 2.0 * H - y - heights0[end - 1], H, modes, decay) <= mode:
+                end -= 1  # that pair's series is summed
+            if end == start:
+                break
+            k = (mode + 1) * kappa
+            p0, p1, p2, p3 = e[mode, 0, ii], e[mode, 1, ii], e[mode, 2, ii], e[mode, 3, ii]
+            q0, q1, q2, q3 = e_y[mode, 0, ii], e_y[mode, 1, ii], e_y[mode, 2, ii], e_y[mode, 3, ii]
+            ci, si = cos[mode, ii], sin[mode, ii]
+            # slices from 0: numba's loops vectorise over ranges that start at zero
+            u0, u1, u2, u3 = c[mode, 0, start:end], c[mode, 1, start:end], c[mode, 2, start:end], c[mode, 3, start:end]
+            v0, v1 = c_y0[mode, 0, start:end], c_y0[mode, 1, start:end]
+            v2, v3 = c_y0[mode, 2, start:end], c_y0[mode, 3, start:end]
+            cj, sj = cos0[mode, start:end], sin0[mode, start:end]
+            sxx, sxy, syx, syy = xx[start:end], xy[start:end], yx[start:end], yy[start:end]
+            for jj in range(end - start):
+                h = p0 * u0[jj] + p1 * u1[jj] + p2 * u2[jj] + p3 * u3[jj]
+                h_y = q0 * u0[jj] + q1 * u1[jj] + q2 * u2[jj] + q3 * u3[jj]
+                h_y0 = p0 * v0[jj] + p1 * v1[jj] + p2 * v2[jj] + p3 * v3[jj]
+                h_yy0 = q0 * v0[jj] + q1 * v1[jj] + q2 * v2[jj] + q3 * v3[jj]
+                cos_d = ci * cj[jj] + si * sj[jj]
+                sin_d = si * cj[jj] - ci * sj[jj]
+                sxx[jj] += h_yy0 * cos_d
+                sxy[jj] -= k * h_y * sin_d
+                syx[jj] += k * h_y0 * sin_d
+                syy[jj] += k * k * h * cos_d
+        for jj in range(start, m):
+            j = order0[jj]
+            out[i, j, 0, 0] += scale * xx[jj]
+            out[i, j, 0, 1] += scale * xy[jj]
+            out[i, j, 1, 0] += scale * yx[jj]
+            out[i, j, 1, 1] += scale * yy[jj]
             if symmetric and j != i:
-                out[j, i, 0, 0] += scale * xx
-                out[j, i, 1, 0] += scale * xy
-                out[j, i, 0, 1] += scale * yx
-                out[j, i, 1, 1] += scale * yy
+                out[j, i, 0, 0] += scale * xx[jj]
+                out[j, i, 1, 0] += scale * xy[jj]
+                out[j, i, 0, 1] += scale * yx[jj]
+                out[j, i, 1, 1] += scale * yy[jj]
 
 
 @kernel
