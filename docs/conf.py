@@ -421,6 +421,7 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
     default = Case()
     nodes, fine = default.arc_nodes
     for name, defaults in (("arc-nodes", {"arc_nodes": nodes, "arc_fine_nodes": fine}),
+                           ("arc-nodes-six", {"arc_nodes": nodes}),
                            ("tolerance", {"tolerance": default.numerics.tolerance})):
         _write_sweep_table(source / name / "study.csv", defaults, target / f"accuracy_{name}.md")
     roundoff = HERE / "figures" / "accuracy" / "roundoff.json"

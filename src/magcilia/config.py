@@ -262,8 +262,7 @@ class Numerics(_Section):
         "boundary-integral", "", "beam-fluid coupling: the boundary integral of the cilia as arcs in the "
         "channel's Green's function, or point collocation at the beam nodes on the fluid mesh (the paper's)")
     arc_nodes: StrictInt | None = key(None, "1", "boundary-integral: Chebyshev nodes per cilium, at least "
-                                      "beam_elements + 1 (default: 1.2 (beam_elements + 1), up to a multiple of "
-                                      "8)", le=4000)
+                                      "beam_elements + 1 (default: beam_elements + 1)", le=4000)
     arc_fine_nodes: StrictInt | None = key(None, "1", "boundary-integral: nodes of the wall image's quadrature, "
                                            "at least arc_nodes (default: 4 arc_nodes)", le=16000)
 
@@ -413,10 +412,10 @@ class Case(_Section):
         """The boundary-integral coupling's Chebyshev nodes per cilium and the nodes of its
         wall-image quadrature (``numerics.arc_nodes``, ``numerics.arc_fine_nodes`` or their
         defaults)."""
-        from .fluid.arcs import arc_nodes_for
+        from .fluid.arcs import least_arc_nodes
 
         nm = self.numerics
-        nodes = arc_nodes_for(nm.beam_elements) if nm.arc_nodes is None else nm.arc_nodes
+        nodes = least_arc_nodes(nm.beam_elements) if nm.arc_nodes is None else nm.arc_nodes
         return nodes, 4 * nodes if nm.arc_fine_nodes is None else nm.arc_fine_nodes
 
     @property

@@ -20,9 +20,8 @@ with the beams' response ``T``, ``(A + (pi / N) B T B^T) phi = B b``, one symmet
 positive definite system of the ``2 c N`` densities a step. Its nodal forces are those of
 ``(M + T) F = b`` with the nodal mobility ``M = R^{-1}``, ``R = (pi / N) B^T A^{-1} B``
 (:meth:`ArcMobility.matrix_and_flux_weights`), but the step forms neither ``R`` nor an
-inverse, and ``N`` is set by accuracy, not by the invertibility of ``R``:
-:func:`arc_nodes_for` takes ``N = 1.2 (n + 1)``, rounded up to a multiple of eight, and
-at least ``n + 1`` are required (:func:`least_arc_nodes`). The flux is ``q = (pi / N)
+inverse. ``N`` is set by accuracy: at least one node per beam node, ``N = n + 1``, which
+is the default (:func:`least_arc_nodes`); more do not move the periodic flux. The flux is ``q = (pi / N)
 sum_i w(y_i) phi_x,i`` with ``w(y) = y (H - y) / (2 mu W)``; the forces on the fluid at
 the nodes are ``(pi / N) phi``.
 
@@ -50,17 +49,12 @@ from .green import ChannelGreen, chebyshev_log_matrix, chebyshev_nodes
 
 
 def least_arc_nodes(n_elements: int) -> int:
-    """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements: one per beam
-    node. With fewer, the arc's velocity does not see every node's motion; the flux of a
-    beat is then percents off."""
+    """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements, one per beam
+    node, and the default. With fewer, the arc's velocity does not see every node's
+    motion; the flux of a beat is then percents off. With these, the periodic net flow
+    of one cilium and of six lies within 1e-5 of that with 1.8 times the nodes (the
+    accuracy page of the documentation)."""
     return positive_int("n_elements", n_elements) + 1
-
-
-def arc_nodes_for(n_elements: int) -> int:
-    """The default number of Chebyshev nodes of an arc of ``n_elements`` beam elements:
-    ``1.2 (n_elements + 1)`` rounded up to a multiple of eight (the flux of a beat within
-    about 2e-4 of the limit of many nodes)."""
-    return int(8 * np.ceil(1.2 * (positive_int("n_elements", n_elements) + 1) / 8 - 1e-9))
 
 
 def chebyshev_interpolation(n: int, t: NDArray) -> NDArray:
