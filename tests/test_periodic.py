@@ -155,11 +155,16 @@ def test_a_warm_start_from_the_in_phase_beat_shortens_the_transient(tmp_path):
     each cilium in the in-phase shape at its own phase (the second at mid-cycle), and the
     second cycle's net flow within 1 % of the periodic value, where from rest it is a
     fifth off (the coarse case's net flow per cycle from rest: 0.559, 0.586, 0.4894;
-    started warm: 0.523, 0.4901)."""
+    started warm: 0.523, 0.4901). A case of other cilia is refused, naming the key."""
     from magcilia.recording import PHASES
 
     source = run_case(coarse(beats=2.0), tmp_path / "source", progress=False)
     assert source["cycles_completed"] == 2
+    thicker = Case(name="thicker", **COARSE, geometry=dict(h0=3e-6),
+                   run=dict(beats=1.0, figures=False, start_from=str(tmp_path / "source")))
+    with pytest.raises(ValueError, match=r"run.start_from.*geometry.h0 = 2e-06, this case's 3e-06"):
+        run_case(thicker, tmp_path / "thicker", progress=False)
+    assert not (tmp_path / "thicker" / "results.nc").exists()
     cell = dict(field=dict(phase="4/1"))
     rest = run_case(coarse(beats=3.0).model_copy(update={"field": Case(**cell).field}), tmp_path / "rest",
                     progress=False)

@@ -41,6 +41,7 @@ from .config import Case, describe_validation_error
 from .cost import case_info
 from .resolution import DEFAULT_FACTORS, QUANTITIES, convergence_of, levels
 from .summaries import METRICS, SweepCase, summary_value
+from .warm_start import CILIA_KEYS, cilia_difference
 
 STUDY_FILE, TABLE_FILE, CASES_DIR = "study.nc", "study.csv", "cases"
 GREEN_CACHE_DIR = "green-cache"  # precomputed fluid Green's functions, shared by the cases
@@ -102,13 +103,6 @@ class SweepSpec(BaseModel):
         if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in self.axes[key]):
             raise ValueError(f"warm_start_along = {key!r}: its values {list(self.axes[key])} must all be numbers")
         return self
-
-
-def _same_cilia(a: Case, b: Case) -> bool:
-    """Whether two cases' cilia are alike enough for one to start from the other's beat
-    (:func:`magcilia.warm_start.start_state`)."""
-    return all(getattr(a.geometry, k) == getattr(b.geometry, k) for k in ("length", "h0", "h1")) and all(
-        getattr(a.numerics, k) == getattr(b.numerics, k) for k in ("beam_elements", "contact_gap"))
 
 
 def _merge(base: dict, overrides: dict) -> dict:
@@ -194,10 +188,11 @@ class Sweep:
                 if c.index[axis] == 0 or c.case.run.start_from is not None:
                     continue
                 before = by_index[c.index[:axis] + (c.index[axis] - 1,) + c.index[axis + 1:]]
-                if not _same_cilia(before.case, c.case):
+                difference = cilia_difference(before.case, c.case)
+                if difference is not None:
                     raise ValueError(f"warm_start_along = {along!r}: the cases {before.id} and {c.id} have other "
-                                     "cilia (geometry.length, h0, h1, numerics.beam_elements and contact_gap must "
-                                     "agree for one to start from the other's beat)")
+                                     f"cilia ({difference}; {', '.join(CILIA_KEYS)} must agree for one to start "
+                                     "from the other's beat)")
                 sources[c.id] = before.id
         return sources
 

@@ -38,6 +38,22 @@ from .beam import BeamState, CiliaBeams
 if TYPE_CHECKING:
     from .config import Case
 
+#: The keys whose values two cases must share for one to start from the other's beat: the
+#: cilia themselves, their beam elements (the nodes) and the height of their bases.
+CILIA_KEYS = ("geometry.length", "geometry.h0", "geometry.h1", "numerics.beam_elements", "numerics.contact_gap")
+
+
+def cilia_difference(source: Case, case: Case) -> str | None:
+    """The first key of :data:`CILIA_KEYS` on which ``source`` and ``case`` differ (numbers
+    to 1e-12 relative), as ``"<key> = <source's>, this case's <case's>"``; ``None`` where
+    one may start from the other's beat."""
+    for key in CILIA_KEYS:
+        section, name = key.split(".")
+        theirs, ours = getattr(getattr(source, section), name), getattr(getattr(case, section), name)
+        if not np.isclose(theirs, ours, rtol=1e-12, atol=0.0):
+            return f"{key} = {theirs}, this case's {ours}"
+    return None
+
 
 def source_cycle(directory: str | Path) -> tuple[NDArray, NDArray | None, Case]:
     """The last beat of the finished run in ``directory``: configurations and
@@ -72,19 +88,11 @@ def start_state(case, beams: CiliaBeams) -> BeamState:
     states, rates, source_case = source_cycle(case.run.start_from)
     phase0 = source_case.unit_cell.phases[0]
     n_phases = states.shape[0]
-    if states.shape[2] != beams.n_nodes:
-        raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia have {states.shape[2]} nodes, this "
-                         f"case's {beams.n_nodes} (numerics.beam_elements must agree)")
-    for key in ("length", "h0", "h1"):
-        theirs = getattr(source_case.geometry, key)
-        if not np.isclose(theirs, getattr(case.geometry, key), rtol=1e-12, atol=0.0):
-            raise ValueError(f"run.start_from = {case.run.start_from!r}: its geometry.{key} = {theirs}, this case's "
-                             f"{getattr(case.geometry, key)} (the cilia must be the same)")
+    difference = cilia_difference(source_case, case)
+    if difference is not None:
+        raise ValueError(f"run.start_from = {case.run.start_from!r}: its {difference} (the cilia must be the same)")
     source = states[:, 0]  # (phases, n_nodes, 3): the source's first cilium
     source_rates = None if rates is None else rates[:, 0] * (source_case.beat_period / case.beat_period)
-    if not np.allclose(source[:, 0, 1], beams.bases[0, 1], rtol=0.0, atol=1e-12):
-        raise ValueError(f"run.start_from = {case.run.start_from!r}: its cilia are clamped at another height "
-                         "(numerics.contact_gap must agree)")
     q = beams.q_rest.copy()
     v = np.zeros((beams.n_cilia, beams.n_nodes, 3))
     cell = case.unit_cell
