@@ -125,10 +125,11 @@ if __name__ == "__main__":
         print(f"{r['cilia']} cilia ({r['case']}), boundary integral, {r['beam_elements']} elements, "
               f"{r['arc_nodes']} nodes: step {r['step_ms']:.2f} ms, {r['ratio_to_points']:.2f} x the point "
               f"collocation's on the same states ({r['points_step_ms']:.2f} ms)")
-    if arcs:  # the fit of magcilia.cost.ARC_STEP: t = a + b n^2 + c n^3 over n = cilia x nodes
+    if arcs:  # the fit of magcilia.cost.ARC_STEP: t = a + b n^2 + c n^3 over n = cilia x nodes, a, b, c >= 0
+        from scipy.optimize import nnls
+
         n = np.array([r["cilia"] * r["arc_nodes"] for r in arcs], dtype=float)
-        fit = np.linalg.lstsq(np.column_stack([np.ones_like(n), n**2, n**3]),
-                              1e-3 * np.array([r["step_ms"] for r in arcs]), rcond=None)[0]
+        fit = nnls(np.column_stack([np.ones_like(n), n**2, n**3]), 1e-3 * np.array([r["step_ms"] for r in arcs]))[0]
         print(f"ARC_STEP = ({fit[0]:.3g}, {fit[1]:.3g}, {fit[2]:.3g})")
     if a.json is not None:
         a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ import numpy as np
 from .config import Case
 
 #: the fit of :func:`step_seconds` for the boundary integral: fixed [s], per node^2, per node^3
-ARC_STEP = (7.79e-4, 1.29e-7, 2.84e-11)
+ARC_STEP = (6.66e-4, 1.63e-7, 0.0)
 #: the fit of :func:`step_seconds` for point collocation: fixed [s], per (beam node of the cell)^2
 POINT_STEP = (0.906e-3, 1.75e-7)
 #: steps per beat of the adaptive step: ``(a, b, tolerance)`` of ``a + b c`` at that tolerance,
