@@ -476,8 +476,10 @@ def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
     rows = ["| " + " | ".join(f"`{k}`" for k in keys) + " | net flow | effectiveness | against the default | "
             "beats | steps |", "|---" * (len(keys) + 5) + "|"]
     for c in cases:
-        dev = (f"{_pct(float(c['net_flow']) / float(base['net_flow']) - 1)}, "
-               f"{_pct(float(c['effectiveness']) / float(base['effectiveness']) - 1)}") if c is not base else "–"
+        def change(q):
+            return f"{100 * (float(c[q]) / float(base[q]) - 1):+.3f} %"
+
+        dev = f"{change('net_flow')}, {change('effectiveness')}" if c is not base else "–"
         rows.append("| " + " | ".join(f"{float(c[k]):g}" for k in keys)
                     + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} | "
                     f"{_beats(c):g}{'' if c.get('periodic', '1') == '1' else ' (not periodic)'} | "
