@@ -462,6 +462,11 @@ def write_accuracy_tables(source: Path, target: Path) -> None:
         (target / "accuracy_default_cost.md").write_text("\n".join(rows) + "\n")
 
 
+def _change(case: dict, base: dict, quantity: str) -> str:
+    """``case``'s ``quantity`` against ``base``'s, in percent to 1e-3 %."""
+    return f"{100 * (float(case[quantity]) / float(base[quantity]) - 1):+.3f} %"
+
+
 def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
     """A sweep over numerical keys of the default case: each case's keys, net flow and
     effectiveness, and their deviations from the case at the ``defaults``."""
@@ -476,10 +481,8 @@ def _write_sweep_table(study_csv: Path, defaults: dict, target: Path) -> None:
     rows = ["| " + " | ".join(f"`{k}`" for k in keys) + " | net flow | effectiveness | against the default | "
             "beats | steps |", "|---" * (len(keys) + 5) + "|"]
     for c in cases:
-        def change(q):
-            return f"{100 * (float(c[q]) / float(base[q]) - 1):+.3f} %"
-
-        dev = f"{change('net_flow')}, {change('effectiveness')}" if c is not base else "–"
+        dev = (f"{_change(c, base, 'net_flow')}, {_change(c, base, 'effectiveness')}" if c is not base
+               else "–")
         rows.append("| " + " | ".join(f"{float(c[k]):g}" for k in keys)
                     + f" | {float(c['net_flow']):.5f} | {float(c['effectiveness']):.5f} | {dev} | "
                     f"{_beats(c):g}{'' if c.get('periodic', '1') == '1' else ' (not periodic)'} | "
