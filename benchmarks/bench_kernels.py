@@ -70,8 +70,11 @@ def numpy_mobility(rows, buffer: np.ndarray) -> np.ndarray:
 
 
 def measure(phase: str, warm: int) -> dict:
-    """The kernels of the point collocation's step (``numerics.coupling = "points"``)."""
-    model = CiliaModel(Case(field=dict(phase=phase), numerics=dict(coupling="points")), green_cache="out/green-cache")
+    """The kernels of the point collocation's step, the paper's method (``numerics.coupling =
+    "points"``, the Newmark step at its fixed dt, whose step relation the dense form of
+    ``tests/reference_forms.py`` restates)."""
+    numerics = dict(coupling="points", scheme="newmark", adaptive=False)
+    model = CiliaModel(Case(field=dict(phase=phase), numerics=numerics), green_cache="out/green-cache")
     state = model.initial_state()
     for _ in range(warm):
         state, _ = model.step(state)
