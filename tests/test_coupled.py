@@ -444,9 +444,12 @@ def test_the_bdf2_coupled_step_converges_at_second_order_in_time(coupling):
     """The same 2 ms from rest as the Newmark test, with BDF2 (the geometry extrapolated to
     the end of each step) at dt = 8, 4, 2, 1 us: the differences between successive steps
     in the tip position and in the flow fall by four, an observed order of 2, with either
-    fluid method; nodes leave the wall throughout (contact switches do not spoil it)."""
+    fluid method; nodes leave the wall throughout (contact switches do not spoil it). The
+    arcs at 16 nodes: at the default 11 of these 10 elements the flow's differences fall
+    below 1e-5 of it from the coarsest step on, too small to show an order."""
     numerics = {k: v for k, v in COARSE["numerics"].items() if k != "scheme"}
-    case = Case(name="order", numerics=dict(numerics, coupling=coupling, scheme="bdf2"))
+    numerics = dict(numerics, coupling=coupling, scheme="bdf2", **({"arc_nodes": 16} if coupling != "points" else {}))
+    case = Case(name="order", numerics=numerics)
     model = CiliaModel(case)
     runs = [fixed_steps_from_rest(model, 2e-3, dt) for dt in (8e-6, 4e-6, 2e-6, 1e-6)]
     for quantity in (lambda r: r[0], lambda r: np.array([r[1]])):

@@ -18,6 +18,7 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from magcilia.cli import app
+from magcilia.config import Case
 
 COARSE = """
 [numerics]
@@ -546,7 +547,7 @@ def test_plot_draws_a_sweep_over_another_axis_and_refuses_a_damaged_file(tmp_pat
     axis; a damaged results.nc is refused naming the directory, not a traceback."""
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('name = "amplitude"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
-                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 1\nfigures = false\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 4\nfigures = false\n'
                      '[axes]\n"field.amplitude" = [0.015, 0.0226]\n')
     out = tmp_path / "sweep"
     assert run_cli("sweep", sweep, "--out", out, "--workers", "1", "--no-progress").exit_code == 0
@@ -568,17 +569,19 @@ def test_the_help_and_the_header_speak_of_the_method_and_its_sizes(tmp_path):
         commands = run_cli(*args).output.split("Commands:")[1].strip().splitlines()
         assert len(commands) >= 2 and not any(line.rstrip().endswith("...") for line in commands), commands
     header = run_cli("info").output
-    assert "112 fluid unknowns" in header and "MiB" in header and "0.00 GiB" not in header
+    nodes = 2 * Case().arc_nodes[0]  # one cilium: x and y of the density at each Chebyshev node
+    assert f"{nodes} fluid unknowns" in header and "MiB" in header and "0.00 GiB" not in header
     res = run_cli("run", case_file(tmp_path, ""), "--out", tmp_path / "out", "--max-memory", "1e-9")
     assert res.exit_code == 2 and "1 cilium per cell" in res.output and "1 cilia" not in res.output
 
 
 def test_ctrl_c_on_a_sweep_keeps_the_finished_cases_and_says_so(tmp_path):
-    """Ctrl-C while a local cluster runs the cases: exit 130 with a sentence, not
-    ``ConnectionPool is closed``; a re-run finishes the sweep."""
+    """Ctrl-C while a local cluster runs the cases (four beats each, so that the
+    signal comes while one runs): exit 130 with a sentence, not ``ConnectionPool is
+    closed``; a re-run finishes the sweep."""
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('name = "stopped"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
-                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 1\nfigures = false\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 4\nfigures = false\n'
                      '[axes]\n"field.amplitude" = [0.015, 0.02, 0.0226]\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "magcilia.cli", "sweep", str(sweep), "--out", str(out), "--workers", "1",
