@@ -576,17 +576,19 @@ def test_the_help_and_the_header_speak_of_the_method_and_its_sizes(tmp_path):
 
 
 def test_ctrl_c_on_a_sweep_keeps_the_finished_cases_and_says_so(tmp_path):
-    """Ctrl-C while a local cluster runs the cases (twelve beats each, several seconds, so
-    that the signal comes while one runs): exit 130 with a sentence, not ``ConnectionPool is
-    closed``; a re-run finishes the sweep."""
+    """Ctrl-C while a local cluster runs the cases (four beats each, so that the signal
+    comes while one runs): exit 130 with a sentence, not ``ConnectionPool is closed``; a
+    re-run finishes the sweep. The sweep starts with SIGINT at its default, as from a
+    terminal, whatever the test suite inherited (a background job ignores it)."""
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('name = "stopped"\n[base.numerics]\nbeam_elements = 10\nfluid_elements = [10, 10]\n'
-                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 12\nfigures = false\n'
+                     'dt = 5e-6\nmagnetics = "local"\n[base.run]\nbeats = 4\nfigures = false\n'
                      '[axes]\n"field.amplitude" = [0.015, 0.02, 0.0226]\n')
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "magcilia.cli", "sweep", str(sweep), "--out", str(out), "--workers", "1",
            "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for(out / "cases", proc)
         time.sleep(2.0)  # the cluster is up and a case runs
