@@ -167,6 +167,16 @@ def test_an_under_resolved_wall_image_stops_the_coupled_step_with_its_time():
             state, _ = model.step(state)
 
 
+def test_an_indefinite_contact_response_of_the_arcs_names_the_fine_nodes():
+    """At the default 41 arc nodes, 123 fine nodes of the wall image (about 3N; 82, 100 and
+    140 to 328 run) make the contact response of the default case's first step indefinite
+    though the collocation factorises: the step stops naming numerics.arc_fine_nodes and
+    the default 4N."""
+    model = CiliaModel(Case(numerics=dict(arc_fine_nodes=123)))
+    with pytest.raises(DivergenceError, match=r"not positive definite at t = .*numerics.arc_fine_nodes = 123 .*= 164"):
+        model.step(model.initial_state())
+
+
 def test_a_resumed_run_of_the_default_numerics_gives_the_uninterrupted_result(tmp_path):
     """The boundary integral with the adaptive step, cut after 25 steps and resumed: the
     same steps, times and shapes to the last bit."""

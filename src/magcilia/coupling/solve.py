@@ -71,6 +71,9 @@ class FluidMethod(Protocol):
       must not read as a truncation error;
     * ``reach`` [m]: the highest a node may lie; ``drivings``: the channel drivings
       (:class:`~magcilia.fluid.PeriodicChannel`) it couples to;
+    * ``contact_advice``: what in the method's numerics can make the wall contact's
+      response fail, and the key to change, for the message of a failed contact solve
+      (empty where nothing is known);
     * ``state_arrays()``, ``restore_state(saved)``: whatever the method keeps between steps
       that changes the bits of the next one (a buffer's layout), as named arrays for a
       checkpoint, and back; ``ValueError`` where ``saved`` does not fit the method.
@@ -78,6 +81,7 @@ class FluidMethod(Protocol):
 
     reach: float
     drivings: tuple[str, ...]
+    contact_advice: str
 
     def factor(self, points: NDArray, T_blocks: NDArray) -> CoupledFactor: ...
 

@@ -173,7 +173,7 @@ class CoupledStep:
             v, lam, forces, contact = coupled_solve(factor, Sinv_Pt, v_prime, u_d, bounds, self.translations,
                                                     self.contact_set)
         except ContactError as err:
-            raise DivergenceError(f"{err} at t = {t_new:.6e} s") from err
+            raise DivergenceError(f"{err} at t = {t_new:.6e} s{self.mobility.contact_advice}") from err
         flux = float(factor.flux_weights @ forces) + q_d
         power = float(lam @ v[:, self.translations].reshape(-1))
         load_power = float(np.sum(external * v))

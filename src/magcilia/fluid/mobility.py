@@ -74,6 +74,9 @@ class PointMobility:
 
     #: the channel drivings the point collocation couples to: all
     drivings = ("none", "pressure_gradient", "flux")
+    #: nothing of the mobility's numerics is known to make the contact response fail (its
+    #: singular sets are regularised by the contact compliance)
+    contact_advice = ""
 
     def __init__(self, channel: PeriodicChannel, reach_height: float, chunk: int = 256,
                  green_cache: str | Path | None = None) -> None:
