@@ -141,8 +141,8 @@ class ArcMobility:
     @property
     def contact_advice(self) -> str:
         """The wall image's quadrature: at some counts of its nodes the contact response of
-        an arc on the wall is indefinite where the collocation is not (the fluid page of
-        the documentation)."""
+        an arc on the wall is indefinite though the coupled collocation factorises (the
+        fluid page of the documentation)."""
         return (f"; with the boundary integral the wall image's quadrature on numerics.arc_fine_nodes = {self.fine} "
                 f"nodes can make the contact response indefinite: the default, 4 numerics.arc_nodes = "
                 f"{4 * self.nodes}, ran at every resolution measured")
