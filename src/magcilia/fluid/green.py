@@ -106,7 +106,7 @@ class ChannelGreen:
 
     def modes(self, highest_height: float) -> int:
         """Modes of the top wall's series for sources and targets no higher than ``highest_height``."""
-        return _series_modes(self.kappa, 2 * (self.height - highest_height), self.height, 10**9, SERIES_DECAY)
+        return _series_modes(self.kappa, 2 * (self.height - highest_height), self.height, SERIES_DECAY)
 
     def _bottom_wall(self, x: NDArray, x0: NDArray, out: NDArray) -> None:
         """Add ``G_0``, the bottom wall's part of ``G_walls`` in closed form (module docstring)."""
@@ -281,11 +281,11 @@ def _row_pairs(x: NDArray, x0: NDArray, kappa: float, scale: float, labels: NDAr
 
 
 @kernel(inline=True)
-def _series_modes(kappa: float, clearance: float, H: float, modes: int, decay: float) -> int:
-    """Modes of the top wall's series, at most ``modes``, until its terms, which fall as
-    ``exp(-k clearance)`` (``clearance = 2H - y - y0`` for a pair), fall below ``exp(-decay)``
-    of its first; at least four."""
-    return min(modes, max(4, int(np.ceil(decay / (kappa * max(clearance, 1e-6 * H))))))
+def _series_modes(kappa: float, clearance: float, H: float, decay: float) -> int:
+    """Modes of the top wall's series until its terms, which fall as ``exp(-k clearance)``
+    (``clearance = 2H - y - y0`` for a pair), fall below ``exp(-decay)`` of its first; at
+    least four."""
+    return max(4, int(np.ceil(decay / (kappa * max(clearance, 1e-6 * H)))))
 
 
 @kernel
@@ -378,7 +378,7 @@ def _top_wall_pairs(x: NDArray, x0: NDArray, kappa: float, H: float, scale: floa
         xx[start:], xy[start:], yx[start:], yy[start:] = 0.0, 0.0, 0.0, 0.0
         end = m
         for mode in range(modes):
-            while end > start and _series_modes(kappa, 2.0 * H - y - heights0[end - 1], H, modes, decay) <= mode:
+            while end > start and _series_modes(kappa, 2.0 * H - y - heights0[end - 1], H, decay) <= mode:
                 end -= 1  # that pair's series is summed
             if end == start:
                 break
