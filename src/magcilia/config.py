@@ -412,11 +412,11 @@ class Case(_Section):
         """The boundary-integral coupling's Chebyshev nodes per cilium and the nodes of its
         wall-image quadrature (``numerics.arc_nodes``, ``numerics.arc_fine_nodes`` or their
         defaults)."""
-        from .fluid.arcs import least_arc_nodes
+        from .fluid.arcs import FINE_PER_NODE, least_arc_nodes
 
         nm = self.numerics
         nodes = least_arc_nodes(nm.beam_elements) if nm.arc_nodes is None else nm.arc_nodes
-        return nodes, 4 * nodes if nm.arc_fine_nodes is None else nm.arc_fine_nodes
+        return nodes, FINE_PER_NODE * nodes if nm.arc_fine_nodes is None else nm.arc_fine_nodes
 
     @property
     def unit_cell(self) -> UnitCell:

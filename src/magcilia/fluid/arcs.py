@@ -47,6 +47,10 @@ from ..analytical import point_force_flux_weights
 from ..linalg import cholesky_in_place, triangular_solve
 from .green import ChannelGreen, chebyshev_log_matrix, chebyshev_nodes
 
+#: the default nodes of the wall image's quadrature per Chebyshev node of an arc
+#: (``numerics.arc_fine_nodes``)
+FINE_PER_NODE = 4
+
 
 def least_arc_nodes(n_elements: int) -> int:
     """The fewest Chebyshev nodes of an arc of ``n_elements`` beam elements, one per beam
@@ -144,8 +148,8 @@ class ArcMobility:
         an arc on the wall is indefinite though the coupled collocation factorises (the
         fluid page of the documentation)."""
         return (f"; with the boundary integral the wall image's quadrature on numerics.arc_fine_nodes = {self.fine} "
-                f"nodes can make the contact response indefinite: the default, 4 numerics.arc_nodes = "
-                f"{4 * self.nodes}, ran at every resolution measured")
+                f"nodes can make the contact response indefinite: the default, {FINE_PER_NODE} numerics.arc_nodes = "
+                f"{FINE_PER_NODE * self.nodes}, ran at every resolution measured")
 
     @property
     def reach(self) -> float:
